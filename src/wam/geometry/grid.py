@@ -14,7 +14,7 @@ RESOLUTION_M = 0.2
 
 @dataclass
 class HeightGrid:
-    """Heights ``z[i, j]`` of cells centred at ``(x0_m + (i + 0.5) * resolution_m, y0_m + (j + 0.5) * resolution_m)``.
+    """Heights ``z[i, j]`` of cells centred at ``(x0_m + (i + 0.5) res, y0_m + (j + 0.5) res)``.
 
     Axis 0 is x, axis 1 is y. NaN marks a cell with no data (never silently zero).
 

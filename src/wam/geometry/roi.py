@@ -1,0 +1,246 @@
+"""Regions of interest: the grid a sample lives on, the frame it is expressed in, and resampling into it.
+
+A local ROI is centred laterally on the scoop and starts 1 m behind the cutting edge: x in
+``[x_min, x_min + L]`` (x_min = -1 m), y in ``[-L/2, L/2]`` of the ROI frame, whose origin is the
+midpoint of the two lower cutting-edge keypoints at the first frame and whose x axis is the approach
+heading. Global-60 is world-fixed over the MinSlope workspace Omega = [0, 60]^2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from wam.errors import InputError
+from wam.geometry.bucket import Bucket
+from wam.geometry.grid import HeightGrid
+from wam.geometry.trajectory import BucketTrajectory
+
+__all__ = [
+    "ROI_PRESETS",
+    "WORLD_FRAME",
+    "RoiFrame",
+    "RoiSpec",
+    "resample_many",
+    "resample_to_roi",
+    "roi_frame_for",
+    "roi_spec",
+]
+
+LOCAL_X_MIN_M = -1.0
+
+
+@dataclass(frozen=True)
+class RoiSpec:
+    """An R x R grid of cells in an ROI frame.
+
+    Attributes:
+        cells: R, cells per side.
+        resolution_m: Cell edge length [m].
+        x_min_m: Lower x edge of the grid in the ROI frame [m] (default -1 m for local ROIs).
+        y_min_m: Lower y edge of the grid in the ROI frame [m] (default -R res / 2 for local ROIs).
+        world_fixed: The ROI frame is the world frame itself (Global-60), not the scoop's frame.
+    """
+
+    cells: int
+    resolution_m: float = 0.2
+    x_min_m: float | None = None
+    y_min_m: float | None = None
+    world_fixed: bool = False
+
+    def __post_init__(self):
+        if int(self.cells) != self.cells or self.cells < 1:
+            raise ValueError(f"cells must be a positive integer, got {self.cells}")
+        if not self.resolution_m > 0:
+            raise ValueError(f"resolution_m must be positive, got {self.resolution_m}")
+        object.__setattr__(self, "cells", int(self.cells))
+        if self.x_min_m is None:
+            object.__setattr__(self, "x_min_m", 0.0 if self.world_fixed else LOCAL_X_MIN_M)
+        if self.y_min_m is None:
+            object.__setattr__(self, "y_min_m", 0.0 if self.world_fixed else -0.5 * self.size_m)
+
+    @property
+    def size_m(self) -> float:
+        """Edge length L of the ROI [m]."""
+        return self.cells * self.resolution_m
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.cells, self.cells)
+
+    def cell_centers_local(self) -> tuple[np.ndarray, np.ndarray]:
+        """1-D x and y coordinates of the cell centres in the ROI frame [m]."""
+        c = (np.arange(self.cells) + 0.5) * self.resolution_m
+        return self.x_min_m + c, self.y_min_m + c
+
+    def as_grid(self, z: np.ndarray) -> HeightGrid:
+        """Wrap ROI-frame values ``(R, R)`` as a :class:`HeightGrid` in the ROI frame."""
+        return HeightGrid(z, float(self.x_min_m), float(self.y_min_m), self.resolution_m)
+
+
+ROI_PRESETS: dict[str, RoiSpec] = {
+    "roi5": RoiSpec(25),
+    "roi10": RoiSpec(50),
+    "global60": RoiSpec(300, world_fixed=True),
+}
+
+
+def roi_spec(name_or_cells: str | int | RoiSpec) -> RoiSpec:
+    """An :class:`RoiSpec` from a preset name (``roi5``, ``roi10``, ``global60``) or a cell count.
+
+    A cell count of 300 gives the world-fixed Global-60; any other count a local ROI at 0.2 m.
+    """
+    if isinstance(name_or_cells, RoiSpec):
+        return name_or_cells
+    if isinstance(name_or_cells, str):
+        key = name_or_cells.strip().lower().replace("-", "").replace("_", "")
+        if key in ROI_PRESETS:
+            return ROI_PRESETS[key]
+        if key.isdigit():
+            return roi_spec(int(key))
+        raise InputError(
+            f"unknown ROI {name_or_cells!r}: choose one of {', '.join(ROI_PRESETS)} or a cell count"
+        )
+    cells = int(name_or_cells)
+    for spec in ROI_PRESETS.values():
+        if spec.cells == cells:
+            return spec
+    return RoiSpec(cells)
+
+
+@dataclass(frozen=True)
+class RoiFrame:
+    """A horizontal frame: origin ``(x_m, y_m)`` in the world, x axis at ``heading_rad`` from world x."""
+
+    x_m: float = 0.0
+    y_m: float = 0.0
+    heading_rad: float = 0.0
+
+    def as_array(self) -> np.ndarray:
+        """``[x_m, y_m, heading_rad]`` (the sample's ``roi_pose``)."""
+        return np.array([self.x_m, self.y_m, self.heading_rad])
+
+    def to_local(self, xy: np.ndarray) -> np.ndarray:
+        """World points ``(..., 2)`` into this frame."""
+        xy = np.asarray(xy, dtype=float)
+        c, s = np.cos(self.heading_rad), np.sin(self.heading_rad)
+        dx, dy = xy[..., 0] - self.x_m, xy[..., 1] - self.y_m
+        return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
+
+    def to_world(self, xy: np.ndarray) -> np.ndarray:
+        """Points ``(..., 2)`` of this frame into the world."""
+        xy = np.asarray(xy, dtype=float)
+        c, s = np.cos(self.heading_rad), np.sin(self.heading_rad)
+        x, y = xy[..., 0], xy[..., 1]
+        return np.stack([self.x_m + c * x - s * y, self.y_m + s * x + c * y], axis=-1)
+
+    def cell_centers_world(self, spec: RoiSpec) -> np.ndarray:
+        """World xy of every ROI cell centre, shape ``(R, R, 2)`` indexed ``[i (x), j (y)]``."""
+        xs, ys = spec.cell_centers_local()
+        local = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1)
+        return self.to_world(local)
+
+
+WORLD_FRAME = RoiFrame(0.0, 0.0, 0.0)
+
+
+def roi_frame_for(trajectory: BucketTrajectory, bucket: Bucket, spec: RoiSpec) -> RoiFrame:
+    """The ROI frame of a scoop: keypoint midpoint at the first frame, x along the first heading.
+
+    World-fixed specs (Global-60) use the world frame.
+    """
+    if spec.world_fixed:
+        return WORLD_FRAME
+    if len(trajectory) == 0:
+        raise InputError(f"{trajectory.source}: empty trajectory has no ROI frame")
+    first = trajectory.poses()[0]
+    mid = bucket.edge_keypoints(first).mean(axis=0)
+    return RoiFrame(float(mid[0]), float(mid[1]), float(trajectory.heading_rad[0]))
+
+
+@njit(cache=True)
+def _bilinear_many(z, x0, y0, res, c, s, ox, oy, xs, ys, out_h, out_v):
+    """Bilinear samples of ``z`` at the rotated ROI cell centres of B frames (numba kernel).
+
+    Frame b maps local (x, y) to world ``(ox[b] + c[b] x - s[b] y, oy[b] + s[b] x + c[b] y)``.
+    A point is valid if it lies inside the grid's extent and every neighbour with a non-zero weight
+    is finite; within the outer half cell the index is clamped to the border centres.
+    """
+    nx, ny = z.shape
+    eps = 1e-9
+    for b in range(ox.shape[0]):
+        for i in range(xs.shape[0]):
+            for j in range(ys.shape[0]):
+                wx = ox[b] + c[b] * xs[i] - s[b] * ys[j]
+                wy = oy[b] + s[b] * xs[i] + c[b] * ys[j]
+                fi = (wx - x0) / res - 0.5
+                fj = (wy - y0) / res - 0.5
+                if fi < -0.5 - eps or fi > nx - 0.5 + eps or fj < -0.5 - eps or fj > ny - 0.5 + eps:
+                    out_h[b, i, j] = np.nan
+                    out_v[b, i, j] = 0
+                    continue
+                fi = min(max(fi, 0.0), nx - 1.0)
+                fj = min(max(fj, 0.0), ny - 1.0)
+                i0 = min(int(np.floor(fi)), nx - 1)
+                j0 = min(int(np.floor(fj)), ny - 1)
+                ax = fi - i0
+                ay = fj - j0
+                i1 = min(i0 + 1, nx - 1)
+                j1 = min(j0 + 1, ny - 1)
+                acc = 0.0
+                ok = True
+                for di in range(2):
+                    wi = 1.0 - ax if di == 0 else ax
+                    if wi <= eps:
+                        continue
+                    ii = i0 if di == 0 else i1
+                    for dj in range(2):
+                        wj = 1.0 - ay if dj == 0 else ay
+                        if wj <= eps:
+                            continue
+                        v = z[ii, j0 if dj == 0 else j1]
+                        if not np.isfinite(v):
+                            ok = False
+                        acc += wi * wj * v
+                if ok:
+                    out_h[b, i, j] = acc
+                    out_v[b, i, j] = 1
+                else:
+                    out_h[b, i, j] = np.nan
+                    out_v[b, i, j] = 0
+
+
+def _check_grid(grid: HeightGrid) -> np.ndarray:
+    z = np.asarray(grid.z)
+    if z.ndim != 2 or min(z.shape) < 1:
+        raise InputError(f"height grid must be a non-empty 2-D array, got shape {z.shape}")
+    if not grid.resolution_m > 0:
+        raise InputError(f"height grid resolution must be positive, got {grid.resolution_m}")
+    return np.ascontiguousarray(z, dtype=np.float64)
+
+
+def resample_many(grid: HeightGrid, frames: list[RoiFrame], spec: RoiSpec) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`resample_to_roi` for B frames at once: heights ``(B, R, R)`` float32, valid uint8."""
+    z = _check_grid(grid)
+    pose = np.array([f.as_array() for f in frames], dtype=np.float64).reshape(-1, 3)
+    xs, ys = spec.cell_centers_local()
+    n = pose.shape[0]
+    out_h = np.empty((n, spec.cells, spec.cells), dtype=np.float32)
+    out_v = np.empty((n, spec.cells, spec.cells), dtype=np.uint8)
+    _bilinear_many(z, float(grid.x0_m), float(grid.y0_m), float(grid.resolution_m), np.cos(pose[:, 2]),
+                   np.sin(pose[:, 2]), pose[:, 0].copy(), pose[:, 1].copy(), xs, ys, out_h, out_v)
+    return out_h, out_v
+
+
+def resample_to_roi(grid: HeightGrid, frame: RoiFrame, spec: RoiSpec) -> tuple[np.ndarray, np.ndarray]:
+    """Bilinear resampling of a world height grid onto the ROI cell centres of ``frame``.
+
+    Returns ``height (R, R) float32`` (NaN where invalid) and ``valid (R, R) uint8``. A cell is
+    invalid when its centre falls outside the grid or a neighbour it interpolates from is NaN: no
+    data never becomes zero.
+    """
+    h, v = resample_many(grid, [frame], spec)
+    return h[0], v[0]
+
