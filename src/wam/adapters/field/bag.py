@@ -1,0 +1,186 @@
+"""ROS2 bags (mcap or sqlite3 storage) read and written with ``rosbags``, no ROS installation.
+
+Every failure the user can cause (a missing topic, a wrong message type, a truncated or corrupt
+file) is raised as one :class:`wam.errors.InputError` naming the bag, the topic and, where one is
+known, the time of the message.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import Any
+
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from wam.errors import InputError
+
+__all__ = ["STORAGES", "BagReader", "BagWriter", "stamp_ns", "time_msg", "typestore"]
+
+# The storage plugins of rosbag2 that wam reads and writes.
+STORAGES: dict[str, StoragePlugin] = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+
+_TYPESTORE = None
+
+
+def typestore():
+    """The ROS2 (Humble) message types; the standard messages wam uses are identical in later distros."""
+    global _TYPESTORE
+    if _TYPESTORE is None:
+        _TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
+    return _TYPESTORE
+
+
+def stamp_ns(stamp: Any) -> int:
+    """A builtin_interfaces/Time as integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def time_msg(t_ns: int):
+    """Integer nanoseconds as a builtin_interfaces/Time."""
+    Time = typestore().types["builtin_interfaces/msg/Time"]
+    return Time(sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000))
+
+
+def _fmt_t(t_ns: int | None) -> str:
+    return "" if t_ns is None else f" at t={t_ns * 1e-9:.3f} s"
+
+
+class BagReader:
+    """A ROS2 bag opened for reading (a context manager).
+
+    Attributes:
+        path: The bag (a rosbag2 directory, or a single ``.mcap``/``.db3`` file).
+        topics: Topic name -> message type of every topic the bag has.
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        if not self.path.exists():
+            raise InputError(f"bag {self.path}: does not exist")
+        try:
+            self._reader = Reader(self.path)
+            self._reader.open()
+        except InputError:
+            raise
+        except Exception as err:  # rosbags raises many kinds on a corrupt file; all are the user's input
+            raise InputError(f"bag {self.path}: cannot open it, truncated or corrupt ({err})") from None
+        self.topics: dict[str, str] = {c.topic: c.msgtype for c in self._reader.connections}
+        self._ts = typestore()
+
+    def __enter__(self) -> BagReader:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        try:
+            self._reader.close()
+        except Exception:  # noqa: S110 - closing a corrupt bag must not mask the first error
+            pass
+
+    @property
+    def start_ns(self) -> int:
+        return int(self._reader.start_time)
+
+    @property
+    def end_ns(self) -> int:
+        return int(self._reader.end_time)
+
+    def has(self, topic: str) -> bool:
+        return topic in self.topics
+
+    def require(self, topic: str, msgtypes: Iterable[str]) -> str:
+        """Check that ``topic`` exists with one of ``msgtypes``; return its type.
+
+        Raises:
+            InputError: The topic is missing (the message lists the bag's topics) or has another type.
+        """
+        msgtypes = tuple(msgtypes)
+        if topic not in self.topics:
+            have = ", ".join(f"{t} [{m}]" for t, m in sorted(self.topics.items())) or "none"
+            raise InputError(f"bag {self.path}: topic {topic} is missing; the bag has: {have}")
+        if self.topics[topic] not in msgtypes:
+            raise InputError(
+                f"bag {self.path}: topic {topic} has type {self.topics[topic]}, expected "
+                + " or ".join(msgtypes)
+            )
+        return self.topics[topic]
+
+    def raw(self, topics: Iterable[str]) -> Iterator[tuple[str, int, bytes]]:
+        """Undecoded messages ``(topic, receive time [ns], CDR bytes)`` of ``topics`` in time order."""
+        wanted = set(topics)
+        conns = [c for c in self._reader.connections if c.topic in wanted]
+        if not conns:
+            return
+        last_t: int | None = None
+        it = self._reader.messages(connections=conns)
+        while True:
+            try:
+                conn, t_ns, data = next(it)
+            except StopIteration:
+                return
+            except Exception as err:
+                raise InputError(
+                    f"bag {self.path}: truncated or corrupt after the message{_fmt_t(last_t)} ({err})"
+                ) from None
+            last_t = t_ns
+            yield conn.topic, int(t_ns), data
+
+    def decode(self, topic: str, t_ns: int, data: bytes) -> Any:
+        """Deserialize one message of ``topic``; a message that does not parse is corrupt input."""
+        try:
+            return self._ts.deserialize_cdr(data, self.topics[topic])
+        except Exception as err:
+            raise InputError(
+                f"bag {self.path}: topic {topic}: message{_fmt_t(t_ns)} does not decode as "
+                f"{self.topics[topic]} ({type(err).__name__}: {err})"
+            ) from None
+
+    def messages(self, topic: str, msgtypes: Iterable[str]) -> Iterator[tuple[int, Any]]:
+        """Decoded messages ``(receive time [ns], message)`` of one topic, checked with :meth:`require`."""
+        self.require(topic, msgtypes)
+        for _, t_ns, data in self.raw([topic]):
+            yield t_ns, self.decode(topic, t_ns, data)
+
+
+class BagWriter:
+    """Writes a ROS2 bag with rosbags' writer (a context manager); aborting removes nothing but the bag.
+
+    Args:
+        path: The rosbag2 directory to create (must not exist).
+        storage: ``"mcap"`` or ``"sqlite3"``.
+    """
+
+    def __init__(self, path: str | Path, *, storage: str = "mcap"):
+        if storage not in STORAGES:
+            raise InputError(f"bag {path}: unknown storage {storage!r}; use one of {', '.join(STORAGES)}")
+        self.path = Path(path)
+        self._writer = Writer(self.path, version=9, storage_plugin=STORAGES[storage])
+        self._conns: dict[str, Any] = {}
+        self._ts = typestore()
+        self.types = self._ts.types
+
+    def __enter__(self) -> BagWriter:
+        self._writer.open()
+        return self
+
+    def __exit__(self, exc_type, *exc) -> None:
+        self._writer.close()
+
+    def add_topic(self, topic: str, msgtype: str) -> None:
+        self._conns[topic] = self._writer.add_connection(topic, msgtype, typestore=self._ts)
+
+    def write(self, topic: str, t_ns: int, msg: Any) -> None:
+        """Serialize ``msg`` to CDR and write it on ``topic`` (added on first use) at ``t_ns``."""
+        if topic not in self._conns:
+            self.add_topic(topic, msg.__msgtype__)
+        self._writer.write(self._conns[topic], int(t_ns), self._ts.serialize_cdr(msg, msg.__msgtype__))
+
+    def write_raw(self, topic: str, msgtype: str, t_ns: int, data: bytes) -> None:
+        """Write already serialized bytes (used by tests that corrupt a message on purpose)."""
+        if topic not in self._conns:
+            self.add_topic(topic, msgtype)
+        self._writer.write(self._conns[topic], int(t_ns), data)
