@@ -1,0 +1,170 @@
+"""Writer and reader of the zarr sample store: round trip, chunks, xarray, resume, locking."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from wam.errors import InputError, StoreError
+from wam.schemas.sample import ARRAYS
+from wam.schemas.store import SampleStore, StoreWriter, resplit, sample_chunk_length
+from wam.schemas.synthetic import synthetic_context, synthetic_episode, write_synthetic_store
+
+R = 16
+
+
+def episode(eid, *, n=4, roi_cells=R, seed=7):
+    return synthetic_episode(np.random.default_rng([seed, eid]), n, roi_cells, episode_id=eid)
+
+
+def write_store(path, **kw):
+    write_synthetic_store(path, **kw)
+
+
+def test_round_trip_arrays_attrs_and_episode_table(store_path):
+    s = SampleStore.open(store_path)
+    assert s.n == 24 and len(s) == 24 and s.n_episodes == 6
+    assert s.domain == "synthetic" and s.roi_cells == R and s.bucket_capacity_m3 == 6.0
+    for eid in range(6):
+        ep = episode(eid)
+        rows = slice(4 * eid, 4 * eid + 4)
+        for name, value in ep.items():
+            np.testing.assert_array_equal(s.read(name, rows), value.astype(ARRAYS[name].dtype), err_msg=name)
+    split = s.read("split")
+    t = s.episodes_table()
+    np.testing.assert_array_equal(t["id"], np.arange(6))
+    np.testing.assert_array_equal(t["first_sample"], np.arange(6) * 4)
+    np.testing.assert_array_equal(t["n_samples"], np.full(6, 4))
+    np.testing.assert_array_equal(np.repeat(t["split"], 4), split)
+    assert list(t["geometry_id"]) == [f"pile-{e % 3}" for e in range(6)]
+    np.testing.assert_array_equal(t["material.friction_deg"], 30.0 + np.arange(6))
+    # Fancy reads return the requested order, the same values as slices.
+    idx = [13, 2, 13, 0]
+    np.testing.assert_array_equal(s.read("height", idx), s.read("height")[idx])
+    for code in range(3):
+        np.testing.assert_array_equal(s.split_indices(code), np.flatnonzero(split == code))
+    for key in ("schema_version", "domain", "resolution_m", "roi_size_m", "roi_cells", "bucket_capacity_m3",
+                "tau_h_m", "norm", "provenance", "committed"):
+        assert key in s.attrs
+    assert s.attrs["roi_size_m"] == pytest.approx(R * 0.2)
+
+
+@pytest.mark.parametrize(("roi_cells", "expected"), [(25, 512), (50, 128), (300, 4)])
+def test_chunk_length_makes_height_chunks_about_one_megabyte(roi_cells, expected):
+    L = sample_chunk_length(roi_cells)
+    assert L == expected
+    chunk_bytes = L * roi_cells * roi_cells * 4
+    assert 2**20 <= chunk_bytes < 2**21
+
+
+def test_all_arrays_share_the_sample_chunk_and_are_compressed(tmp_path):
+    path = tmp_path / "s.zarr"
+    write_store(path, n_episodes=2, roi_cells=25)
+    meta = {name: json.loads((path / name / "zarr.json").read_text()) for name in ARRAYS}
+    for name, m in meta.items():
+        assert m["chunk_grid"]["configuration"]["chunk_shape"][0] == 512, name
+        assert m["dimension_names"] == list(ARRAYS[name].dims)
+        assert any(c["name"] == "blosc" and c["configuration"]["cname"] == "zstd" for c in m["codecs"]), name
+
+
+def test_xarray_opens_with_named_dimensions(store_path):
+    xr = pytest.importorskip("xarray")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "falling back from consolidated metadata" warning
+        ds = xr.open_zarr(store_path)
+    assert set(ds.data_vars) == set(ARRAYS)
+    assert ds.sizes["sample"] == 24 and ds.sizes["x"] == R and ds.sizes["component"] == 3
+    assert ds["normals"].dims == ("sample", "component", "x", "y")
+    assert ds["action"].dims == ("sample", "action_dim")
+    np.testing.assert_array_equal(ds["height"].values, SampleStore.open(store_path).read("height"))
+
+
+def test_resume_appends_without_duplicates(tmp_path):
+    path = tmp_path / "s.zarr"
+    write_store(path, n_episodes=3)
+    with StoreWriter(path, domain="synthetic", roi_cells=R, bucket_capacity_m3=6.0, tau_h_m=0.02,
+                     provenance={"generator": "wam.schemas.synthetic", "seed": 7}) as w:
+        assert w.committed_episodes == {0, 1, 2} and w.n_samples == 12
+        with pytest.raises(StoreError, match="already committed"):
+            w.append_episode(1, episode(1))
+        for eid in range(6):
+            if eid not in w.committed_episodes:
+                w.append_episode(eid, episode(eid), context=synthetic_context(eid))
+    ref = tmp_path / "ref.zarr"
+    write_store(ref, n_episodes=6)
+    a, b = SampleStore.open(path), SampleStore.open(ref)
+    for name in ARRAYS:
+        np.testing.assert_array_equal(a.read(name), b.read(name), err_msg=name)
+    assert a.norm == b.norm
+
+
+def test_resume_refuses_other_parameters(store_path):
+    with pytest.raises(StoreError, match="roi_cells"):
+        StoreWriter(store_path, domain="synthetic", roi_cells=R + 1, bucket_capacity_m3=6.0, tau_h_m=0.02,
+                    provenance={})
+    with pytest.raises(StoreError, match="seed"):
+        StoreWriter(store_path, domain="synthetic", roi_cells=R, bucket_capacity_m3=6.0, tau_h_m=0.02,
+                    provenance={"seed": 8})
+
+
+def test_second_writer_is_refused_while_first_is_open(tmp_path):
+    path = tmp_path / "s.zarr"
+    kw = dict(domain="synthetic", roi_cells=R, bucket_capacity_m3=6.0, tau_h_m=0.02, provenance={})
+    with StoreWriter(path, **kw):
+        with pytest.raises(StoreError, match="another process is writing"):
+            StoreWriter(path, **kw)
+        with pytest.raises(StoreError, match="another process is writing"):
+            resplit(path, seed=1)
+    StoreWriter(path, **kw).close()  # free again once the first writer closed
+
+
+@pytest.mark.parametrize(
+    ("mutate", "match"),
+    [
+        (lambda s: s.pop("volume"), "'volume' is missing"),
+        (lambda s: s.update(height=s["height"][:, :-1]), "'height' has shape"),
+        (lambda s: s.update(sweep=s["sweep"].astype(np.float32)), "'sweep' has dtype"),
+        (lambda s: s["height"].__setitem__((0, R // 2, R // 2), np.nan), "height_not_finite"),
+        (lambda s: s["dig_depth"].__setitem__((1, 0, 0), -0.5), "dig_depth_negative"),
+        (lambda s: s["action"].__setitem__((0, 3), 1.5), "action_out_of_range"),
+        (lambda s: s.update(bogus=np.zeros(4)), "unknown arrays"),
+        (lambda s: s.update(episode=s["episode"] + 1), "ids other than"),
+    ],
+)
+def test_bad_episode_is_refused_and_not_written(tmp_path, mutate, match):
+    path = tmp_path / "s.zarr"
+    write_store(path, n_episodes=1, context=False)
+    with StoreWriter.resume(path) as w:
+        ep = episode(1)
+        mutate(ep)
+        with pytest.raises(InputError, match=match) as err:
+            w.append_episode(1, ep)
+        assert "episode 1" in str(err.value) and str(path) in str(err.value)
+    assert SampleStore.open(path).n == 4
+
+
+def test_context_fields_must_match(tmp_path):
+    path = tmp_path / "s.zarr"
+    write_store(path, n_episodes=1)
+    with StoreWriter.resume(path) as w, pytest.raises(InputError, match="context fields differ"):
+        w.append_episode(1, episode(1), context={"geometry_id": "x"})
+
+
+def test_open_missing_store_names_the_path(tmp_path):
+    with pytest.raises(StoreError, match="no such store"):
+        SampleStore.open(tmp_path / "nothing.zarr")
+
+
+def test_resplit_is_group_disjoint_and_recomputes_norm(store_path):
+    before = SampleStore.open(store_path).norm
+    assignment = resplit(store_path, seed=5, fractions=(0.5, 0.25, 0.25))
+    s = SampleStore.open(store_path)
+    split, ep = s.read("split"), s.read("episode")
+    for eid, code in assignment.items():
+        assert set(split[ep == eid].tolist()) == {code}
+    assert set(assignment.values()) == {0, 1, 2}
+    assert s.norm["n_train_samples"] == int((split == 0).sum())
+    assert s.norm != before or set(assignment.values()) == set()
