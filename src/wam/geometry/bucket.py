@@ -112,9 +112,18 @@ class BucketPose:
 
     def to_world(self, points_bucket: np.ndarray) -> np.ndarray:
         """Bucket-frame points ``(P, 3)`` to world, shape ``batch_shape + (P, 3)``."""
-        rot = self.rotation()
-        lip = np.broadcast_to(self.lip_xyz, (*self.batch_shape, 3))
-        return np.einsum("...ij,pj->...pi", rot, points_bucket) + lip[..., None, :]
+        shape = self.batch_shape
+        pts = np.ascontiguousarray(points_bucket, dtype=np.float64).reshape(-1, 3)
+
+        def flat(v, tail=()):
+            if v.shape == (*shape, *tail) and v.flags.c_contiguous:
+                return v.reshape(-1, *tail)
+            return np.ascontiguousarray(np.broadcast_to(v, (*shape, *tail)).reshape(-1, *tail))
+
+        lip = flat(self.lip_xyz, (3,))
+        out = np.empty((lip.shape[0], pts.shape[0], 3))
+        _pose_points(lip, flat(self.heading_rad), flat(self.pitch_rad), flat(self.roll_rad), pts, out)
+        return out.reshape(*shape, pts.shape[0], 3)
 
     def to_bucket(self, points_world: np.ndarray) -> np.ndarray:
         """World points ``(P, 3)`` into the frame of a single pose, shape ``(P, 3)``."""
@@ -154,33 +163,64 @@ def convex_hull_2d(points: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _footprints_from_vertices(points: np.ndarray) -> np.ndarray:
-    """Per-frame convex hull (monotone chain) of ``(F, P, 2)`` points, CCW, padded with the last vertex."""
+def _pose_points(lip, heading, pitch, roll, pts, out):
+    """``out[f, p] = lip[f] + Rz(heading) Ry(pitch) Rx(roll) pts[p]`` for every frame (numba kernel)."""
+    for f in range(lip.shape[0]):
+        ch, sh = np.cos(heading[f]), np.sin(heading[f])
+        cp, sp = np.cos(pitch[f]), np.sin(pitch[f])
+        cr, sr = np.cos(roll[f]), np.sin(roll[f])
+        r00, r01, r02 = ch * cp, ch * sp * sr - sh * cr, ch * sp * cr + sh * sr
+        r10, r11, r12 = sh * cp, sh * sp * sr + ch * cr, sh * sp * cr - ch * sr
+        r20, r21, r22 = -sp, cp * sr, cp * cr
+        for p in range(pts.shape[0]):
+            x, y, z = pts[p, 0], pts[p, 1], pts[p, 2]
+            out[f, p, 0] = lip[f, 0] + r00 * x + r01 * y + r02 * z
+            out[f, p, 1] = lip[f, 1] + r10 * x + r11 * y + r12 * z
+            out[f, p, 2] = lip[f, 2] + r20 * x + r21 * y + r22 * z
+
+
+@njit(cache=True)
+def _footprints_from_vertices(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame convex hull (monotone chain) of ``(F, P, >=2)`` points, CCW, padded with the last vertex.
+
+    Returns the padded contours ``(F, P, 2)`` and the number of distinct corners of each.
+    """
     n_frames, n_pts = points.shape[0], points.shape[1]
     out = np.empty((n_frames, n_pts, 2))
-    work = np.empty((2 * n_pts, 2))
+    counts = np.empty(n_frames, dtype=np.int64)
+    work = np.empty((2 * n_pts + 1, 2))
+    sx = np.empty(n_pts)
+    sy = np.empty(n_pts)
     for f in range(n_frames):
-        pts = points[f]
-        order = np.argsort(pts[:, 0] + 1e-9 * pts[:, 1])
+        # Insertion sort by (x, y): P is small (about 20), cheaper than argsort's allocation.
+        for m in range(n_pts):
+            x, y = points[f, m, 0], points[f, m, 1]
+            k = m
+            while k > 0 and (sx[k - 1] > x or (sx[k - 1] == x and sy[k - 1] > y)):
+                sx[k], sy[k] = sx[k - 1], sy[k - 1]
+                k -= 1
+            sx[k], sy[k] = x, y
         k = 0
         for step in range(2):  # lower hull, then upper hull
             start = k
             for m in range(n_pts):
-                q = pts[order[m] if step == 0 else order[n_pts - 1 - m]]
+                q = m if step == 0 else n_pts - 1 - m
+                qx, qy = sx[q], sy[q]
                 while k >= start + 2:
                     ax, ay = work[k - 2, 0], work[k - 2, 1]
                     bx, by = work[k - 1, 0], work[k - 1, 1]
-                    if (bx - ax) * (q[1] - ay) - (by - ay) * (q[0] - ax) > 1e-12:
+                    if (bx - ax) * (qy - ay) - (by - ay) * (qx - ax) > 1e-12:
                         break
                     k -= 1
-                work[k, 0], work[k, 1] = q[0], q[1]
+                work[k, 0], work[k, 1] = qx, qy
                 k += 1
             k -= 1  # the last point of each half starts the other
         k = max(k, 1)
+        counts[f] = k
         for m in range(n_pts):
             src = m if m < k else k - 1
             out[f, m, 0], out[f, m, 1] = work[src, 0], work[src, 1]
-    return out
+    return out, counts
 
 
 def _arc(center, radius, a0, a1, n):
@@ -318,11 +358,23 @@ class Bucket:
         K is fixed (the number of body hull vertices); a contour with fewer corners repeats its last
         vertex, which leaves area and overlap tests unchanged.
         """
-        world = poses.to_world(self.hull_vertices_bucket)
+        return self.footprint_and_keypoints(poses)[0]
+
+    def footprint_and_keypoints(self, poses: BucketPose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`footprint` and :meth:`edge_keypoints` in one pass, plus each contour's corner count.
+
+        The contours are trimmed to the largest corner count over the batch (still padded by repeating
+        the last vertex); the sweep rasteriser uses this to skip the padding.
+        """
+        verts = np.vstack([self.hull_vertices_bucket, self.edge_keypoints_bucket])
+        world = poses.to_world(verts)
         shape = world.shape[:-2]
-        flat = np.ascontiguousarray(world.reshape(-1, world.shape[-2], 3)[..., :2])
-        out = _footprints_from_vertices(flat)
-        return out.reshape(*shape, out.shape[-2], 2)
+        n_hull = len(self.hull_vertices_bucket)
+        flat = world.reshape(-1, world.shape[-2], 3)
+        hull, counts = _footprints_from_vertices(flat[:, :n_hull])
+        k = max(int(counts.max()), 1) if counts.size else n_hull
+        return (hull[:, :k].reshape(*shape, k, 2), flat[:, n_hull:].reshape(*shape, 2, 3),
+                counts.reshape(shape))
 
     # ---- interior ------------------------------------------------------------------------------
     def contains(self, points: np.ndarray, pose: BucketPose | None = None, *,

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numba import njit
 
 from wam.errors import InputError
 from wam.geometry.bucket import BucketPose
@@ -17,6 +18,53 @@ __all__ = ["PHASE_APPROACH", "PHASE_CURL", "PHASE_CUT", "PHASE_LIFT", "PHASE_NAM
 
 PHASE_APPROACH, PHASE_CUT, PHASE_CURL, PHASE_LIFT = 0, 1, 2, 3
 PHASE_NAMES = ("approach", "cut", "curl", "lift")
+
+
+@njit(cache=True)
+def _resample_table(t, lip, heading, pitch, roll, spacing):
+    """Resampled ``(M, 7)`` table ``[t, x, y, z, heading, pitch, roll]`` and each frame's source segment.
+
+    One numba pass (the planner resamples many candidate paths per decision). Headings are unwrapped
+    so that interpolation never turns the long way round.
+    """
+    n = lip.shape[0]
+    parts = np.empty(n - 1, dtype=np.int64)
+    total = 1
+    for k in range(n - 1):
+        dx = lip[k + 1, 0] - lip[k, 0]
+        dy = lip[k + 1, 1] - lip[k, 1]
+        dz = lip[k + 1, 2] - lip[k, 2]
+        d = np.sqrt(dx * dx + dy * dy + dz * dz)
+        # The 1e-9 keeps a segment of exactly m spacings from being split into m + 1 parts.
+        parts[k] = max(1, int(np.ceil(d / spacing - 1e-9)))
+        total += parts[k]
+    src = np.empty((n, 7))
+    turns = 0.0
+    for k in range(n):
+        if k > 0:
+            jump = heading[k] - heading[k - 1]
+            turns -= np.round(jump / (2.0 * np.pi))
+        src[k, 0] = t[k]
+        src[k, 1] = lip[k, 0]
+        src[k, 2] = lip[k, 1]
+        src[k, 3] = lip[k, 2]
+        src[k, 4] = heading[k] + 2.0 * np.pi * turns
+        src[k, 5] = pitch[k]
+        src[k, 6] = roll[k]
+    out = np.empty((total, 7))
+    seg = np.empty(total, dtype=np.int64)
+    m = 0
+    for k in range(n - 1):
+        for q in range(parts[k]):
+            w = q / parts[k]
+            for c in range(7):
+                out[m, c] = src[k, c] * (1.0 - w) + src[k + 1, c] * w
+            seg[m] = k
+            m += 1
+    for c in range(7):
+        out[m, c] = src[n - 1, c]
+    seg[m] = n - 1
+    return out, seg
 
 
 @dataclass
@@ -87,20 +135,6 @@ class BucketTrajectory:
         """All frames as one batched :class:`BucketPose` (batch shape ``(F,)``)."""
         return BucketPose(self.lip_xyz, self.heading_rad, self.pitch_rad, self.roll_rad)
 
-    def _select(self, idx: np.ndarray, w: np.ndarray) -> BucketTrajectory:
-        """Frames interpolated between ``idx`` and ``idx + 1`` with weights ``w`` in [0, 1]."""
-        nxt = np.minimum(idx + 1, len(self) - 1)
-
-        def lerp(v):
-            ww = w.reshape(-1, *([1] * (v.ndim - 1)))
-            return v[idx] * (1.0 - ww) + v[nxt] * ww
-
-        heading = np.unwrap(self.heading_rad)
-        return BucketTrajectory(
-            lerp(self.t_s), lerp(self.lip_xyz), lerp(heading), lerp(self.pitch_rad), lerp(self.roll_rad),
-            self.phase[idx].copy(), self.source,
-        )
-
     def resampled(self, *, spacing_m: float = 0.1) -> BucketTrajectory:
         """Linear interpolation so that consecutive lip positions are at most ``spacing_m`` apart [m].
 
@@ -110,18 +144,17 @@ class BucketTrajectory:
         """
         if spacing_m <= 0:
             raise ValueError(f"spacing_m must be positive, got {spacing_m}")
-        n = len(self)
-        if n < 2:
-            return self._select(np.zeros(n, dtype=np.int64), np.zeros(n))
-        seg = np.linalg.norm(np.diff(self.lip_xyz, axis=0), axis=1)
-        # The 1e-9 guards against a segment of exactly k spacings being split into k + 1 parts.
-        parts = np.maximum(1, np.ceil(seg / spacing_m - 1e-9)).astype(np.int64)
-        idx = np.repeat(np.arange(n - 1), parts)
-        starts = np.cumsum(parts) - parts
-        w = (np.arange(idx.size) - np.repeat(starts, parts)) / np.repeat(parts, parts)
-        idx = np.append(idx, n - 2)
-        w = np.append(w, 1.0)
-        return self._select(idx, w)
+        if len(self) < 2:
+            return self.copy()
+        table, seg = _resample_table(self.t_s, np.ascontiguousarray(self.lip_xyz), self.heading_rad,
+                                     self.pitch_rad, self.roll_rad, float(spacing_m))
+        return BucketTrajectory(table[:, 0], table[:, 1:4], table[:, 4], table[:, 5], table[:, 6],
+                                self.phase[seg], self.source)
+
+    def copy(self) -> BucketTrajectory:
+        """A deep copy."""
+        return BucketTrajectory(self.t_s.copy(), self.lip_xyz.copy(), self.heading_rad.copy(),
+                                self.pitch_rad.copy(), self.roll_rad.copy(), self.phase.copy(), self.source)
 
     def transformed(self, frame: RoiFrame) -> BucketTrajectory:
         """This trajectory in an ROI frame (x, y shifted and rotated; z, pitch and roll unchanged)."""
