@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["HeightGrid", "workspace_grid"]
+__all__ = ["GridSpec", "HeightGrid", "workspace_grid"]
 
 WORKSPACE_SIZE_M = 60.0
 RESOLUTION_M = 0.2
@@ -53,6 +54,49 @@ class HeightGrid:
 
     def copy(self) -> HeightGrid:
         return HeightGrid(self.z.copy(), self.x0_m, self.y0_m, self.resolution_m)
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    """The geometry of a :class:`HeightGrid` without its values: ``nx x ny`` cells from ``(x0_m, y0_m)``.
+
+    Attributes:
+        nx: Cells along x.
+        ny: Cells along y.
+        x0_m: x of the grid's lower-left corner [m].
+        y0_m: y of the grid's lower-left corner [m].
+        resolution_m: Cell edge length [m].
+    """
+
+    nx: int
+    ny: int
+    x0_m: float = 0.0
+    y0_m: float = 0.0
+    resolution_m: float = RESOLUTION_M
+
+    @classmethod
+    def of(cls, grid: HeightGrid | GridSpec) -> GridSpec:
+        """The spec of a grid (a spec is returned unchanged)."""
+        if isinstance(grid, GridSpec):
+            return grid
+        nx, ny = grid.z.shape
+        return cls(nx, ny, grid.x0_m, grid.y0_m, grid.resolution_m)
+
+    @classmethod
+    def covering(cls, x_min_m: float, x_max_m: float, y_min_m: float, y_max_m: float, *,
+                 resolution_m: float = RESOLUTION_M) -> GridSpec:
+        """The smallest grid aligned to multiples of ``resolution_m`` covering a rectangle [m]."""
+        i0, j0 = math.floor(x_min_m / resolution_m), math.floor(y_min_m / resolution_m)
+        i1, j1 = math.ceil(x_max_m / resolution_m), math.ceil(y_max_m / resolution_m)
+        return cls(max(i1 - i0, 1), max(j1 - j0, 1), i0 * resolution_m, j0 * resolution_m, resolution_m)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.nx, self.ny)
+
+    def grid(self, z: np.ndarray) -> HeightGrid:
+        """A :class:`HeightGrid` with this geometry and heights ``z``."""
+        return HeightGrid(z, self.x0_m, self.y0_m, self.resolution_m)
 
 
 def workspace_grid(z: np.ndarray | None = None) -> HeightGrid:

@@ -1,0 +1,37 @@
+"""Loaded volume from particles: what sits inside the bucket at the end of a scoop."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from wam.errors import InputError
+from wam.geometry.bucket import Bucket, BucketPose
+
+__all__ = ["loaded_mask", "loaded_volume_m3"]
+
+
+def loaded_mask(points: np.ndarray, bucket: Bucket, pose: BucketPose) -> np.ndarray:
+    """Particles whose centre lies inside the bucket interior including the 2:1 heap."""
+    return bucket.contains(points, pose, include_heap=True)
+
+
+def loaded_volume_m3(points: np.ndarray, particle_volume_m3: np.ndarray | float, bucket: Bucket,
+                     pose: BucketPose, *, packing_fraction: float) -> float:
+    """Bulk volume [m^3] of the particles inside the bucket (cavity plus 2:1 heap) at ``pose``.
+
+    ``particle_volume_m3`` is the solid volume of each particle (scalar or ``(P,)``); the bulk volume
+    is the solid volume over ``packing_fraction`` (physics.md: 0.55-0.64 for granular beds).
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts)):
+        raise InputError(f"loaded_volume_m3: points must be finite with shape (P, 3), got {pts.shape}")
+    if not 0 < packing_fraction <= 1:
+        raise InputError(f"loaded_volume_m3: packing_fraction must be in (0, 1], got {packing_fraction}")
+    vol = np.asarray(particle_volume_m3, dtype=np.float64)
+    if vol.ndim and vol.shape != (len(pts),):
+        raise InputError(
+            f"loaded_volume_m3: particle_volume_m3 must be a scalar or ({len(pts)},), got {vol.shape}"
+        )
+    inside = loaded_mask(pts, bucket, pose)
+    solid = float(vol[inside].sum()) if vol.ndim else float(vol) * int(inside.sum())
+    return solid / packing_fraction

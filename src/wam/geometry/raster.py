@@ -1,0 +1,143 @@
+"""Points and particles to height maps at 0.2 m.
+
+Two conversions for particles (physics.md): the *top surface* (per-cell maximum of z + r, what a
+LiDAR or a camera would see) and the *mass-based* height ``h = sum(V_solid) / (phi A_cell)``
+(equivalently ``sum(m) / (rho_bulk A_cell)``), which conserves the bulk volume exactly. The two
+differ: the top surface ignores voids under an overhang and the packing of the particles, the mass
+height assumes material stands in columns on the ground (z = 0) at the bulk packing fraction.
+A cell with fewer than ``min_points`` points is NaN (invalid, never zero) unless ``empty_is_ground``
+says the domain has a known floor at z = 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from wam.errors import InputError
+from wam.geometry.grid import GridSpec, HeightGrid
+
+__all__ = [
+    "point_counts",
+    "rasterize_mass",
+    "rasterize_points_max",
+    "rasterize_points_mean",
+    "rasterize_top_surface",
+]
+
+
+def _bin(points: np.ndarray, spec: GridSpec, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """Flat cell index of every point inside the grid, and the mask of those points."""
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] not in (2, 3):
+        raise InputError(f"{what}: points must have shape (P, 3), got {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise InputError(f"{what}: {int((~np.isfinite(pts).all(axis=1)).sum())} points are not finite")
+    i = np.floor((pts[:, 0] - spec.x0_m) / spec.resolution_m).astype(np.int64)
+    j = np.floor((pts[:, 1] - spec.y0_m) / spec.resolution_m).astype(np.int64)
+    inside = (i >= 0) & (i < spec.nx) & (j >= 0) & (j < spec.ny)
+    return (i * spec.ny + j)[inside], inside
+
+
+def _per_point(values, n: int, name: str, what: str) -> np.ndarray:
+    v = np.asarray(values, dtype=np.float64)
+    if v.ndim == 0:
+        v = np.full(n, float(v))
+    if v.shape != (n,):
+        raise InputError(f"{what}: {name} must be a scalar or have shape ({n},), got {v.shape}")
+    if not np.all(np.isfinite(v)) or np.any(v < 0):
+        raise InputError(f"{what}: {name} must be finite and >= 0")
+    return v
+
+
+def _finish(values: np.ndarray, counts: np.ndarray, spec: GridSpec, *, min_points: int,
+            empty_is_ground: bool, empty_value: np.ndarray | float = 0.0) -> HeightGrid:
+    z = values.reshape(spec.shape)
+    counts = counts.reshape(spec.shape)
+    if empty_is_ground:
+        # Known floor: cells short of points keep what their points say, and empty cells are ground.
+        z = np.where(counts > 0, z, empty_value)
+    else:
+        z = np.where(counts >= max(int(min_points), 1), z, np.nan)
+    return spec.grid(z)
+
+
+def point_counts(points: np.ndarray, grid_spec: GridSpec | HeightGrid) -> np.ndarray:
+    """Number of points per cell, shape ``(nx, ny)`` int64."""
+    spec = GridSpec.of(grid_spec)
+    flat, _ = _bin(points, spec, "point_counts")
+    return np.bincount(flat, minlength=spec.nx * spec.ny).reshape(spec.shape)
+
+
+def rasterize_top_surface(points: np.ndarray, radii: np.ndarray | float, grid_spec: GridSpec | HeightGrid, *,
+                          min_points: int = 1, empty_is_ground: bool = False) -> HeightGrid:
+    """Top-surface heights: per-cell maximum of ``z + r`` over the particles centred in the cell [m].
+
+    Args:
+        points: Particle centres ``(P, 3)`` in the grid's frame [m].
+        radii: Particle radii [m], scalar or ``(P,)``.
+        grid_spec: Target grid geometry.
+        min_points: Fewest particles for a valid cell; sparser cells are NaN.
+        empty_is_ground: The domain has a floor at z = 0: empty cells are 0, sparse ones keep their value.
+    """
+    spec = GridSpec.of(grid_spec)
+    flat, inside = _bin(points, spec, "rasterize_top_surface")
+    pts = np.asarray(points, dtype=np.float64)
+    r = _per_point(radii, len(pts), "radii", "rasterize_top_surface")
+    top = np.full(spec.nx * spec.ny, -np.inf)
+    np.maximum.at(top, flat, pts[inside, 2] + r[inside])
+    counts = np.bincount(flat, minlength=top.size)
+    # A particle resting on the floor tops out above 0, so the floor itself is the empty value.
+    return _finish(top, counts, spec, min_points=min_points, empty_is_ground=empty_is_ground)
+
+
+def rasterize_mass(points: np.ndarray, grid_spec: GridSpec | HeightGrid, *,
+                   particle_volume_m3: np.ndarray | float | None = None,
+                   packing_fraction: float | None = None,
+                   masses_kg: np.ndarray | None = None, bulk_density_kg_m3: float | None = None,
+                   min_points: int = 1, empty_is_ground: bool = False) -> HeightGrid:
+    """Mass-based heights ``sum(V_solid) / (phi A_cell)`` or ``sum(m) / (rho_bulk A_cell)`` [m].
+
+    Give either ``particle_volume_m3`` (solid volume per particle, scalar or ``(P,)``) with
+    ``packing_fraction`` phi, or ``masses_kg`` with ``bulk_density_kg_m3``. Only the plan position of
+    each particle matters: the material is taken to stand in columns on z = 0. The bulk volume of the
+    particles inside the grid is conserved exactly (``sum(h) A_cell``) in valid cells.
+    """
+    spec = GridSpec.of(grid_spec)
+    what = "rasterize_mass"
+    pts = np.asarray(points, dtype=np.float64)
+    if (particle_volume_m3 is None) == (masses_kg is None):
+        raise InputError(f"{what}: give either particle_volume_m3 and packing_fraction, or masses_kg and "
+                         "bulk_density_kg_m3")
+    if particle_volume_m3 is not None:
+        if packing_fraction is None or not 0 < packing_fraction <= 1:
+            raise InputError(f"{what}: packing_fraction must be in (0, 1], got {packing_fraction}")
+        bulk = _per_point(particle_volume_m3, len(pts), "particle_volume_m3", what) / packing_fraction
+    else:
+        if bulk_density_kg_m3 is None or not bulk_density_kg_m3 > 0:
+            raise InputError(f"{what}: bulk_density_kg_m3 must be positive, got {bulk_density_kg_m3}")
+        bulk = _per_point(masses_kg, len(pts), "masses_kg", what) / bulk_density_kg_m3
+    flat, inside = _bin(pts, spec, what)
+    volume = np.bincount(flat, weights=bulk[inside], minlength=spec.nx * spec.ny)
+    counts = np.bincount(flat, minlength=spec.nx * spec.ny)
+    area = spec.resolution_m * spec.resolution_m
+    return _finish(volume / area, counts, spec, min_points=min_points, empty_is_ground=empty_is_ground)
+
+
+def rasterize_points_max(points: np.ndarray, grid_spec: GridSpec | HeightGrid, *, min_points: int = 1,
+                         empty_is_ground: bool = False) -> HeightGrid:
+    """Per-cell maximum z of a point cloud (LiDAR) [m]; cells with fewer than ``min_points`` are NaN."""
+    return rasterize_top_surface(points, 0.0, grid_spec, min_points=min_points,
+                                 empty_is_ground=empty_is_ground)
+
+
+def rasterize_points_mean(points: np.ndarray, grid_spec: GridSpec | HeightGrid, *, min_points: int = 1,
+                          empty_is_ground: bool = False) -> HeightGrid:
+    """Per-cell mean z of a point cloud (LiDAR) [m]; cells with fewer than ``min_points`` are NaN."""
+    spec = GridSpec.of(grid_spec)
+    flat, inside = _bin(points, spec, "rasterize_points_mean")
+    z = np.asarray(points, dtype=np.float64)[inside, 2]
+    total = np.bincount(flat, weights=z, minlength=spec.nx * spec.ny)
+    counts = np.bincount(flat, minlength=spec.nx * spec.ny)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = total / counts
+    return _finish(mean, counts, spec, min_points=min_points, empty_is_ground=empty_is_ground)
