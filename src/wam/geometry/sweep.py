@@ -12,7 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 from numba import njit
 
-from wam.geometry.bucket import Bucket
+from wam.geometry.bucket import Bucket, BucketPose
 from wam.geometry.roi import RoiSpec
 from wam.geometry.trajectory import BucketTrajectory
 
@@ -108,21 +108,17 @@ def sweep_and_dig_depth_many(trajectories_local: Sequence[BucketTrajectory], buc
     b = len(trajectories_local)
     if heights.shape != (b, spec.cells, spec.cells):
         raise ValueError(f"heights must have shape {(b, spec.cells, spec.cells)}, got {heights.shape}")
-    polys, corners, edges, counts = [], [], [], [0]
-    for tr in trajectories_local:
-        fp, nc, kp = frame_geometry(tr, bucket)
-        polys.append(fp)
-        corners.append(nc)
-        edges.append(kp)
-        counts.append(len(fp))
-    offsets = np.cumsum(counts).astype(np.int64)
     min_z = np.full((b, spec.cells, spec.cells), np.inf)
     if b:
-        k = max(p.shape[1] for p in polys)
-        all_polys = np.concatenate([np.concatenate([p, np.repeat(p[:, -1:], k - p.shape[1], axis=1)], axis=1)
-                                    for p in polys])
-        all_edges = np.ascontiguousarray(np.concatenate(edges))
-        _sweep_kernel(all_polys, np.concatenate(corners), all_edges, offsets, float(spec.x_min_m),
+        # All candidates' frames go through one pose transform, one hull pass and one raster pass.
+        frames = [tr.resampled(spacing_m=SWEEP_SPACING_M) for tr in trajectories_local]
+        offsets = np.cumsum([0] + [len(f) for f in frames]).astype(np.int64)
+        poses = BucketPose(np.concatenate([f.lip_xyz for f in frames]),
+                           np.concatenate([f.heading_rad for f in frames]),
+                           np.concatenate([f.pitch_rad for f in frames]),
+                           np.concatenate([f.roll_rad for f in frames]))
+        all_polys, all_edges, corners = bucket.footprint_and_keypoints(poses)
+        _sweep_kernel(np.ascontiguousarray(all_polys), corners, all_edges, offsets, float(spec.x_min_m),
                       float(spec.y_min_m), float(spec.resolution_m), spec.cells, min_z)
     covered = min_z < np.inf
     with np.errstate(invalid="ignore"):
