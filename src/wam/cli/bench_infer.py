@@ -1,0 +1,39 @@
+"""``wam bench infer``: median batch-1 and batch-5 forward latency of a world model."""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["COMMAND", "HELP", "add_arguments", "run"]
+
+COMMAND = ("bench", "infer")
+HELP = "median batch-1 / batch-5 forward latency (ms) of a model or a trained run"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--model", default="dignet-l", help="architecture (ignored with --run)")
+    parser.add_argument("--run", default=None, help="a trained run folder to time instead")
+    parser.add_argument("--device", default="auto")
+    parser.add_argument("--roi", type=int, default=50, help="ROI side in cells")
+    parser.add_argument("--repeats", type=int, default=200)
+    parser.add_argument("--bf16", action="store_true", help="bf16 autocast (the paper's figures are FP32)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from wam.datasets.torch_dataset import channel_indices
+    from wam.train.checkpoint import load_checkpoint, resolve_device
+    from wam.train.latency import device_name, measure_latency
+
+    dev = resolve_device(args.device)
+    if args.run:
+        model, config, _ = load_checkpoint(args.run, device=dev)
+        name, channels, roi = config.model, len(channel_indices(config.inputs)), config.roi_cells or args.roi
+    else:
+        from wam.train.models import build_model
+
+        model, name, channels, roi = build_model(args.model), args.model, 6, args.roi
+    lat = measure_latency(model, in_channels=channels, roi_cells=roi, device=dev, repeats=args.repeats,
+                          autocast=args.bf16)
+    print(f"{name} infer on {device_name(dev)} ({'bf16' if args.bf16 else 'fp32'}, ROI {roi}): "
+          f"batch-1 {lat[1]:.3f} ms, batch-5 {lat[5]:.3f} ms (median of {args.repeats})")
+    return 0

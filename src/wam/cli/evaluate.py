@@ -1,0 +1,33 @@
+"""``wam evaluate``: metrics of a trained run on a split of a store, written as JSON."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+__all__ = ["COMMAND", "HELP", "add_arguments", "run"]
+
+COMMAND = "evaluate"
+HELP = "evaluate a trained run on a store split (metrics JSON, latency)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("run_dir", metavar="RUN", help="run folder written by `wam train`")
+    parser.add_argument("--data", default=None, help="store (default: the one the run was trained on)")
+    parser.add_argument("--split", default="test", choices=("test", "val", "train"))
+    parser.add_argument("--device", default="auto")
+    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--out", default=None, help="JSON path (default RUN/metrics_<split>.json)")
+    parser.add_argument("--no-latency", action="store_true", help="skip the latency measurement")
+
+
+def run(args: argparse.Namespace) -> int:
+    from wam.train.evaluate import evaluate_run, metrics_path
+
+    record = evaluate_run(args.run_dir, data=args.data, split=args.split, device=args.device,
+                          batch_size=args.batch_size, out=args.out, latency=not args.no_latency)
+    keys = ("model", "inputs", "domain", "split", "split_n", "terrain_mae_m", "changed_mae_m", "changed_iou",
+            "volume_mae_m3", "latency_b1_ms", "latency_b5_ms", "device")
+    print(json.dumps({k: record.get(k) for k in keys}, indent=2))
+    print(f"wrote {args.out or metrics_path(args.run_dir, args.split)}")
+    return 0

@@ -1,0 +1,431 @@
+"""The one trainer every architecture and every domain shares.
+
+AdamW (batch 32, lr 1e-3), up to 100 epochs over group-balanced epochs, ReduceLROnPlateau and early
+stopping on the validation loss (the paper's loss, pooled over the whole validation split), seeded.
+On CUDA: bf16 autocast, channels-last, the split resident on the GPU, optional ``torch.compile``; on the
+CPU: fp32. Every epoch saves the run folder (see :mod:`wam.train.checkpoint`), so a killed or
+time-boxed run resumes from its last finished epoch with the same result as an uninterrupted one.
+
+Launched by ``torchrun`` (``WORLD_SIZE > 1``) it trains with DistributedDataParallel: every rank
+draws the same balanced epoch order and takes a strided share of it (DistributedSampler style).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from wam.datasets.torch_dataset import Normalization, open_split, shard_indices
+from wam.errors import InputError
+from wam.train.checkpoint import (
+    CONFIG,
+    HISTORY,
+    NORM,
+    WEIGHTS,
+    build_run_model,
+    load_training_state,
+    read_history,
+    resolve_device,
+    save_history,
+    save_json,
+    save_training_state,
+    save_weights,
+)
+from wam.train.config import TrainConfig
+from wam.train.loss import pixel_weights, world_model_loss
+from wam.train.metrics import MetricAccumulator
+
+__all__ = ["TrainResult", "evaluate_split", "train", "training_throughput"]
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train` did.
+
+    Attributes:
+        run_dir: The run folder.
+        status: ``"done"`` (all epochs), ``"early-stopped"``, ``"time-budget"`` (resumable) or
+            ``"already-finished"``.
+        epochs_completed: Epochs in the run so far (all invocations).
+        epochs_this_call: Epochs trained by this call.
+        best_epoch: Epoch (1-based) with the lowest validation loss.
+        best_val_loss: That loss.
+        history: Per-epoch rows (as in ``history.csv``).
+    """
+
+    run_dir: Path
+    status: str
+    epochs_completed: int
+    epochs_this_call: int
+    best_epoch: int
+    best_val_loss: float
+    history: list[dict[str, Any]] = field(default_factory=list)
+
+
+@dataclass
+class _Dist:
+    rank: int = 0
+    world_size: int = 1
+    local_rank: int = 0
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+    @classmethod
+    def from_env(cls, device: torch.device) -> _Dist:
+        world = int(os.environ.get("WORLD_SIZE", "1"))
+        if world <= 1:
+            return cls()
+        import torch.distributed as dist
+
+        local = int(os.environ.get("LOCAL_RANK", "0"))
+        if not dist.is_initialized():
+            dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+        return cls(dist.get_rank(), dist.get_world_size(), local)
+
+
+def _open_store(path: str):
+    from wam.schemas.store import SampleStore
+
+    return SampleStore.open(path)
+
+
+def _forward(model: torch.nn.Module, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    dh, vol = model(x)
+    return dh, vol.reshape(-1)
+
+
+def evaluate_split(model: torch.nn.Module, split, *, norm: Normalization, batch_size: int = 256,
+                   amp: bool = False, channels_last: bool = False, lambda_v: float = 1.0,
+                   ) -> dict[str, float]:
+    """Pooled validation loss terms and physical metrics of ``model`` over a whole split.
+
+    The loss is pooled over the split (sum of weighted errors over sum of weights), not averaged over
+    batches, so it does not depend on the batch size.
+    """
+    device = split.device
+    model.eval()
+    acc = MetricAccumulator(tau_h_m=norm.tau_h_m)
+    sums = torch.zeros(4, dtype=torch.float64, device=device)
+    order = np.arange(len(split))
+    with torch.no_grad(), torch.autocast(device.type, dtype=torch.bfloat16,
+                                         enabled=amp and device.type == "cuda"):
+        for batch in split.batches(order, batch_size=batch_size):
+            x = batch.x.contiguous(memory_format=torch.channels_last) if channels_last else batch.x
+            dh, vol = _forward(model, x)
+            dh, vol = dh.float(), vol.float()
+            w = pixel_weights(batch.delta_h, batch.valid, tau_n=norm.tau_n)
+            err = torch.where(w > 0, (dh - batch.delta_h).abs(), torch.zeros((), device=device))
+            verr = torch.nn.functional.smooth_l1_loss(vol, batch.volume, beta=1.0, reduction="none")
+            verr = torch.where(batch.volume_valid, verr, torch.zeros((), device=device))
+            sums += torch.stack([(w * err).sum(), w.sum(), verr.sum(),
+                                 batch.volume_valid.sum()]).double()
+            acc.update(dh * norm.s_h_m, batch.delta_h * norm.s_h_m, batch.valid,
+                       vol * norm.s_v_m3, batch.volume * norm.s_v_m3, batch.volume_valid)
+    t_num, t_den, v_num, v_den = sums.cpu().tolist()
+    terrain = t_num / max(t_den, 1.0)
+    volume = v_num / max(v_den, 1.0)
+    return {"loss": terrain + lambda_v * volume, "terrain_loss": terrain, "volume_loss": volume,
+            **acc.compute()}
+
+
+def _check_resume(run: Path, config: TrainConfig) -> dict[str, Any]:
+    if not (run / CONFIG).exists():
+        return {}
+    old, status = TrainConfig.load(run / CONFIG)
+    diff = config.differences(old)
+    if diff:
+        raise InputError(f"{run}: holds a run with different settings ({', '.join(diff)}); "
+                         "use another --out or the same settings to resume")
+    return status
+
+
+def _rng_state() -> dict[str, Any]:
+    state = {"torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def _set_rng_state(state: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, progress: bool = True,
+          log: Callable[[str], None] | None = print) -> TrainResult:
+    """Train (or resume) a world model into the run folder ``out``.
+
+    Args:
+        config: The run's settings; ``config.data`` is the store path.
+        out: Run folder; created, or resumed when it holds a run with the same settings.
+        store: An already open ``SampleStore`` (default: open ``config.data``).
+        progress: Show a tqdm bar (only when stderr is a terminal).
+        log: Receives the per-epoch line (None: silent).
+
+    Raises:
+        InputError: Bad settings, an empty training split, or a run folder of another config.
+    """
+    t_start = time.perf_counter()
+    say = log or (lambda _s: None)
+    device = resolve_device(config.device)
+    dist = _Dist.from_env(device)
+    if dist.world_size > 1 and device.type == "cuda":
+        device = torch.device("cuda", dist.local_rank)
+        torch.cuda.set_device(device)
+    if not dist.main:
+        say = lambda _s: None  # noqa: E731
+    store = store if store is not None else _open_store(config.data)
+    config.roi_cells = int(store.roi_cells)
+    config.domain = str(getattr(store, "domain", None) or dict(store.attrs).get("domain", "unknown"))
+    norm = Normalization.from_store(store)
+    run = Path(out)
+    prior = _check_resume(run, config)
+    if prior.get("status") in ("done", "early-stopped"):
+        history = read_history(run)
+        say(f"{run}: already finished ({prior['status']}, {len(history)} epochs)")
+        return TrainResult(run, "already-finished", len(history), 0, int(prior.get("best_epoch", 0)),
+                           float(prior.get("best_val_loss", math.nan)), history)
+    if dist.main:
+        run.mkdir(parents=True, exist_ok=True)
+
+    torch.manual_seed(config.seed)
+    cuda = device.type == "cuda"
+    if cuda:
+        torch.backends.cudnn.benchmark = True
+        torch.backends.cuda.matmul.allow_tf32 = True
+        torch.backends.cudnn.allow_tf32 = True
+    amp = config.amp and cuda
+    channels_last = config.channels_last and cuda
+
+    train_split = open_split(store, "train", inputs=config.inputs, device=device, norm=norm,
+                             mode=config.data_mode)
+    if len(train_split) == 0:
+        raise InputError(f"{config.data}: the train split is empty")
+    val_split = open_split(store, "val", inputs=config.inputs, device=device, norm=norm,
+                           mode=config.data_mode)
+    if len(val_split) == 0:
+        say(f"{config.data}: no validation samples; early stopping watches the training split")
+        val_split = train_split
+
+    model = build_run_model(config).to(device)
+    if channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, mode="min", factor=config.plateau_factor,
+                                                       patience=config.plateau_patience, min_lr=config.min_lr)
+    start_epoch, best, best_epoch, bad = 0, math.inf, 0, 0
+    history: list[dict[str, Any]] = []
+    state = load_training_state(run, map_location=device)
+    if state is not None:
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["scheduler"])
+        _set_rng_state(state["rng"])
+        start_epoch, best, best_epoch, bad = (int(state["epoch"]), float(state["best_val_loss"]),
+                                              int(state["best_epoch"]), int(state["bad_epochs"]))
+        history = read_history(run)[:start_epoch]
+        say(f"{run}: resuming after epoch {start_epoch} (best {best:.5f} at epoch {best_epoch})")
+    if dist.main:
+        save_json(norm.to_dict(), run / NORM)
+
+    net: torch.nn.Module = model
+    has_aux = callable(getattr(model, "auxiliary_loss", None))
+    if dist.world_size > 1:
+        net = torch.nn.parallel.DistributedDataParallel(
+            model, device_ids=[device.index] if cuda else None, find_unused_parameters=has_aux)
+    if config.compile:
+        net = torch.compile(net, mode=None if config.compile_mode == "default" else config.compile_mode)
+    after_step = getattr(model, "after_optimizer_step", None)
+    n_params = sum(p.numel() for p in model.parameters())
+    say(f"train {config.model} inputs={config.inputs} roi={config.roi_cells} on {device}: "
+        f"{len(train_split)} train / {len(val_split)} val samples "
+        f"({type(train_split).__name__}), {n_params / 1e6:.2f} M parameters")
+
+    from tqdm.auto import tqdm
+
+    show = progress and dist.main and sys.stderr.isatty()
+    status = "done"
+    epoch_estimate = float(history[-1]["epoch_s"]) if history and "epoch_s" in history[-1] else None
+    budget = config.time_budget_s
+    epochs_this_call = 0
+    for epoch in range(start_epoch, config.epochs):
+        elapsed = time.perf_counter() - t_start
+        if budget is not None and epoch_estimate is not None and elapsed + epoch_estimate > budget:
+            status = "time-budget"
+            break
+        t_epoch = time.perf_counter()
+        rng = np.random.default_rng([config.seed, epoch])
+        order = train_split.epoch_order(rng=rng, balanced=config.balanced)
+        order = shard_indices(order, rank=dist.rank, world_size=dist.world_size)
+        drop_last = len(order) >= config.batch_size
+        steps = len(order) // config.batch_size if drop_last else math.ceil(len(order) / config.batch_size)
+        net.train()
+        sums = torch.zeros(4, device=device)
+        seen = 0
+        bar = tqdm(total=steps, desc=f"epoch {epoch + 1}/{config.epochs}", disable=not show, leave=False,
+                   unit="step")
+        aborted = False
+        for step, batch in enumerate(train_split.batches(order, batch_size=config.batch_size,
+                                                         drop_last=drop_last, rng=rng)):
+            x = batch.x.contiguous(memory_format=torch.channels_last) if channels_last else batch.x
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
+                dh, vol = _forward(net, x)
+                aux = model.auxiliary_loss(x, batch.delta_h, batch.valid) if has_aux else None
+            parts = world_model_loss(dh.float(), vol.float(), batch.delta_h, batch.volume, batch.valid,
+                                     batch.volume_valid, tau_n=norm.tau_n, lambda_v=config.lambda_v,
+                                     auxiliary=aux)
+            opt.zero_grad(set_to_none=True)
+            parts.total.backward()
+            opt.step()
+            if after_step is not None:
+                after_step()
+            sums += torch.stack([parts.total.detach(), parts.terrain.detach(), parts.volume.detach(),
+                                 parts.auxiliary.detach()])
+            seen += len(batch.index)
+            bar.update(1)
+            if show and step % 50 == 0:
+                bar.set_postfix(loss=f"{sums[0].item() / (step + 1):.4f}")
+            # A hard stop inside an epoch keeps a time-boxed command from being killed mid-save.
+            if budget is not None and step % 50 == 49 and time.perf_counter() - t_start > budget:
+                aborted = True
+                break
+        bar.close()
+        if aborted:
+            status = "time-budget"
+            say(f"epoch {epoch + 1}: time budget reached mid-epoch; resuming will redo this epoch")
+            break
+        if cuda:
+            torch.cuda.synchronize(device)
+        train_s = time.perf_counter() - t_epoch
+        n_steps = max(steps, 1)
+        tr = (sums / n_steps).tolist()
+        val = evaluate_split(model, val_split, norm=norm, amp=amp, channels_last=channels_last,
+                             lambda_v=config.lambda_v, batch_size=max(256, config.batch_size))
+        sched.step(val["loss"])
+        improved = val["loss"] < best
+        if improved:
+            best, best_epoch, bad = val["loss"], epoch + 1, 0
+        else:
+            bad += 1
+        epoch_s = time.perf_counter() - t_epoch
+        epoch_estimate = epoch_s
+        row = {"epoch": epoch + 1, "lr": opt.param_groups[0]["lr"], "train_loss": tr[0],
+               "train_terrain_loss": tr[1], "train_volume_loss": tr[2], "train_aux_loss": tr[3],
+               "val_loss": val["loss"], "val_terrain_loss": val["terrain_loss"],
+               "val_volume_loss": val["volume_loss"], "val_terrain_mae_m": val["terrain_mae_m"],
+               "val_changed_mae_m": val["changed_mae_m"], "val_changed_iou": val["changed_iou"],
+               "val_volume_mae_m3": val["volume_mae_m3"],
+               "samples_per_s": seen * dist.world_size / max(train_s, 1e-9), "epoch_s": epoch_s,
+               "elapsed_s": time.perf_counter() - t_start}
+        history.append(row)
+        epochs_this_call += 1
+        stop = bad >= config.early_stop_patience
+        if stop:
+            status = "early-stopped"
+        if dist.main:
+            if improved:
+                save_weights(model, run / WEIGHTS)
+            save_training_state({"model": model.state_dict(), "optimizer": opt.state_dict(),
+                                 "scheduler": sched.state_dict(), "rng": _rng_state(), "epoch": epoch + 1,
+                                 "best_val_loss": best, "best_epoch": best_epoch, "bad_epochs": bad}, run)
+            save_history(history, run / HISTORY)
+            finished = stop or epoch + 1 >= config.epochs
+            config.save(run / CONFIG, extra={
+                "status": status if finished else "running", "epoch": epoch + 1, "best_epoch": best_epoch,
+                "best_val_loss": best, "parameters": n_params})
+        say(f"epoch {epoch + 1:3d}/{config.epochs} train {tr[0]:.4f} val {val['loss']:.4f} "
+            f"terrain MAE {val['terrain_mae_m'] * 1e3:.2f} mm "
+            f"changed MAE {val['changed_mae_m'] * 1e3:.2f} mm "
+            f"IoU {val['changed_iou']:.3f} vol MAE {val['volume_mae_m3']:.3f} m3 "
+            f"lr {row['lr']:.2e} {row['samples_per_s']:.0f} samples/s{' *' if improved else ''}")
+        if stop:
+            break
+    if dist.main:
+        if status == "time-budget" or not history:
+            config.save(run / CONFIG, extra={"status": "time-budget" if history else "running",
+                                             "epoch": len(history), "best_epoch": best_epoch,
+                                             "best_val_loss": best, "parameters": n_params})
+    if dist.world_size > 1:
+        import torch.distributed as tdist
+
+        tdist.barrier()
+    say(f"{run}: {status} after {len(history)} epochs (best val loss {best:.5f} at epoch {best_epoch})")
+    return TrainResult(run, status, len(history), epochs_this_call, best_epoch, best, history)
+
+
+def training_throughput(model_name: str = "dignet-l", *, device: str = "auto", batch_size: int = 32,
+                        roi_cells: int = 50, in_channels: int = 6, steps: int = 200, warmup: int = 30,
+                        n_samples: int = 8192, amp: bool = True, channels_last: bool = True,
+                        compile: bool = False, compile_mode: str = "default", seed: int = 0,
+                        ) -> dict[str, float]:
+    """Training samples/s of a full step (gather, forward, loss, backward, AdamW) on resident data.
+
+    The data are ``n_samples`` random normalized samples held on the device, gathered by random index
+    exactly as :class:`~wam.datasets.torch_dataset.ResidentSplit` does, so the figure is the model's
+    and the optimizer's, not the input pipeline's.
+    """
+    from wam.train.models import build_model
+
+    dev = resolve_device(device)
+    cuda = dev.type == "cuda"
+    if cuda:
+        torch.backends.cudnn.benchmark = True
+    gen = torch.Generator().manual_seed(seed)
+    dtype = torch.bfloat16 if cuda else torch.float32
+    x_all = torch.randn((n_samples, in_channels, roi_cells, roi_cells), generator=gen).to(dev, dtype)
+    dh_all = (0.3 * torch.randn((n_samples, roi_cells, roi_cells), generator=gen)).to(dev)
+    valid_all = (torch.rand((n_samples, roi_cells, roi_cells), generator=gen) > 0.05).to(dev)
+    vol_all = torch.rand((n_samples,), generator=gen).to(dev)
+    vv_all = torch.ones((n_samples,), dtype=torch.bool, device=dev)
+    model = build_model(model_name, in_channels=in_channels).to(dev)
+    if channels_last and cuda:
+        model = model.to(memory_format=torch.channels_last)
+    net = torch.compile(model, mode=None if compile_mode == "default" else compile_mode) if compile else model
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
+    has_aux = callable(getattr(model, "auxiliary_loss", None))
+    after_step = getattr(model, "after_optimizer_step", None)
+    use_amp = amp and cuda
+    model.train()
+
+    def step() -> None:
+        idx = torch.randint(0, n_samples, (batch_size,), device=dev)
+        x = x_all[idx].float()
+        if channels_last and cuda:
+            x = x.contiguous(memory_format=torch.channels_last)
+        with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=use_amp):
+            dh, vol = _forward(net, x)
+            aux = model.auxiliary_loss(x, dh_all[idx], valid_all[idx]) if has_aux else None
+        parts = world_model_loss(dh.float(), vol.float(), dh_all[idx], vol_all[idx], valid_all[idx],
+                                 vv_all[idx], tau_n=0.1, auxiliary=aux)
+        opt.zero_grad(set_to_none=True)
+        parts.total.backward()
+        opt.step()
+        if after_step is not None:
+            after_step()
+
+    t0 = time.perf_counter()
+    for _ in range(warmup):
+        step()
+    if cuda:
+        torch.cuda.synchronize(dev)
+    warm_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        step()
+    if cuda:
+        torch.cuda.synchronize(dev)
+    dt = time.perf_counter() - t0
+    return {"samples_per_s": steps * batch_size / dt, "step_ms": 1e3 * dt / steps, "warmup_s": warm_s,
+            "batch_size": batch_size, "roi_cells": roi_cells, "steps": steps}
