@@ -34,6 +34,7 @@ __all__ = [
     "PlanQuantities",
     "check",
     "check_plans",
+    "config_for_env",
     "entry_displacement_m",
     "is_distinct",
     "select_distinct",
@@ -167,6 +168,15 @@ class AdmissibilityReport:
             if not self.rules[name][i]:
                 return name
         return None
+
+
+def config_for_env(env, config: AdmissibilityConfig | None = None) -> AdmissibilityConfig:
+    """``config`` (default thresholds when None) with the environment's bucket capacity C."""
+    from dataclasses import replace
+
+    config = config or AdmissibilityConfig()
+    cap = getattr(env, "capacity_m3", None)
+    return config if cap is None or cap == config.capacity_m3 else replace(config, capacity_m3=float(cap))
 
 
 def entry_displacement_m(e_xy: np.ndarray, state: DecisionState) -> np.ndarray:

@@ -384,37 +384,34 @@ class ProposalData:
                    cells: int = CONDITION_CELLS, chunk: int = 512) -> ProposalData:
         """Read the transitions of one split of a sample store whose ``height`` covers the whole
         workspace (a Global-60 store: 300 x 300 cells, world-fixed frame)."""
-        from wam.schemas.sample import SPLIT_NAMES
         from wam.schemas.store import SampleStore
 
         store = SampleStore.open(path)
-        h = store["height"] if hasattr(store, "__getitem__") else store.arrays["height"]
-        if h.shape[-1] % cells or h.shape[-1] < cells:
+        size_m = store.roi_size_m
+        if abs(size_m - CONDITION_EXTENT_M) > 1e-6 or store.roi_cells % cells:
             raise StoreError(
-                f"{path}: the proposal model needs a Global-60 store (world-fixed workspace heights, a multiple "
-                f"of {cells} cells a side); this store's height is {h.shape[-2]} x {h.shape[-1]} cells"
+                f"{path}: the proposal model needs a Global-60 store (world-fixed 60 m heights over Omega); "
+                f"this store's ROI is {size_m:g} m over {store.roi_cells} cells"
             )
-        get = (lambda n: np.asarray(store[n][:])) if hasattr(store, "__getitem__") else (lambda n: np.asarray(store.arrays[n][:]))
-        pose = get("roi_pose")
-        if np.any(np.abs(pose[:, 2]) > 1e-6):
+        pose = store.read("roi_pose")
+        if pose.size and np.any(np.abs(pose[:, 2]) > 1e-6):
             raise StoreError(f"{path}: height is not world-fixed (roi_pose heading varies); use a Global-60 store")
-        split_ids = get("split")
-        keep = np.flatnonzero(split_ids == SPLIT_NAMES.index(split))
+        keep = store.split_indices(split)
         if len(keep) == 0:
             raise StoreError(f"{path}: no samples in the {split!r} split")
-        action = get("action")[keep].astype(np.float64)
-        ok = np.all(np.isfinite(action), axis=1)
-        vol = get("volume")[keep].astype(np.float64)
-        vv = get("volume_valid")[keep].astype(bool)
-        rho = get("remaining_ratio")[keep].astype(np.float64)
-        ok &= vv & np.isfinite(rho)
+        capacity = store.bucket_capacity_m3 or capacity_m3
+        action = store.read("action", keep).astype(np.float64)
+        vol = store.read("volume", keep).astype(np.float64)
+        rho = store.read("remaining_ratio", keep).astype(np.float64)
+        ok = np.all(np.isfinite(action), axis=1) & store.read("volume_valid", keep).astype(bool) & np.isfinite(rho)
         keep, action, vol, rho = keep[ok], action[ok], vol[ok], rho[ok]
+        if len(keep) == 0:
+            raise StoreError(f"{path}: no {split} sample has an action, a loaded volume and a remaining ratio")
         heights = np.empty((len(keep), cells, cells), dtype=np.float16)
         for s in range(0, len(keep), chunk):
-            idx = keep[s : s + chunk]
-            block = np.asarray(h.oindex[idx] if hasattr(h, "oindex") else h[idx])
+            block = store.read("height", keep[s : s + chunk])
             heights[s : s + chunk] = downsample_height(block, cells=cells).astype(np.float16)
-        return cls(heights, action, rho, vol / capacity_m3, get("episode")[keep].astype(np.int64))
+        return cls(heights, action, rho, vol / capacity, store.read("episode", keep).astype(np.int64))
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -174,8 +175,14 @@ class GeometricSet:
         return len(self.actions)
 
 
-def _plan(planner, actions: np.ndarray) -> list:
-    return list(planner.plan_batch(np.asarray(actions, dtype=np.float64)))
+def _plan_and_check(planner, actions, state, config, timing):
+    t0 = time.perf_counter()
+    plans = list(planner.plan_batch(np.asarray(actions, dtype=np.float64)))
+    q = PlanQuantities.from_plans(plans)
+    report = check(actions, q, state, config=config)
+    if timing is not None:
+        timing["admissibility"] = timing.get("admissibility", 0.0) + time.perf_counter() - t0
+    return plans, q, report
 
 
 def build_geometric5(
@@ -183,11 +190,12 @@ def build_geometric5(
     *,
     episode_seed: int,
     state: DecisionState | None = None,
-    config: AdmissibilityConfig = AdmissibilityConfig(),
+    config: AdmissibilityConfig | None = None,
     target_fill: float = TARGET_FILL,
     previous_action: np.ndarray | None = None,
     pool_size: int = POOL_SIZE,
     max_pool_rounds: int = 3,
+    timing: dict[str, float] | None = None,
 ) -> GeometricSet:
     """Build the Geometric-5 set on the planner's current terrain.
 
@@ -203,15 +211,16 @@ def build_geometric5(
         pool_size: Size of each anchor-centred pool (128 in the paper).
         max_pool_rounds: If a pool leaves a role empty, another pool with twice the spread is drawn,
             at most this many pools in all.
+        timing: When given, ``timing["admissibility"]`` accumulates the seconds spent planning and
+            checking candidates (the rest of the construction is proposal time).
     """
+    config = config or AdmissibilityConfig()
     if state is None:
         state = DecisionState.from_env(planner)
     v_star = target_fill * config.capacity_m3
 
     grid = anchor_grid(previous_action=previous_action)
-    grid_plans = _plan(planner, grid)
-    grid_q = PlanQuantities.from_plans(grid_plans)
-    grid_rep = check(grid, grid_q, state, config=config)
+    grid_plans, grid_q, grid_rep = _plan_and_check(planner, grid, state, config, timing)
     grid_j = j_geom(grid_q, state, target_volume_m3=v_star, capacity_m3=config.capacity_m3)
     planned = len(grid)
     if grid_rep.admissible.any():
@@ -230,14 +239,13 @@ def build_geometric5(
         pool = np.clip(anchor[None] + noise, -1.0, 1.0)
         if pool_round == 0:
             pool = np.vstack([targets, pool])
-        plans = _plan(planner, pool)
+        plans, q, report = _plan_and_check(planner, pool, state, config, timing)
         planned += len(pool)
-        q = PlanQuantities.from_plans(plans)
-        report = check(pool, q, state, config=config)
         all_a.append(pool)
         all_plans.extend(plans)
         all_ok = np.concatenate([all_ok, report.admissible])
-        all_j = np.concatenate([all_j, j_geom(q, state, target_volume_m3=v_star, capacity_m3=config.capacity_m3)])
+        pool_j = j_geom(q, state, target_volume_m3=v_star, capacity_m3=config.capacity_m3)
+        all_j = np.concatenate([all_j, pool_j])
         chosen = assign_roles(np.vstack(all_a), all_ok, all_j, targets, delta=config.distinct_delta)
         if all(c is not None for c in chosen):
             break
