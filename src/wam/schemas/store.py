@@ -303,12 +303,12 @@ class StoreWriter:
         ):
             for name, arr in arrays.items():
                 _truncate_array(arr, n, where=f"{self.path}: {name}")
-        if self._n_episodes == 0 and self._context:
-            # Context columns of a killed first episode: the next first episode defines them afresh.
-            for name in list(self._context):
-                del self._table_group[name]
-            self._context = {}
-            self._attrs["context_fields"] = {}
+        if self._n_episodes == 0:
+            # Context columns of a killed first episode were never committed: the next first episode
+            # defines them afresh. (Removed directly: zarr's group deletion would rewrite parents.)
+            for entry in (self.path / EPISODE_GROUP).iterdir():
+                if entry.is_dir() and entry.name not in EPISODE_COLUMNS:
+                    shutil.rmtree(entry)
 
     # ------------------------------------------------------------------ properties
 
@@ -384,7 +384,7 @@ class StoreWriter:
             except ValueError as err:
                 raise InputError(f"{where}: {err}") from None
         data["split"] = np.full(k, code, dtype=np.uint8)
-        row = self._context_row(context, where)
+        row, fields = self._context_row(context, where)
 
         n0, e0 = self._n, self._n_episodes
         for name, arr in self._arrays.items():
@@ -396,7 +396,7 @@ class StoreWriter:
             arr[e0] = table_row[name]
         for name, arr in self._context.items():
             arr.resize((e0 + 1,))
-            arr[e0 : e0 + 1] = np.array([row[name]], dtype=str if name in self._str_fields() else arr.dtype)
+            arr[e0 : e0 + 1] = np.array([row[name]], dtype=str if fields[name] == "str" else arr.dtype)
 
         acc = NormAccumulator.from_dict(self._acc.to_dict())
         if code == 0:
@@ -418,16 +418,14 @@ class StoreWriter:
         attrs = dict(self._attrs)
         attrs["norm_accumulator"] = acc.to_dict()
         attrs["norm"] = acc.norm(bucket_capacity_m3=attrs["bucket_capacity_m3"], tau_h_m=attrs["tau_h_m"])
+        attrs["context_fields"] = fields
         attrs["committed"] = {"n_samples": n0 + k, "n_episodes": e0 + 1, "last_episode": eid}
         self._commit(attrs)
         self._acc = acc
         self._n, self._n_episodes = n0 + k, e0 + 1
         self._episode_ids.add(eid)
 
-    def _str_fields(self) -> set[str]:
-        return {k for k, kind in self._attrs.get("context_fields", {}).items() if kind == "str"}
-
-    def _context_row(self, context: Mapping[str, Any] | None, where: str) -> dict[str, Any]:
+    def _context_row(self, context: Mapping[str, Any] | None, where: str) -> tuple[dict, dict[str, str]]:
         flat = _flatten_context(context or {})
         fields: dict[str, str] = dict(self._attrs.get("context_fields", {}))
         for name in flat:
@@ -444,8 +442,12 @@ class StoreWriter:
                 kinds[name] = kind
             for name, kind in kinds.items():
                 dtype = str if kind == "str" else kind
-                self._context[name] = self._table_group.create_array(
-                    name,
+                # Created through a store rooted at episodes/: zarr's Group.create_array would also
+                # rewrite the parent groups' zarr.json, clobbering the root's committed marker.
+                self._context[name] = zarr.create_array(
+                    store=AtomicLocalStore(self.path / EPISODE_GROUP, durable=self.durable),
+                    name=name,
+                    overwrite=True,
                     shape=(0,),
                     chunks=(EPISODE_CHUNK,),
                     dtype=dtype,
@@ -454,7 +456,6 @@ class StoreWriter:
                     compressors=_compressor(np.dtype("float64")),
                 )
             fields = kinds
-            self._attrs["context_fields"] = fields
         if set(flat) != set(fields):
             missing, extra = sorted(set(fields) - set(flat)), sorted(set(flat) - set(fields))
             raise InputError(
@@ -470,7 +471,7 @@ class StoreWriter:
             }[kind]
             if not ok:
                 raise InputError(f"{where}: context field {name!r} must be {kind}, got {value!r}")
-        return flat
+        return flat, fields
 
     def _members(self) -> dict[str, Any]:
         members: dict[str, Any] = {name: arr.metadata for name, arr in self._arrays.items()}
@@ -503,9 +504,22 @@ def _store_exists(path: Path) -> bool:
     return (path / "zarr.json").is_file()
 
 
+def _remove_dead_creations(path: Path) -> None:
+    """Delete the hidden build directories of creators of ``path`` that were killed."""
+    for entry in path.parent.glob(f".{path.name}.creating-*"):
+        try:
+            pid = int(entry.name.rsplit("-", 2)[-2])
+            os.kill(pid, 0)  # raises if no such process
+        except ProcessLookupError:
+            shutil.rmtree(entry, ignore_errors=True)
+        except (ValueError, PermissionError):
+            continue
+
+
 def _create_store(path: Path, params: dict, *, durable: bool) -> None:
     """Build an empty store in a hidden sibling directory and rename it into place."""
     path.parent.mkdir(parents=True, exist_ok=True)
+    _remove_dead_creations(path)
     tmp = path.parent / f".{path.name}.creating-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     try:
         group = zarr.open_group(store=AtomicLocalStore(tmp, durable=durable), mode="w")
