@@ -106,6 +106,12 @@ class Normalization:
     @classmethod
     def from_dict(cls, d: dict) -> Normalization:
         """From a store's ``norm`` dict or a checkpoint's ``norm.json``."""
+        missing = [k for k in ("mean", "std") if d.get(k) is None or None in d[k]]
+        alias = {"s_H": "s_h_m", "s_V": "s_v_m3"}
+        missing += [k for k in ("s_H", "s_V", "tau_h_m")
+                    if d.get(k) is None and d.get(alias.get(k, k)) is None]
+        if missing:
+            raise ValueError(f"no training-split statistics for {', '.join(missing)}")
         channels = tuple(d.get("channels", CHANNELS))
         if channels != CHANNELS:
             raise ValueError(f"channels {channels} != {CHANNELS}")

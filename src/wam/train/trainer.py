@@ -189,10 +189,14 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
     store = store if store is not None else _open_store(config.data)
     config.roi_cells = int(store.roi_cells)
     config.domain = str(getattr(store, "domain", None) or dict(store.attrs).get("domain", "unknown"))
+    if len(np.asarray(store.split_indices("train"))) == 0:
+        raise InputError(f"{config.data or store.path}: the train split is empty")
     norm = Normalization.from_store(store)
     run = Path(out)
     prior = _check_resume(run, config)
-    if prior.get("status") in ("done", "early-stopped"):
+    # "done" means the epoch limit was reached: a larger --epochs extends the run; early stopping is final.
+    if prior.get("status") == "early-stopped" or (
+            prior.get("status") == "done" and int(prior.get("epoch", 0)) >= config.epochs):
         history = read_history(run)
         say(f"{run}: already finished ({prior['status']}, {len(history)} epochs)")
         return TrainResult(run, "already-finished", len(history), 0, int(prior.get("best_epoch", 0)),
@@ -211,8 +215,6 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
 
     train_split = open_split(store, "train", inputs=config.inputs, device=device, norm=norm,
                              mode=config.data_mode)
-    if len(train_split) == 0:
-        raise InputError(f"{config.data}: the train split is empty")
     val_split = open_split(store, "val", inputs=config.inputs, device=device, norm=norm,
                            mode=config.data_mode)
     if len(val_split) == 0:
