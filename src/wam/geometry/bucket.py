@@ -15,7 +15,10 @@ Profile (the x-z section, identical across the width)::
        \\______floor_________ lip (0, 0)
 
 The plates have thickness ``plate_thickness_m``; all named dimensions are *inner* dimensions
-(what the load sees), plates grow outward, except the floor plate whose lower face is z = 0.
+(what the load sees), plates grow outward, except the floor plate whose lower face is z = 0 and
+whose upper face is z = t. The cutting edge is the plate's square front face; its lower corners
+are the keypoints, its upper corner (0, t) starts the strike line. Both sections (cavity, and
+plates + cavity) are convex, which the interior test and the footprint rely on.
 
 Rated capacity follows ISO 7546 / SAE J742 for loader buckets: the struck capacity is the volume
 enclosed by the plates and the strike plane (the plane through the cutting edge and the front edge
@@ -242,27 +245,24 @@ class Bucket:
         top_length_m: Length of the top (spill-guard) plate, forward from the back plate [m].
         corner_radius_m: Inner radius of the heel between floor and back plate [m].
         plate_thickness_m: Plate thickness [m].
-        bevel_length_m: Length of the cutting-edge bevel on the floor's upper face [m].
     """
 
     width_m: float = 3.2
-    floor_length_m: float = 1.7408
+    floor_length_m: float = 1.7311
     back_height_m: float = 1.4
     top_length_m: float = 0.55
     corner_radius_m: float = 0.3
     plate_thickness_m: float = 0.03
-    bevel_length_m: float = 0.12
 
     def __post_init__(self):
         t, r = self.plate_thickness_m, self.corner_radius_m
         checks = {
             "width_m": self.width_m > 0,
-            "floor_length_m": self.floor_length_m > r + self.bevel_length_m,
+            "floor_length_m": self.floor_length_m > r,
             "back_height_m": self.back_height_m > t + r,
             "top_length_m": 0 <= self.top_length_m < self.floor_length_m,
             "corner_radius_m": r >= 0,
             "plate_thickness_m": t > 0,
-            "bevel_length_m": 0 < self.bevel_length_m < self.floor_length_m - r,
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
@@ -281,24 +281,31 @@ class Bucket:
 
     @property
     def strike_length_m(self) -> float:
-        """Length of the strike line from the lip to the top plate's front edge [m]."""
-        return float(np.hypot(*self.top_front_xz))
+        """Length of the strike line from the cutting edge to the top plate's front edge [m]."""
+        return float(np.hypot(*(self.top_front_xz - self.strike_origin_xz)))
+
+    @property
+    def strike_origin_xz(self) -> np.ndarray:
+        """Lower end of the strike line: the inner (upper) corner of the cutting edge [m]."""
+        return np.array([0.0, self.plate_thickness_m])
 
     def _inner_chain(self, arc_segments: int) -> np.ndarray:
         t, r, lf = self.plate_thickness_m, self.corner_radius_m, self.floor_length_m
         heel = _arc((-lf + r, t + r), r, -np.pi / 2, -np.pi, arc_segments) if r > 0 else np.array([[-lf, t]])
-        return np.vstack([[[0.0, 0.0], [-self.bevel_length_m, t]], heel, [[-lf, self.back_height_m]],
-                          [self.top_front_xz]])
+        return np.vstack([[self.strike_origin_xz], heel, [[-lf, self.back_height_m]], [self.top_front_xz]])
 
     def _outer_chain(self, arc_segments: int) -> np.ndarray:
         t, r, lf, hb = self.plate_thickness_m, self.corner_radius_m, self.floor_length_m, self.back_height_m
         heel = _arc((-lf + r, t + r), r + t, -np.pi / 2, -np.pi, arc_segments)
         x_top = self.top_front_xz[0]
-        return np.vstack([[[0.0, 0.0]], heel, [[-lf - t, hb + t], [x_top, hb + t], [x_top, hb]]])
+        # The top plate's front face lies in the strike plane, which keeps the section convex.
+        x_top_outer = x_top * (hb + t - t) / (hb - t)
+        return np.vstack([[self.strike_origin_xz, [0.0, 0.0]], heel,
+                          [[-lf - t, hb + t], [x_top_outer, hb + t], [x_top, hb]]])
 
     @cached_property
     def cavity_profile_xz(self) -> np.ndarray:
-        """Cavity section (struck region) as a convex polygon in x-z, lip first, clockwise [m]."""
+        """Cavity section (struck region): convex polygon in x-z, cutting edge first, clockwise [m]."""
         return self._inner_chain(_ARC_SEGMENTS)
 
     @cached_property
@@ -400,12 +407,12 @@ class Bucket:
         if not include_heap:
             return inside
         # Heap: strike-plane coordinates u (along the strike line from the lip) and h (outward normal).
-        s1 = self.top_front_xz
+        s0 = self.strike_origin_xz
         length = self.strike_length_m
-        e_u = s1 / length
+        e_u = (self.top_front_xz - s0) / length
         e_n = np.array([e_u[1], -e_u[0]])  # forward-up, out of the cavity
-        u = x * e_u[0] + z * e_u[1]
-        h = x * e_n[0] + z * e_n[1]
+        u = x * e_u[0] + (z - s0[1]) * e_u[1]
+        h = x * e_n[0] + (z - s0[1]) * e_n[1]
         dist = np.minimum(np.minimum(u, length - u), np.minimum(y + half_w, half_w - y))
         heap = (h > 0.0) & (h <= 0.5 * dist)
         return inside | heap
@@ -440,9 +447,14 @@ class Bucket:
             faces.append((a, c, d))
 
         def fan(poly, y, flip):
+            # Fan from the centroid: the outer section has a straight angle where the top plate's
+            # front face meets the strike line, which a fan from a corner would turn into a sliver.
             ids = [vid(px, y, pz) for px, pz in poly]
-            for k in range(1, len(ids) - 1):
-                faces.append((ids[0], ids[k + 1], ids[k]) if flip else (ids[0], ids[k], ids[k + 1]))
+            cx, cz = poly.mean(axis=0)
+            c = vid(cx, y, cz)
+            for k in range(len(ids)):
+                a, b = ids[k], ids[(k + 1) % len(ids)]
+                faces.append((c, b, a) if flip else (c, a, b))
 
         # Outer band: each outer-chain edge across the three width strips (split at +-hw so the
         # mouth rims and the inner band meet it edge to edge).
@@ -453,7 +465,7 @@ class Bucket:
         for (x0, z0), (x1, z1) in itertools.pairwise(inner):
             quad(vid(x0, -hw, z0), vid(x0, hw, z0), vid(x1, hw, z1), vid(x1, -hw, z1))
         # Mouth rims: the side plates' front faces along the strike line.
-        (lx, lz), (tx, tz) = outer[0], outer[-1]
+        (lx, lz), (tx, tz) = inner[0], inner[-1]
         for ya, yb in ((-how, -hw), (hw, how)):
             quad(vid(lx, ya, lz), vid(lx, yb, lz), vid(tx, yb, tz), vid(tx, ya, tz))
         # Side faces: outer faces of the side plates and the inner faces towards the cavity.
