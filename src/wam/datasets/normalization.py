@@ -68,8 +68,10 @@ class LogHistogram:
         return np.minimum(idx, _N_LOG_BINS)
 
     def add(self, values: np.ndarray) -> None:
-        """Count ``values`` (finite, >= 0)."""
-        if np.size(values) == 0:
+        """Count the finite ``values`` (>= 0); non-finite ones are left out (a validator reports them)."""
+        values = np.asarray(values)
+        values = values[np.isfinite(values)]
+        if values.size == 0:
             return
         bins, counts = np.unique(self.bin_index(values), return_counts=True)
         for b, c in zip(bins.tolist(), counts.tolist(), strict=True):

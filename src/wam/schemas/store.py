@@ -173,6 +173,7 @@ class StoreWriter:
         provenance: Generator, version, config, seed, source files (JSON-serialisable).
         split_seed: Seed of the per-episode split hash (used when ``append_episode`` gets no split).
         split_fractions: Train, val, test fractions of the hash split.
+        chunk_samples: Samples per chunk; default :func:`sample_chunk_length` (~1 MB height chunks).
         durable: fsync every file (power-loss safety; not needed against a killed process).
 
     Resuming an existing store checks that ``domain``, ``roi_cells``, ``resolution_m``, ``roi_size_m``,
@@ -193,6 +194,7 @@ class StoreWriter:
         provenance: Mapping[str, Any],
         split_seed: int = 0,
         split_fractions: Sequence[float] = (0.6, 0.2, 0.2),
+        chunk_samples: int | None = None,
         durable: bool = False,
     ) -> None:
         roi_cells = int(roi_cells)
@@ -218,7 +220,7 @@ class StoreWriter:
             "roi_cells": roi_cells,
             "bucket_capacity_m3": None if bucket_capacity_m3 is None else float(bucket_capacity_m3),
             "tau_h_m": float(tau_h_m),
-            "chunk_samples": sample_chunk_length(roi_cells),
+            "chunk_samples": int(chunk_samples) if chunk_samples else sample_chunk_length(roi_cells),
             "split": {"seed": int(split_seed), "fractions": list(fractions), "method": "hash"},
             "provenance": provenance,
         }
@@ -257,7 +259,15 @@ class StoreWriter:
         if attrs.get("schema_version") not in KNOWN_SCHEMA_VERSIONS:
             raise StoreError(f"{path}: unknown schema_version {attrs.get('schema_version')!r}")
         if params is not None:
-            for key in ("domain", "roi_cells", "resolution_m", "roi_size_m", "bucket_capacity_m3", "tau_h_m"):
+            for key in (
+                "domain",
+                "roi_cells",
+                "resolution_m",
+                "roi_size_m",
+                "bucket_capacity_m3",
+                "tau_h_m",
+                "chunk_samples",
+            ):
                 if attrs.get(key) != params[key]:
                     raise StoreError(
                         f"{path}: cannot resume: {key} is {attrs.get(key)!r} in the store, "

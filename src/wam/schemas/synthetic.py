@@ -83,7 +83,9 @@ def synthetic_episode(
         x0 = rng.uniform(0.0, 0.3 * size)
         x1 = x0 + rng.uniform(0.3, 0.6) * size
         sweep = ((np.abs(y - yc) <= half_w) & (x >= x0) & (x <= x1) & on).astype(np.uint8)
-        z_cut = max(0.0, float(np.median(h[sweep == 1])) - rng.uniform(0.1, 0.4)) if sweep.any() else 0.0
+        # The lip runs at a cutting plane below the highest swept cell, never deeper than the 0.55 m
+        # maximum cutting depth of Table I.
+        z_cut = max(0.0, float(h[sweep == 1].max()) - rng.uniform(0.2, 0.55)) if sweep.any() else 0.0
         dig = np.where(sweep == 1, np.maximum(h - z_cut, 0.0), 0.0)
         removed = float(dig.sum() * cell_area)
         normals = unit_normals(h, resolution_m)

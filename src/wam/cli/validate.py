@@ -1,0 +1,52 @@
+"""``wam validate PATH``: check every invariant of a sample store; exit 1 when any is broken."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+COMMAND = "validate"
+HELP = "check every invariant of a sample store (exit 1 and list the violations if any)"
+DESCRIPTION = (
+    "Check a sample store against the schema: array names, shapes, dtypes and dimension names; finite "
+    "heights, normals and terrain change on valid cells; masks in {0,1}; dig depth >= 0 and 0 outside the "
+    "sweep; unit normals; volume >= 0 and <= 1.5 x the bucket capacity; actions in [-1,1] or all NaN; "
+    "group-disjoint splits; the episode table and the committed marker; the normalization recomputed "
+    "from the train split. Reads the store block by block (bounded memory). Lists each kind of "
+    "violation with its count and first sample indices, and exits 1 if there is any."
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("path", help="store directory (a zarr v3 group written by wam)")
+    parser.add_argument("--json", action="store_true", help="print the violations as one JSON object")
+    parser.add_argument("--quiet", "-q", action="store_true", help="print nothing when the store is valid")
+
+
+def run(args: argparse.Namespace) -> int:
+    from wam.schemas.validate import validate_store
+
+    violations = validate_store(args.path)
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "path": str(args.path),
+                    "valid": not violations,
+                    "violations": [v.__dict__ for v in violations],
+                },
+                indent=2,
+            )
+        )
+        return 1 if violations else 0
+    if not violations:
+        if not args.quiet:
+            from wam.schemas.store import SampleStore
+
+            store = SampleStore.open(args.path)
+            print(f"{args.path}: valid ({store.n} samples, {store.n_episodes} episodes, {store.domain})")
+        return 0
+    print(f"{args.path}: {len(violations)} kind(s) of violation")
+    for v in violations:
+        print(f"  {v}")
+    return 1
