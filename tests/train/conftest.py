@@ -38,6 +38,12 @@ def store_factory(tmp_path):
     return lambda name="store", **kw: write_tiny_store(tmp_path / name, **kw)
 
 
+@pytest.fixture(scope="module")
+def module_store(tmp_path_factory):
+    """One tiny store shared by the tests of a module (for fixtures that train once per module)."""
+    return write_tiny_store(tmp_path_factory.mktemp("module") / "store")
+
+
 @pytest.fixture(autouse=True)
 def one_torch_thread():
     # The CI box has two cores shared with other jobs; one thread is faster and deterministic.
