@@ -78,7 +78,7 @@ class BagReader:
     def close(self) -> None:
         try:
             self._reader.close()
-        except Exception:  # noqa: S110 - closing a corrupt bag must not mask the first error
+        except Exception:
             pass
 
     @property

@@ -30,12 +30,17 @@ labels_csv: null
 # path is taken next to the bag. null: read /tf_static.
 calibration: null
 
+# Bucket (wam.geometry.bucket.Bucket fields; empty: the 6 m^3 default). Sets the cutting-edge
+# keypoints, the footprint of the sweep and the capacity C of the store.
+bucket: {}
+
 # Loader linkage (see wam/adapters/field/loader.xml); any key here overrides the MJCF default.
 kinematics: {}
 
 segmentation:
   boom_low_deg: -20.0        # boom below this angle: bucket near the ground (dig posture)
   move_speed_mps: 0.15       # |speed| above this: the vehicle is moving
+  speed_window_s: 0.5        # speed is a centred difference of RTK positions over this window
   dwell_s: 0.6               # the vehicle stands still at least this long before and after a scoop
   min_curl_deg: 20.0         # bucket curls at least this much during a scoop
   min_lift_deg: 10.0         # boom rises at least this much after the curl
@@ -46,6 +51,7 @@ segmentation:
 
 heightmap:
   resolution_m: 0.2          # grid_map convention: cells aligned to multiples of the resolution
+  pre_window_s: 4.0          # pre-scoop keyframes: scans up to this long before the pre-scoop dwell ends
   min_points: 3              # a cell with fewer points is invalid (NaN), never zero
   extent_m: 24.0             # side of the square world window rasterised around each scoop
   max_range_m: 40.0          # LiDAR points farther than this from their sensor are dropped
@@ -54,4 +60,7 @@ heightmap:
   icp_exclude_m: 1.0         # cells within this of the swept area are left out of the ICP fit
   calibration_tolerance_m: 0.15  # LiDARs whose clouds disagree by more than this do not fit
 
-roi: local-50                # RoiSpec name of the samples
+# Changed-region threshold tau_H of the store [m]: above the LiDAR map's noise floor.
+tau_h_m: 0.05
+
+roi: roi10                  # RoiSpec name of the samples (wam.geometry.roi: roi5, roi10, global60)

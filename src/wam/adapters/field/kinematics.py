@@ -19,7 +19,16 @@ import numpy as np
 
 from wam.errors import InputError
 
-__all__ = ["LoaderDims", "LoaderKinematics", "base_to_world", "rotation_rpy"]
+__all__ = [
+    "LoaderDims",
+    "LoaderKinematics",
+    "base_to_world",
+    "matrix_to_rpy",
+    "quaternion_from_rpy",
+    "quaternion_to_matrix",
+    "rotation_rpy",
+    "wrap_angle",
+]
 
 
 def _model_text() -> str:
@@ -81,12 +90,16 @@ class LoaderDims:
         names = {f.name for f in fields(self)}
         for key in overrides:
             if key not in names:
-                raise InputError(f"{source}: kinematics.{key} is not a loader dimension ({', '.join(sorted(names))})")
+                raise InputError(
+                    f"{source}: kinematics.{key} is not a loader dimension ({', '.join(sorted(names))})"
+                )
         dims = replace(self, **{k: float(v) for k, v in overrides.items()})
         for key in ("boom_length_m", "lip_x_m", "bucket_width_m", "bucket_height_m"):
             value = getattr(dims, key)
             if not 0.1 <= value <= 10.0:
-                raise InputError(f"{source}: kinematics.{key} = {value} m is not a loader dimension (0.1..10 m)")
+                raise InputError(
+                    f"{source}: kinematics.{key} = {value} m is not a loader dimension (0.1..10 m)"
+                )
         return dims
 
 
@@ -120,10 +133,15 @@ class LoaderKinematics:
         self.dims = dims or LoaderDims.default()
         self.model = mujoco.MjModel.from_xml_string(self.mjcf())
         self.data = mujoco.MjData(self.model)
-        self._boom_q = self.model.jnt_qposadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, "boom")]
-        self._bucket_q = self.model.jnt_qposadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, "bucket")]
+        self._boom_q = self.model.jnt_qposadr[
+            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, "boom")
+        ]
+        self._bucket_q = self.model.jnt_qposadr[
+            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, "bucket")
+        ]
         self._sites = [
-            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, n) for n in ("lip", "lip_left", "lip_right")
+            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, n)
+            for n in ("lip", "lip_left", "lip_right")
         ]
         self._bucket_body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "bucket")
 
@@ -181,7 +199,9 @@ class LoaderKinematics:
         out["pitch"] = np.arctan2(-floor[:, 2], floor[:, 0])
         return out
 
-    def inverse(self, lip_x_m: np.ndarray, lip_z_m: np.ndarray, pitch_rad: np.ndarray) -> dict[str, np.ndarray]:
+    def inverse(
+        self, lip_x_m: np.ndarray, lip_z_m: np.ndarray, pitch_rad: np.ndarray
+    ) -> dict[str, np.ndarray]:
         """Angles that put the lip at height ``lip_z_m`` (base_link) with bucket pitch ``pitch_rad``.
 
         The loader's planar linkage has two joints, so the lip height and the pitch fix the angles;
@@ -201,8 +221,12 @@ class LoaderKinematics:
             raise ValueError("lip height out of the boom's reach")
         boom = np.arcsin(s)
         reach = d.boom_pivot_x_m + d.boom_length_m * np.cos(boom) + dx
-        return {"boom": boom, "bucket": theta - boom, "reach_m": reach,
-                "base_shift_m": np.asarray(lip_x_m, dtype=np.float64) - reach}
+        return {
+            "boom": boom,
+            "bucket": theta - boom,
+            "reach_m": reach,
+            "base_shift_m": np.asarray(lip_x_m, dtype=np.float64) - reach,
+        }
 
     def describe(self) -> dict[str, float]:
         return asdict(self.dims)
@@ -211,3 +235,42 @@ class LoaderKinematics:
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Angles wrapped to ``(-pi, pi]``."""
     return np.mod(np.asarray(a) + math.pi, 2 * math.pi) - math.pi
+
+
+def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """Quaternion ``(x, y, z, w)`` of ``Rz(yaw) Ry(pitch) Rx(roll)``."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    )
+
+
+def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices ``(..., 3, 3)`` of unit quaternions ``(..., 4)`` ordered ``(x, y, z, w)``."""
+    q = np.asarray(q, dtype=np.float64)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    r = np.empty((*q.shape[:-1], 3, 3))
+    r[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    r[..., 0, 1] = 2 * (x * y - z * w)
+    r[..., 0, 2] = 2 * (x * z + y * w)
+    r[..., 1, 0] = 2 * (x * y + z * w)
+    r[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    r[..., 1, 2] = 2 * (y * z - x * w)
+    r[..., 2, 0] = 2 * (x * z - y * w)
+    r[..., 2, 1] = 2 * (y * z + x * w)
+    r[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return r
+
+
+def matrix_to_rpy(r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Roll, pitch, yaw of rotation matrices ``(..., 3, 3)`` (inverse of :func:`rotation_rpy`)."""
+    r = np.asarray(r)
+    pitch = -np.arcsin(np.clip(r[..., 2, 0], -1.0, 1.0))
+    roll = np.arctan2(r[..., 2, 1], r[..., 2, 2])
+    yaw = np.arctan2(r[..., 1, 0], r[..., 0, 0])
+    return roll, pitch, yaw

@@ -33,8 +33,8 @@
           <joint name="bucket" type="hinge" axis="0 -1 0" range="-1.2 2.4"/>
           <geom name="bucket_shell" type="box" pos="0.6 0 0.1" size="0.75 1.5 0.55" mass="1800" contype="0" conaffinity="0"/>
           <site name="lip" pos="1.35 0 -0.35" size="0.05"/>
-          <site name="lip_left" pos="1.35 1.5 -0.35" size="0.05"/>
-          <site name="lip_right" pos="1.35 -1.5 -0.35" size="0.05"/>
+          <site name="lip_left" pos="1.35 1.63 -0.35" size="0.05"/>
+          <site name="lip_right" pos="1.35 -1.63 -0.35" size="0.05"/>
         </body>
       </body>
     </body>

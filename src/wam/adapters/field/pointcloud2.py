@@ -53,7 +53,9 @@ def structured_dtype(msg: Any, names: tuple[str, ...] | None = None, *, source: 
         spec_names.append(n)
         formats.append(fmt)
         offsets.append(int(f.offset))
-    return np.dtype({"names": spec_names, "formats": formats, "offsets": offsets, "itemsize": int(msg.point_step)})
+    return np.dtype(
+        {"names": spec_names, "formats": formats, "offsets": offsets, "itemsize": int(msg.point_step)}
+    )
 
 
 def read_points(
@@ -82,7 +84,9 @@ def read_points(
     if step <= 0:
         raise InputError(f"{source}PointCloud2 point_step is {step}")
     if row_step < w * step:
-        raise InputError(f"{source}PointCloud2 row_step {row_step} is less than width {w} x point_step {step}")
+        raise InputError(
+            f"{source}PointCloud2 row_step {row_step} is less than width {w} x point_step {step}"
+        )
     need = (h - 1) * row_step + w * step
     if data.size < need:
         raise InputError(
@@ -98,7 +102,9 @@ def read_points(
     for k, name in enumerate(fields):
         col = pts[name]
         if col.ndim != 1:
-            raise InputError(f"{source}PointCloud2 field {name!r} has count {col.shape[1]}, expected a scalar")
+            raise InputError(
+                f"{source}PointCloud2 field {name!r} has count {col.shape[1]}, expected a scalar"
+            )
         out[:, k] = col
     if skip_nans:
         out = out[np.isfinite(out).all(axis=1)]

@@ -47,6 +47,7 @@ class SegmentationOptions:
 
     boom_low_rad: float
     move_speed_mps: float
+    speed_window_s: float
     dwell_s: float
     min_curl_rad: float
     min_lift_rad: float
@@ -61,6 +62,7 @@ class HeightmapOptions:
     """Height-map aggregation and post-scoop alignment options (SI)."""
 
     resolution_m: float
+    pre_window_s: float
     min_points: int
     extent_m: float
     max_range_m: float
@@ -85,11 +87,22 @@ class LogProfile:
     labels_csv: str | None
     calibration: str | None
     kinematics: dict[str, float]
+    bucket: dict[str, float]
+    tau_h_m: float
     segmentation: SegmentationOptions
     heightmap: HeightmapOptions
     roi: str
     source: str = "<default profile>"
     raw: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    def make_bucket(self):
+        """The profile's :class:`wam.geometry.bucket.Bucket` (defaults with its overrides)."""
+        from wam.geometry.bucket import Bucket
+
+        try:
+            return Bucket(**self.bucket)
+        except (TypeError, ValueError) as err:
+            raise InputError(f"log profile {self.source}: bucket: {err}") from None
 
     def resolve(self, path: str | None, bag: Path) -> Path | None:
         """A sidecar path of the profile, relative paths taken next to ``bag``."""
@@ -111,7 +124,9 @@ def _read_yaml(path: Path) -> dict[str, Any]:
     if data is None:
         return {}
     if not isinstance(data, dict):
-        raise InputError(f"log profile {path}: expected a mapping at the top level, got {type(data).__name__}")
+        raise InputError(
+            f"log profile {path}: expected a mapping at the top level, got {type(data).__name__}"
+        )
     return data
 
 
@@ -147,8 +162,10 @@ def _parse(data: dict[str, Any], source: str) -> LogProfile:
         raise InputError(f"log profile {source}: topics.lidars must be a non-empty list of {{topic, frame}}")
     lidars = []
     for k, item in enumerate(lidars_raw):
-        if not isinstance(item, dict) or not isinstance(item.get("topic"), str) or not isinstance(
-            item.get("frame"), str
+        if (
+            not isinstance(item, dict)
+            or not isinstance(item.get("topic"), str)
+            or not isinstance(item.get("frame"), str)
         ):
             raise InputError(f"log profile {source}: topics.lidars[{k}] must have string 'topic' and 'frame'")
         lidars.append(LidarTopic(item["topic"], item["frame"]))
@@ -160,12 +177,19 @@ def _parse(data: dict[str, Any], source: str) -> LogProfile:
     kin = data.get("kinematics") or {}
     if not isinstance(kin, dict):
         raise InputError(f"log profile {source}: kinematics must be a mapping of dimension overrides")
-    for key, value in kin.items():
+    for key in kin:
         _number(kin, key, source, "kinematics")
+    bucket = data.get("bucket") or {}
+    if not isinstance(bucket, dict):
+        raise InputError(f"log profile {source}: bucket must be a mapping of Bucket fields")
+    for key in bucket:
+        _number(bucket, key, source, "bucket", positive=True)
+    tau_h = _number(data, "tau_h_m", source, "profile")
     s = data["segmentation"]
     seg = SegmentationOptions(
         boom_low_rad=math.radians(_number(s, "boom_low_deg", source, "segmentation")),
         move_speed_mps=_number(s, "move_speed_mps", source, "segmentation", positive=True),
+        speed_window_s=_number(s, "speed_window_s", source, "segmentation", positive=True),
         dwell_s=_number(s, "dwell_s", source, "segmentation", positive=True),
         min_curl_rad=math.radians(_number(s, "min_curl_deg", source, "segmentation", positive=True)),
         min_lift_rad=math.radians(_number(s, "min_lift_deg", source, "segmentation", positive=True)),
@@ -180,6 +204,7 @@ def _parse(data: dict[str, Any], source: str) -> LogProfile:
         raise InputError(f"log profile {source}: heightmap.min_points must be an integer >= 1")
     hm = HeightmapOptions(
         resolution_m=_number(h, "resolution_m", source, "heightmap", positive=True),
+        pre_window_s=_number(h, "pre_window_s", source, "heightmap", positive=True),
         min_points=min_points,
         extent_m=_number(h, "extent_m", source, "heightmap", positive=True),
         max_range_m=_number(h, "max_range_m", source, "heightmap", positive=True),
@@ -205,6 +230,8 @@ def _parse(data: dict[str, Any], source: str) -> LogProfile:
         labels_csv=data.get("labels_csv"),
         calibration=data.get("calibration"),
         kinematics={k: float(v) for k, v in kin.items()},
+        bucket={k: float(v) for k, v in bucket.items()},
+        tau_h_m=tau_h,
         segmentation=seg,
         heightmap=hm,
         roi=data["roi"],

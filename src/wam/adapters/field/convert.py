@@ -1,0 +1,576 @@
+"""Loader logs (ROS2 bags) to a sample store: one loading event, one episode.
+
+Per bag: read and check the small streams (poses, angles, labels, extrinsics), segment the log
+into loading events, then stream the LiDAR topics once, keeping only the keyframe scans of each
+event's dwells, transformed to the world and self-filtered. When an event's scans are in, build its
+pre- and post-scoop height maps (post ICP-aligned to pre), its bucket trajectory from the angle
+sensors through the loader's kinematic model, and hand them to :func:`wam.adapters.core.make_sample`.
+
+Each event is its own episode (grouping unit), so the store's splits are event-disjoint. An event
+that cannot be converted is skipped with its reason in the report; an event without a label is kept
+with ``volume_valid = 0``. A fatal error (bad bag, bad calibration) removes the store this run
+created: there is never a half-written store.
+"""
+
+from __future__ import annotations
+
+import bisect
+import json
+import shutil
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+import wam
+from wam.adapters.core import make_sample, stack_samples
+from wam.adapters.field.bag import BagReader, stamp_ns
+from wam.adapters.field.heightmap import (
+    align_post_to_pre,
+    apply_transform,
+    grid_points,
+    inside_boxes,
+    window_spec,
+)
+from wam.adapters.field.kinematics import LoaderKinematics, matrix_to_rpy, rotation_rpy
+from wam.adapters.field.pointcloud2 import read_points
+from wam.adapters.field.profile import LogProfile, load_profile
+from wam.adapters.field.segment import LoadingEvent, find_events, signed_speed
+from wam.adapters.field.streams import LogStreams, read_streams
+from wam.errors import InputError, StoreError
+from wam.geometry.bucket import Bucket
+from wam.geometry.grid import GridSpec
+from wam.geometry.roi import roi_spec
+from wam.geometry.trajectory import PHASE_APPROACH, PHASE_CURL, PHASE_CUT, PHASE_LIFT, BucketTrajectory
+from wam.schemas.invariants import VOLUME_CAPACITY_FACTOR
+from wam.schemas.store import StoreWriter
+
+__all__ = ["ConversionReport", "EventRecord", "convert_field_logs", "event_heightmaps"]
+
+# Distance ahead of the first lip position to the centre of the gridded window [m]: the scoop
+# happens ahead of the lip, and the local ROI spans x in [-1, L - 1] from it.
+WINDOW_AHEAD_M = 4.0
+# Lip below the pre-scoop surface by this much: the bucket is cutting [m].
+CUT_DEPTH_M = 0.05
+MIN_RANGE_M = 0.5
+
+
+@dataclass
+class EventRecord:
+    """One loading event of the report."""
+
+    bag: str
+    index: int
+    t_start_s: float
+    t_end_s: float
+    status: str  # "converted" or "skipped"
+    reason: str = ""
+    episode: int | None = None
+    volume_m3: float | None = None
+    volume_valid: bool = False
+    pre_points: int = 0
+    post_points: int = 0
+    icp: str = ""
+    valid_cells: int = 0
+
+
+@dataclass
+class ConversionReport:
+    """What a conversion found, converted and skipped, and why."""
+
+    store: str
+    bags: list[str]
+    events: list[EventRecord] = field(default_factory=list)
+    seconds: float = 0.0
+
+    @property
+    def converted(self) -> list[EventRecord]:
+        return [e for e in self.events if e.status == "converted"]
+
+    @property
+    def skipped(self) -> list[EventRecord]:
+        return [e for e in self.events if e.status == "skipped"]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "store": self.store,
+            "bags": self.bags,
+            "seconds": self.seconds,
+            "converted": len(self.converted),
+            "skipped": len(self.skipped),
+            "without_label": sum(1 for e in self.converted if not e.volume_valid),
+            "events": [asdict(e) for e in self.events],
+        }
+
+    def write(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+
+    def summary(self) -> str:
+        lines = [
+            f"{len(self.events)} loading event(s) found in {len(self.bags)} bag(s): "
+            f"{len(self.converted)} converted ({sum(1 for e in self.converted if not e.volume_valid)} "
+            f"without a volume label), {len(self.skipped)} skipped, in {self.seconds:.1f} s"
+        ]
+        for e in self.skipped:
+            lines.append(
+                f"  skipped {Path(e.bag).name} event {e.index} "
+                f"[{e.t_start_s:.1f} s, {e.t_end_s:.1f} s]: {e.reason}"
+            )
+        return "\n".join(lines)
+
+
+@dataclass
+class _Pending:
+    """An event waiting for its keyframe scans."""
+
+    event: LoadingEvent
+    record: EventRecord
+    label: float | None
+    pre: list[np.ndarray] = field(default_factory=list)
+    post: list[np.ndarray] = field(default_factory=list)
+    pre_by_lidar: dict[str, list[np.ndarray]] = field(default_factory=dict)
+    empty: list[str] = field(default_factory=list)
+    gap: str = ""
+    spec: GridSpec | None = None
+
+
+class _Clock:
+    """Poses and angles interpolated at any time, with the pose gap that time falls in."""
+
+    def __init__(self, streams: LogStreams):
+        p = streams.poses
+        self.t = p.t_s
+        self.xyz = p.xyz
+        roll, pitch, yaw = matrix_to_rpy(p.rot)
+        self.rpy = np.stack([np.unwrap(roll), np.unwrap(pitch), np.unwrap(yaw)], axis=1)
+        self.j = streams.joints
+
+    def pose(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions ``(N, 3)``, rotations ``(N, 3, 3)`` and roll/pitch/yaw ``(N, 3)`` at ``t_s``."""
+        t = np.atleast_1d(t_s)
+        xyz = np.stack([np.interp(t, self.t, self.xyz[:, k]) for k in range(3)], axis=1)
+        rpy = np.stack([np.interp(t, self.t, self.rpy[:, k]) for k in range(3)], axis=1)
+        return xyz, rotation_rpy(rpy[:, 0], rpy[:, 1], rpy[:, 2]), rpy
+
+    def angles(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        t = np.atleast_1d(t_s)
+        return np.interp(t, self.j.t_s, self.j.boom_rad), np.interp(t, self.j.t_s, self.j.bucket_rad)
+
+    def gap(self, t0: float, t1: float, series: np.ndarray) -> tuple[float, float]:
+        """Largest gap between samples of ``series`` covering ``[t0, t1]`` and where it starts."""
+        i0 = max(int(np.searchsorted(series, t0, side="right")) - 1, 0)
+        i1 = min(int(np.searchsorted(series, t1, side="left")), len(series) - 1)
+        if t0 < series[0] or t1 > series[-1]:
+            return float("inf"), float(series[0] if t0 < series[0] else series[-1])
+        if i1 <= i0:
+            return 0.0, t0
+        d = np.diff(series[i0 : i1 + 1])
+        k = int(np.argmax(d))
+        return float(d[k]), float(series[i0 + k])
+
+
+def _bucket_boxes(kin: LoaderKinematics, clock: _Clock, t_s: float, margin_m: float):
+    boom, bucket = clock.angles(np.array([t_s]))
+    fk = kin.forward(boom, bucket)
+    xyz, rot, _ = clock.pose(np.array([t_s]))
+    lo, hi = kin.bucket_box()
+    centre = xyz[0] + rot[0] @ (fk["pin"][0] + fk["bucket_rot"][0] @ (0.5 * (lo + hi)))
+    return [(centre, rot[0] @ fk["bucket_rot"][0], 0.5 * (hi - lo) + margin_m)]
+
+
+def _trajectory(ev: LoadingEvent, clock: _Clock, kin: LoaderKinematics, source: str) -> BucketTrajectory:
+    """The lip's path from the angle sensors and the RTK pose, frames at the joint-state times."""
+    jt = clock.j.t_s
+    k0 = int(np.searchsorted(jt, ev.start_s, side="left"))
+    k1 = int(np.searchsorted(jt, ev.retreat_s, side="right"))
+    t = jt[k0:k1]
+    boom, bucket = clock.j.boom_rad[k0:k1], clock.j.bucket_rad[k0:k1]
+    fk = kin.forward(boom, bucket)
+    xyz, rot, rpy = clock.pose(t)
+    lip = np.einsum("nij,nj->ni", rot, fk["lip"]) + xyz
+    # The bucket pitches with the machine: linkage pitch plus the vehicle's (roll taken as the vehicle's).
+    return BucketTrajectory(
+        t, lip, rpy[:, 2], fk["pitch"] + rpy[:, 1], rpy[:, 0], np.zeros(t.size, dtype=np.uint8), source
+    )
+
+
+def _label_phases(
+    traj: BucketTrajectory, pre, boom: np.ndarray, bucket: np.ndarray, profile: LogProfile
+) -> np.ndarray:
+    """Approach until the lip is below the pre-scoop surface, then cut, curl (bucket rate), lift (boom rate)."""
+    o = profile.segmentation
+    i, j = pre.index_of(traj.lip_xyz[:, 0], traj.lip_xyz[:, 1])
+    inside = (i >= 0) & (i < pre.shape[0]) & (j >= 0) & (j < pre.shape[1])
+    surf = np.full(len(traj), np.nan)
+    surf[inside] = pre.z[i[inside], j[inside]]
+    t = traj.t_s
+    dt = np.gradient(t) if len(t) > 1 else np.ones(1)
+    rate_bucket = np.gradient(bucket) / dt if len(t) > 1 else np.zeros(1)
+    rate_boom = np.gradient(boom) / dt if len(t) > 1 else np.zeros(1)
+    phase = np.full(len(traj), PHASE_APPROACH, dtype=np.uint8)
+    cutting = np.flatnonzero(traj.lip_xyz[:, 2] < surf - CUT_DEPTH_M)
+    curl = np.flatnonzero(rate_bucket > o.curl_rate_radps)
+    c0 = int(cutting[0]) if cutting.size else (int(curl[0]) if curl.size else len(t))
+    phase[c0:] = PHASE_CUT
+    curl = curl[curl >= c0]
+    if curl.size:
+        phase[int(curl[0]) :] = PHASE_CURL
+        lift = np.flatnonzero((rate_boom > o.lift_rate_radps) & (np.arange(len(t)) > curl[0]))
+        if lift.size:
+            phase[int(lift[0]) :] = PHASE_LIFT
+    return phase
+
+
+def _check_calibration(
+    by_lidar: dict[str, list[np.ndarray]], spec: GridSpec, profile: LogProfile, where: str
+) -> None:
+    """LiDARs that see the same cells must agree on their height, or the extrinsics do not fit."""
+    grids = {
+        name: grid_points(np.concatenate(pts), spec, min_points=profile.heightmap.min_points).z
+        for name, pts in by_lidar.items()
+        if pts and sum(len(p) for p in pts)
+    }
+    names = sorted(grids)
+    tol = profile.heightmap.calibration_tolerance_m
+    for a_i, a in enumerate(names):
+        for b in names[a_i + 1 :]:
+            both = np.isfinite(grids[a]) & np.isfinite(grids[b])
+            if both.sum() < 20:
+                continue
+            d = float(np.median(grids[b][both] - grids[a][both]))
+            if abs(d) > tol:
+                raise InputError(
+                    f"{where}: calibration of {b} does not fit {a}: on {int(both.sum())} cells both see, "
+                    f"{b}'s points sit {d:+.2f} m {'above' if d > 0 else 'below'} {a}'s "
+                    f"(tolerance {tol:.2f} m); check the extrinsics"
+                )
+
+
+def event_heightmaps(
+    pending: _Pending, traj: BucketTrajectory, profile: LogProfile, bucket: Bucket, where: str
+):
+    """Pre- and post-scoop world grids of one event (post ICP-aligned) and the ICP result."""
+    h = profile.heightmap
+    spec = pending.spec
+    _check_calibration(pending.pre_by_lidar, spec, profile, where)
+    pre_pts = np.concatenate(pending.pre)
+    post_pts = np.concatenate(pending.post)
+    local = traj.transformed(_tip_frame(traj)).lip_xyz
+    keep_out = (
+        float(local[:, 0].min()) - h.icp_exclude_m,
+        float(local[:, 0].max()) + bucket.floor_length_m + h.icp_exclude_m,
+        0.5 * bucket.outer_width_m + h.icp_exclude_m,
+    )
+    icp = align_post_to_pre(
+        pre_pts,
+        post_pts,
+        origin_xy=traj.lip_xyz[0, :2],
+        heading_rad=float(traj.heading_rad[0]),
+        keep_out=keep_out,
+        max_distance_m=h.icp_max_distance_m,
+    )
+    if icp.used:
+        post_pts = apply_transform(post_pts, icp.transform)
+    pre = grid_points(pre_pts, spec, min_points=h.min_points)
+    post = grid_points(post_pts, spec, min_points=h.min_points)
+    return pre, post, icp
+
+
+def _tip_frame(traj: BucketTrajectory):
+    from wam.geometry.roi import RoiFrame
+
+    return RoiFrame(float(traj.lip_xyz[0, 0]), float(traj.lip_xyz[0, 1]), float(traj.heading_rad[0]))
+
+
+class _Converter:
+    def __init__(self, out: Path, profile: LogProfile, progress: bool | None):
+        self.out = out
+        self.profile = profile
+        self.bucket = profile.make_bucket()
+        self.spec = roi_spec(profile.roi)
+        self.kin = LoaderKinematics.from_profile(profile.kinematics, source=f"log profile {profile.source}")
+        self.writer: StoreWriter | None = None
+        self.next_episode = 0
+        self.progress = progress
+        self.extrinsics: dict = {}
+
+    def _store(self) -> StoreWriter:
+        if self.writer is None:
+            self.writer = StoreWriter(
+                self.out,
+                domain="field",
+                roi_cells=self.spec.cells,
+                resolution_m=self.spec.resolution_m,
+                bucket_capacity_m3=self.bucket.heaped_capacity_m3,
+                tau_h_m=self.profile.tau_h_m,
+                provenance={
+                    "generator": "wam convert field-logs",
+                    "version": wam.__version__,
+                    "config": self.profile.raw,
+                    "seed": None,
+                },
+            )
+        return self.writer
+
+    def _window(self, ev: LoadingEvent, clock: _Clock) -> GridSpec:
+        """The world-aligned grid of an event: ahead of the lip at the scoop's first frame."""
+        boom, bucket = clock.angles(np.array([ev.start_s]))
+        xyz, rot, rpy = clock.pose(np.array([ev.start_s]))
+        lip = xyz[0] + rot[0] @ self.kin.forward(boom, bucket)["lip"][0]
+        yaw = rpy[0, 2]
+        centre = lip[:2] + WINDOW_AHEAD_M * np.array([np.cos(yaw), np.sin(yaw)])
+        h = self.profile.heightmap
+        return window_spec(centre, extent_m=h.extent_m, resolution_m=h.resolution_m)
+
+    def _assign_labels(self, events: list[LoadingEvent], streams: LogStreams) -> list[float | None]:
+        o = self.profile.segmentation
+        used = np.zeros(streams.labels_t_s.size, dtype=bool)
+        out: list[float | None] = []
+        order = np.argsort(streams.labels_t_s, kind="stable")
+        lt, lv = streams.labels_t_s[order], streams.labels_m3[order]
+        for k, ev in enumerate(events):
+            t0 = ev.post_dwell[0] - 0.5
+            t1 = ev.post_dwell[1] + o.label_window_s
+            if k + 1 < len(events):
+                t1 = min(t1, events[k + 1].start_s)
+            a, b = np.searchsorted(lt, t0, side="left"), np.searchsorted(lt, t1, side="right")
+            free = [i for i in range(a, b) if not used[i]]
+            if free:
+                used[free[0]] = True
+                out.append(float(lv[free[0]]))
+            else:
+                out.append(None)
+        return out
+
+    def convert_bag(self, path: Path, report: ConversionReport) -> None:
+        p = self.profile
+        with BagReader(path) as bag:
+            streams = read_streams(bag, p)
+            self.extrinsics = streams.extrinsics
+            clock = _Clock(streams)
+            t = clock.t
+            boom, bucket = clock.angles(t)
+            speed = signed_speed(t, clock.xyz[:, :2], clock.rpy[:, 2], window_s=p.segmentation.speed_window_s)
+            events, skipped = find_events(t, speed, boom, bucket, options=p.segmentation)
+            labels = self._assign_labels(events, streams)
+            pending: list[_Pending] = []
+            for k, (ev, label) in enumerate(zip(events, labels, strict=True)):
+                rec = EventRecord(str(path), k, ev.pre_dwell[0], ev.post_dwell[1], "pending")
+                item = _Pending(ev, rec, label)
+                item.spec = self._window(ev, clock)
+                for series, topic in ((clock.t, p.pose_topic), (clock.j.t_s, p.joints_topic)):
+                    gap, at = clock.gap(ev.pre_dwell[0], ev.post_dwell[1], series)
+                    if gap > p.segmentation.max_pose_gap_s:
+                        item.gap = (
+                            f"bag {path}: topic {topic}: gap of {gap:.2f} s in the event at t={at:.3f} s "
+                            f"(more than {p.segmentation.max_pose_gap_s:.2f} s)"
+                        )
+                        break
+                pending.append(item)
+            for s in skipped:
+                report.events.append(EventRecord(str(path), -1, s.t0_s, s.t1_s, "skipped", s.reason))
+            self._scan_clouds(bag, path, clock, pending, report)
+
+    def _scan_clouds(
+        self, bag: BagReader, path: Path, clock: _Clock, pending: list[_Pending], report: ConversionReport
+    ) -> None:
+        p = self.profile
+        frames = {lidar.topic: lidar.frame for lidar in p.lidars}
+        windows: list[tuple[float, float, int, str]] = []
+        prev_end = -np.inf
+        for k, item in enumerate(pending):
+            ev = item.event
+            # Pre-scoop keyframes: the last scans before the dwell ends, none from before the previous
+            # event's post-scoop dwell ended (the terrain is the same since). Post: from the retreat on.
+            pre0 = max(ev.pre_dwell[1] - p.heightmap.pre_window_s, prev_end + 1e-3)
+            windows.append((pre0, ev.pre_dwell[1], k, "pre"))
+            windows.append((ev.retreat_s, ev.post_dwell[1], k, "post"))
+            prev_end = ev.post_dwell[1]
+        windows.sort()
+        starts = [w[0] for w in windows]
+        ext = self.extrinsics
+        last_stamp: dict[str, int] = {}
+        done = 0
+        bar = tqdm(
+            total=len(pending),
+            desc=f"converting {path.name}",
+            unit="event",
+            disable=(not self.progress) if self.progress is not None else None,
+        )
+        try:
+            for topic, t_ns, data in bag.raw(frames):
+                t = t_ns * 1e-9
+                w = bisect.bisect_right(starts, t) - 1
+                # Finish every event whose post-scoop dwell the stream has passed.
+                while done < len(pending) and pending[done].event.post_dwell[1] + 0.5 < t:
+                    self._finish(pending[done], clock, report)
+                    done += 1
+                    bar.update(1)
+                if w < 0 or not (windows[w][0] <= t <= windows[w][1]):
+                    continue
+                _, _, k, which = windows[w]
+                item = pending[k]
+                if item.gap:
+                    continue
+                msg = bag.decode(topic, t_ns, data)
+                stamp = stamp_ns(msg.header.stamp)
+                where = f"bag {path}: topic {topic} at t={stamp * 1e-9:.3f} s: "
+                if topic in last_stamp and stamp < last_stamp[topic]:
+                    raise InputError(
+                        f"{where}time goes backwards (header stamp after {last_stamp[topic] * 1e-9:.3f} s)"
+                    )
+                last_stamp[topic] = stamp
+                if msg.header.frame_id != frames[topic]:
+                    raise InputError(
+                        f"{where}cloud is in frame {msg.header.frame_id!r}, the profile says "
+                        f"{frames[topic]!r}; the calibration does not fit this log"
+                    )
+                pts = read_points(msg, ("x", "y", "z"), source=where)
+                rng = np.linalg.norm(pts, axis=1)
+                pts = pts[(rng >= MIN_RANGE_M) & (rng <= p.heightmap.max_range_m)]
+                if not len(pts):
+                    item.empty.append(f"{topic} at t={stamp * 1e-9:.3f} s")
+                    continue
+                ts = stamp * 1e-9
+                e = ext[frames[topic]]
+                xyz, rot, _ = clock.pose(np.array([ts]))
+                world = (pts @ e.rot.T + e.xyz) @ rot[0].T + xyz[0]
+                sp = item.spec
+                in_window = (
+                    (world[:, 0] >= sp.x0_m)
+                    & (world[:, 0] < sp.x0_m + sp.nx * sp.resolution_m)
+                    & (world[:, 1] >= sp.y0_m)
+                    & (world[:, 1] < sp.y0_m + sp.ny * sp.resolution_m)
+                )
+                world = world[in_window]
+                boxes = _bucket_boxes(self.kin, clock, ts, p.heightmap.self_filter_margin_m)
+                world = world[~inside_boxes(world, boxes)]
+                if which == "pre":
+                    item.pre.append(world)
+                    item.pre_by_lidar.setdefault(frames[topic], []).append(world)
+                else:
+                    item.post.append(world)
+            while done < len(pending):
+                self._finish(pending[done], clock, report)
+                done += 1
+                bar.update(1)
+        finally:
+            bar.close()
+
+    def _finish(self, item: _Pending, clock: _Clock, report: ConversionReport) -> None:
+        rec = item.record
+        report.events.append(rec)
+        rec.pre_points = int(sum(len(x) for x in item.pre))
+        rec.post_points = int(sum(len(x) for x in item.post))
+        if item.gap:
+            rec.status, rec.reason = "skipped", f"pose gap: {item.gap}"
+            return
+        for name, pts in (("pre-scoop", item.pre), ("post-scoop", item.post)):
+            if not pts:
+                detail = f" (empty or all-NaN clouds: {', '.join(item.empty[:3])})" if item.empty else ""
+                rec.status, rec.reason = "skipped", f"no LiDAR points in the {name} keyframes{detail}"
+                return
+        where = f"bag {rec.bag}: event {rec.index} at t={item.event.start_s:.3f} s"
+        traj = _trajectory(item.event, clock, self.kin, where)
+        if len(traj) < 2:
+            rec.status, rec.reason = "skipped", "fewer than two angle samples in the scoop"
+            return
+        pre, post, icp = event_heightmaps(item, traj, self.profile, self.bucket, where)
+        rec.icp = f"fitness {icp.fitness:.2f}, rmse {icp.rmse_m:.3f} m" if icp.used else icp.reason
+        boom, bucket = clock.angles(traj.t_s)
+        traj.phase = _label_phases(traj, pre, boom, bucket, self.profile)
+        label, valid = item.label, item.label is not None
+        bound = VOLUME_CAPACITY_FACTOR * self.bucket.heaped_capacity_m3
+        if valid and not (np.isfinite(label) and 0.0 <= label <= bound):
+            rec.reason = (
+                f"label {label} m^3 is not a loaded volume (0..{bound:.1f} m^3): kept without a label"
+            )
+            valid = False
+        elif not valid:
+            rec.reason = "no volume label: kept with volume_valid = 0"
+        eid = self.next_episode
+        sample = make_sample(
+            pre,
+            post,
+            traj,
+            bucket=self.bucket,
+            spec=self.spec,
+            volume_m3=label if valid else None,
+            volume_valid=valid,
+            episode=eid,
+            step=0,
+        )
+        rec.valid_cells = int(sample["valid"].sum())
+        if rec.valid_cells == 0:
+            rec.status, rec.reason = "skipped", "no ROI cell is observed both before and after the scoop"
+            return
+        self._store().append_episode(
+            eid,
+            stack_samples([sample]),
+            context={
+                "bag": Path(rec.bag).name,
+                "event": rec.index,
+                "t_start_s": rec.t_start_s,
+                "t_end_s": rec.t_end_s,
+            },
+        )
+        self.next_episode += 1
+        rec.status, rec.episode = "converted", eid
+        rec.volume_m3, rec.volume_valid = (float(label) if valid else None), bool(valid)
+
+
+def convert_field_logs(
+    bags: Sequence[str | Path],
+    *,
+    out: str | Path,
+    profile: LogProfile | str | Path | None = None,
+    report_path: str | Path | None = None,
+    progress: bool | None = None,
+) -> ConversionReport:
+    """Convert loader bags into the sample store ``out``; return (and optionally write) the report.
+
+    Raises:
+        InputError: A bag or the profile is bad (missing topic, wrong type, corrupt file, time going
+            backwards, calibration that does not fit), or no event could be converted. The store is
+            then removed if this call created it.
+        StoreError: ``out`` exists already.
+    """
+    t0 = time.perf_counter()
+    out = Path(out)
+    if out.exists():
+        raise StoreError(f"store {out}: exists already; convert into a new path")
+    if not isinstance(profile, LogProfile):
+        profile = load_profile(profile)
+    paths = [Path(b) for b in bags]
+    if not paths:
+        raise InputError("convert field-logs: no bag given")
+    report = ConversionReport(str(out), [str(b) for b in paths])
+    conv = _Converter(out, profile, progress)
+    try:
+        for path in paths:
+            if not path.exists():
+                raise InputError(f"bag {path}: does not exist")
+            conv.convert_bag(path, report)
+        if conv.writer is None:
+            reasons = "; ".join(sorted({e.reason for e in report.skipped})) or "no loading event found"
+            raise InputError(
+                f"convert field-logs: no event could be converted from "
+                f"{', '.join(map(str, paths))} ({reasons})"
+            )
+        conv.writer.close()
+    except BaseException:
+        if conv.writer is not None:
+            try:
+                conv.writer.close()
+            except Exception:
+                pass
+        shutil.rmtree(out, ignore_errors=True)
+        raise
+    report.seconds = time.perf_counter() - t0
+    if report_path is not None:
+        report.write(report_path)
+    return report

@@ -1,0 +1,152 @@
+"""Keyframe clouds to height maps: world transform, self-filter, ICP alignment, gridding.
+
+Clouds go to the world through the LiDAR extrinsic and the RTK pose at the scan's stamp. Points on
+the loader's own bucket (its box from the kinematic model at that instant, grown by a margin) are
+removed. The post-scoop cloud is aligned to the pre-scoop cloud by point-to-plane ICP (open3d) in
+the scoop's tip-origin frame (origin at the lip at the first frame, x along the heading), using
+only points away from the swept area, since that is where the terrain did not change. Heights are
+gridded with grid_map conventions by :func:`wam.geometry.raster.rasterize_points_mean` on a
+world-aligned 0.2 m grid; a cell with fewer than ``min_points`` points is NaN, never zero.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from wam.geometry.grid import GridSpec, HeightGrid
+from wam.geometry.raster import rasterize_points_mean
+
+__all__ = ["IcpResult", "align_post_to_pre", "grid_points", "inside_boxes", "window_spec"]
+
+
+def inside_boxes(points: np.ndarray, boxes: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> np.ndarray:
+    """Mask of points ``(P, 3)`` inside any oriented box ``(centre, rotation box-to-world, half sizes)``."""
+    mask = np.zeros(len(points), dtype=bool)
+    for centre, rot, half in boxes:
+        local = (points - centre) @ rot
+        mask |= np.all(np.abs(local) <= half, axis=1)
+    return mask
+
+
+def window_spec(centre_xy: np.ndarray, *, extent_m: float, resolution_m: float) -> GridSpec:
+    """A world-aligned square grid of side ``extent_m`` around ``centre_xy`` (cells on multiples of res)."""
+    half = 0.5 * extent_m
+    return GridSpec.covering(
+        centre_xy[0] - half,
+        centre_xy[0] + half - 1e-9,
+        centre_xy[1] - half,
+        centre_xy[1] + half - 1e-9,
+        resolution_m=resolution_m,
+    )
+
+
+def grid_points(points: np.ndarray, spec: GridSpec, *, min_points: int) -> HeightGrid:
+    """Mean height per cell of world points; sparse cells are NaN."""
+    return rasterize_points_mean(points, spec, min_points=min_points)
+
+
+@dataclass(frozen=True)
+class IcpResult:
+    """Rigid transform ``post -> pre`` (4 x 4, world) and the fit's quality."""
+
+    transform: np.ndarray
+    fitness: float
+    rmse_m: float
+    used: bool
+    reason: str = ""
+
+
+def voxel_means(points: np.ndarray, voxel_m: float) -> np.ndarray:
+    """One point per occupied voxel (the mean of its points): evens out the density of near and far scans."""
+    if voxel_m <= 0 or not len(points):
+        return points
+    ijk = np.floor(points / voxel_m).astype(np.int64)
+    ijk -= ijk.min(axis=0)
+    span = ijk.max(axis=0) + 1
+    key = (ijk[:, 0] * span[1] + ijk[:, 1]) * span[2] + ijk[:, 2]
+    _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
+    out = np.zeros((counts.size, 3))
+    np.add.at(out, inv.reshape(-1), points)
+    return out / counts[:, None]
+
+
+def _cloud(points: np.ndarray, voxel_m: float):
+    import open3d as o3d  # imported here: it takes seconds and only ICP needs it
+
+    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(voxel_means(points, voxel_m)))
+
+
+def align_post_to_pre(
+    pre_world: np.ndarray,
+    post_world: np.ndarray,
+    *,
+    origin_xy: np.ndarray,
+    heading_rad: float,
+    keep_out: tuple[float, float, float],
+    max_distance_m: float,
+    voxel_m: float = 0.3,
+    max_shift_m: float = 0.5,
+    max_turn_rad: float = float(np.deg2rad(2.0)),
+) -> IcpResult:
+    """Point-to-plane ICP of the post-scoop cloud onto the pre-scoop cloud, in the tip-origin frame.
+
+    Args:
+        origin_xy, heading_rad: The tip-origin frame (lip at the first frame, approach heading).
+        keep_out: ``(x_min, x_max, half_width)`` of the rectangle in that frame around the swept area
+            whose points are left out of the fit (the terrain there changed).
+        max_distance_m: Correspondence distance.
+        max_shift_m, max_turn_rad: A result that moves farther is not trusted (identity is kept).
+    """
+    c, s = np.cos(heading_rad), np.sin(heading_rad)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # tip frame -> world
+    origin = np.array([origin_xy[0], origin_xy[1], 0.0])
+
+    def to_tip(p):
+        return (p - origin) @ rot
+
+    def static(p):
+        x_min, x_max, half_w = keep_out
+        return ~((p[:, 0] > x_min) & (p[:, 0] < x_max) & (np.abs(p[:, 1]) < half_w))
+
+    pre_t, post_t = to_tip(pre_world), to_tip(post_world)
+    pre_s, post_s = pre_t[static(pre_t)], post_t[static(post_t)]
+    ident = np.eye(4)
+    if len(pre_s) < 100 or len(post_s) < 100:
+        return IcpResult(ident, 0.0, float("nan"), False, "too few points outside the swept area for ICP")
+    target = _cloud(pre_s, voxel_m)
+    source = _cloud(post_s, voxel_m)
+    import open3d as o3d
+
+    target.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * voxel_m, max_nn=16))
+    reg = o3d.pipelines.registration
+    result = reg.registration_icp(
+        source,
+        target,
+        max_distance_m,
+        ident,
+        reg.TransformationEstimationPointToPlane(),
+        reg.ICPConvergenceCriteria(max_iteration=20),
+    )
+    t_tip = np.asarray(result.transformation)
+    shift = float(np.linalg.norm(t_tip[:3, 3]))
+    turn = float(np.arccos(np.clip((np.trace(t_tip[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)))
+    if result.fitness < 0.3 or shift > max_shift_m or turn > max_turn_rad:
+        return IcpResult(
+            ident,
+            float(result.fitness),
+            float(result.inlier_rmse),
+            False,
+            f"ICP not trusted (fitness {result.fitness:.2f}, shift {shift:.2f} m, "
+            f"turn {np.rad2deg(turn):.1f} deg)",
+        )
+    # Back to the world: T_world = R_tw T_tip R_tw^-1 with the tip frame's offset.
+    a = np.eye(4)
+    a[:3, :3], a[:3, 3] = rot, origin
+    t_world = a @ t_tip @ np.linalg.inv(a)
+    return IcpResult(t_world, float(result.fitness), float(result.inlier_rmse), True)
+
+
+def apply_transform(points: np.ndarray, transform: np.ndarray) -> np.ndarray:
+    return points @ transform[:3, :3].T + transform[:3, 3]

@@ -1,0 +1,130 @@
+"""Loading events from the boom and bucket angles and the vehicle's motion.
+
+A loading event is the work cycle around one scoop: the loader stands (a dwell: the pre-scoop
+keyframes), drives forward with the boom low (approach and penetration), curls the bucket, lifts the
+boom, reverses (retreat) and stands again (the post-scoop keyframes and the volume estimate). The
+segmentation looks for exactly that order between two consecutive dwells; a stretch that starts
+like a scoop but misses a stage is reported as skipped with the stage it lacks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from wam.adapters.field.profile import SegmentationOptions
+
+__all__ = ["LoadingEvent", "Skipped", "dwells", "find_events", "signed_speed"]
+
+
+@dataclass(frozen=True)
+class LoadingEvent:
+    """One loading event, times in the bag's clock [s].
+
+    Attributes:
+        pre_dwell: Standing still before the scoop (pre-scoop keyframes).
+        start_s: Start of the scoop's forward motion (the trajectory's first frame, end of pre_dwell).
+        retreat_s: Start of the reverse motion (the trajectory's last frame).
+        post_dwell: Standing still after the retreat (post-scoop keyframes, the label).
+    """
+
+    pre_dwell: tuple[float, float]
+    start_s: float
+    retreat_s: float
+    post_dwell: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Skipped:
+    """A stretch of the log that is not a complete loading event, and why."""
+
+    t0_s: float
+    t1_s: float
+    reason: str
+
+
+def signed_speed(t_s: np.ndarray, xy: np.ndarray, yaw_rad: np.ndarray, *, window_s: float) -> np.ndarray:
+    """Speed along the heading [m/s], a centred difference over ``window_s`` (smooths RTK noise)."""
+    half = 0.5 * window_s
+    xa = np.stack([np.interp(t_s + half, t_s, xy[:, k]) for k in range(2)], axis=1)
+    xb = np.stack([np.interp(t_s - half, t_s, xy[:, k]) for k in range(2)], axis=1)
+    dt = np.minimum(t_s + half, t_s[-1]) - np.maximum(t_s - half, t_s[0])
+    dt = np.where(dt > 0, dt, np.inf)
+    v = (xa - xb) / dt[:, None]
+    return v[:, 0] * np.cos(yaw_rad) + v[:, 1] * np.sin(yaw_rad)
+
+
+def dwells(t_s: np.ndarray, still: np.ndarray, *, min_s: float) -> list[tuple[int, int]]:
+    """Index ranges ``[i0, i1]`` (inclusive) of runs of ``still`` lasting at least ``min_s``."""
+    out = []
+    padded = np.concatenate([[False], still, [False]])
+    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        if t_s[b - 1] - t_s[a] >= min_s:
+            out.append((int(a), int(b - 1)))
+    return out
+
+
+def find_events(
+    t_s: np.ndarray,
+    speed_mps: np.ndarray,
+    boom_rad: np.ndarray,
+    bucket_rad: np.ndarray,
+    *,
+    options: SegmentationOptions,
+) -> tuple[list[LoadingEvent], list[Skipped]]:
+    """Loading events on a common clock ``t_s`` (speed, boom and bucket sampled at the same times).
+
+    Returns:
+        The complete events in time order, and the stretches that looked like a scoop but were not.
+    """
+    o = options
+    still = np.abs(speed_mps) < o.move_speed_mps
+    stops = dwells(t_s, still, min_s=o.dwell_s)
+    events: list[LoadingEvent] = []
+    skipped: list[Skipped] = []
+    for (a0, a1), (b0, b1) in zip(stops[:-1], stops[1:], strict=True):
+        seg = slice(a1 + 1, b0)
+        v, boom, bucket, t = speed_mps[seg], boom_rad[seg], bucket_rad[seg], t_s[seg]
+        fwd_low = np.flatnonzero((v > o.move_speed_mps) & (boom < o.boom_low_rad))
+        if fwd_low.size == 0:
+            continue  # travel, dumping, repositioning: not a scoop
+        i_f = int(fwd_low[0])
+        rev = np.flatnonzero((v < -o.move_speed_mps) & (np.arange(v.size) > i_f))
+        span = (float(t_s[a1]), float(t_s[b0]))
+        end = int(rev[0]) if rev.size else v.size
+        curl_gain = bucket[i_f:end] - bucket[i_f]
+        has_curl = curl_gain.size > 0 and curl_gain.max() >= o.min_curl_rad
+        if not has_curl:
+            # Driving in with the boom low and no curl is repositioning, unless the loader then
+            # backs out as after a scoop: only then is it a scoop that went wrong.
+            if rev.size:
+                got = float(np.rad2deg(curl_gain.max())) if curl_gain.size else 0.0
+                skipped.append(
+                    Skipped(
+                        *span,
+                        f"no curl: the bucket curls {got:.0f} deg, less than "
+                        f"{np.rad2deg(o.min_curl_rad):.0f} deg",
+                    )
+                )
+            continue
+        i_c = i_f + int(np.argmax(curl_gain >= o.min_curl_rad))
+        # A rise of the boom above its lowest point so far (lowering it is no lift).
+        after = boom[i_c:end]
+        lift_gain = after - np.minimum.accumulate(after) if after.size else after
+        if lift_gain.size == 0 or lift_gain.max() < o.min_lift_rad:
+            skipped.append(Skipped(*span, "no lift: the boom does not rise after the curl"))
+            continue
+        if not rev.size:
+            skipped.append(Skipped(*span, "no retreat: the loader does not reverse before it stops"))
+            continue
+        events.append(
+            LoadingEvent(
+                pre_dwell=(float(t_s[a0]), float(t_s[a1])),
+                start_s=float(t_s[a1]),
+                retreat_s=float(t[end]),
+                post_dwell=(float(t_s[b0]), float(t_s[b1])),
+            )
+        )
+    return events, skipped
