@@ -86,24 +86,32 @@ class LogHistogram:
         return sum(self.counts.values())
 
     def percentile(self, q: float) -> float | None:
-        """The ``q``-th percentile (0..100), numpy's linear-rank convention, interpolated in log space."""
+        """The ``q``-th percentile (0..100), numpy's linear convention between order statistics.
+
+        Each order statistic is placed inside its bin as if the bin's values were spread evenly in log,
+        so it is within the bin ratio (0.4 %) of the true value.
+        """
         n = self.total
         if n == 0:
             return None
         rank = q / 100.0 * (n - 1)
-        target = math.floor(rank)
+        k = math.floor(rank)
+        lower = self._order_statistic(k)
+        if k + 1 >= n or rank == k:
+            return lower
+        return lower + (rank - k) * (self._order_statistic(k + 1) - lower)
+
+    def _order_statistic(self, k: int) -> float:
         cum = 0
         for b in sorted(self.counts):
             c = self.counts[b]
-            if cum + c > target:
-                # Position of the order statistic inside its bin, assuming values spread evenly in log.
-                frac = (target - cum + 0.5) / c
+            if cum + c > k:
+                frac = (k - cum + 0.5) / c
                 if b == 0:
                     return frac * HIST_LOW
-                lo = HIST_LOW * HIST_BIN_RATIO ** (b - 1)
-                return lo * HIST_BIN_RATIO**frac
+                return HIST_LOW * HIST_BIN_RATIO ** (b - 1 + frac)
             cum += c
-        raise AssertionError("unreachable: rank beyond total")
+        raise IndexError(f"order statistic {k} beyond {cum} values")
 
     def to_dict(self) -> dict:
         keys = sorted(self.counts)
