@@ -1,0 +1,95 @@
+"""Points and particles to height maps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from wam.errors import InputError
+from wam.geometry.grid import GridSpec
+from wam.geometry.raster import (
+    point_counts,
+    rasterize_mass,
+    rasterize_points_max,
+    rasterize_points_mean,
+    rasterize_top_surface,
+)
+
+SPEC = GridSpec(20, 15, x0_m=1.0, y0_m=-2.0, resolution_m=0.2)
+
+
+def _pile(rng, n=20000):
+    x = rng.uniform(1.0, 5.0, n)
+    y = rng.uniform(-2.0, 1.0, n)
+    z = rng.uniform(0.0, 1.0, n) * np.exp(-((x - 3) ** 2 + y**2))
+    return np.c_[x, y, z]
+
+
+def test_mass_rasteriser_conserves_volume_exactly(rng):
+    pts = _pile(rng)
+    vol = rng.uniform(1e-5, 3e-5, len(pts))
+    phi = 0.6
+    g = rasterize_mass(pts, SPEC, particle_volume_m3=vol, packing_fraction=phi, empty_is_ground=True)
+    assert np.isfinite(g.z).all()
+    total = g.z.sum() * SPEC.resolution_m**2
+    assert total == pytest.approx(vol.sum() / phi, rel=1e-12)
+    # The same through masses and bulk density: h = sum(m) / (rho_bulk A).
+    rho_s = 2650.0
+    g2 = rasterize_mass(pts, SPEC, masses_kg=vol * rho_s, bulk_density_kg_m3=phi * rho_s,
+                        empty_is_ground=True)
+    assert np.allclose(g2.z, g.z, rtol=1e-12, atol=0)
+
+
+def test_points_outside_are_dropped_and_sparse_cells_are_nan(rng):
+    pts = np.array([[1.05, -1.95, 0.3], [1.1, -1.9, 0.5], [1.5, -1.5, 0.2], [100.0, 0.0, 1.0]])
+    g = rasterize_mass(pts, SPEC, particle_volume_m3=0.004, packing_fraction=0.5, min_points=2)
+    assert g.z[0, 0] == pytest.approx(2 * 0.004 / 0.5 / 0.04)
+    assert np.isnan(g.z[2, 2])  # one point, fewer than min_points
+    assert np.isnan(g.z).sum() == g.z.size - 1  # empty cells are NaN, never zero
+    counts = point_counts(pts, SPEC)
+    assert counts.sum() == 3 and counts[0, 0] == 2
+
+
+def test_top_surface_and_mass_height_differ_by_the_packing_fraction():
+    # A simple cubic lattice of spheres (radius r, spacing 2r) has packing fraction pi/6, so three
+    # layers stand 6r tall: the top surface is exactly that, and so is the mass height with phi = pi/6.
+    # Assuming a typical bulk packing of 0.6 instead (physics.md) gives (pi/6)/0.6 of it.
+    r = 0.025
+    spec = GridSpec(4, 4, resolution_m=0.2)
+    g = (np.arange(16) + 0.5) * 2 * r
+    zs = r + 2 * r * np.arange(3)
+    pts = np.stack(np.meshgrid(g, g, zs, indexing="ij"), axis=-1).reshape(-1, 3)
+    vol = 4.0 / 3.0 * np.pi * r**3
+    top = rasterize_top_surface(pts, r, spec)
+    assert np.allclose(top.z, 6 * r)
+    exact = rasterize_mass(pts, spec, particle_volume_m3=vol, packing_fraction=np.pi / 6)
+    assert np.allclose(exact.z, 6 * r)
+    loose = rasterize_mass(pts, spec, particle_volume_m3=vol, packing_fraction=0.6)
+    assert np.allclose(loose.z / top.z, (np.pi / 6) / 0.6)
+    # An overhang (a lone particle high above a cell) lifts the top surface but hardly the mass.
+    lifted = np.vstack([pts, [[0.1, 0.1, 1.0]]])
+    assert rasterize_top_surface(lifted, r, spec).z[0, 0] == pytest.approx(1.0 + r)
+    assert rasterize_mass(lifted, spec, particle_volume_m3=vol, packing_fraction=np.pi / 6).z[0, 0] == (
+        pytest.approx(6 * r + vol / (np.pi / 6) / 0.04))
+
+
+def test_lidar_max_and_mean():
+    pts = np.array([[1.1, -1.9, 0.2], [1.15, -1.85, 0.6], [1.3, -1.9, 0.1]])
+    mx = rasterize_points_max(pts, SPEC)
+    mean = rasterize_points_mean(pts, SPEC)
+    assert mx.z[0, 0] == pytest.approx(0.6) and mean.z[0, 0] == pytest.approx(0.4)
+    assert mean.z[1, 0] == pytest.approx(0.1)
+    assert np.isnan(mean.z[5, 5])
+    grounded = rasterize_points_mean(pts, SPEC, empty_is_ground=True)
+    assert grounded.z[5, 5] == 0.0
+
+
+def test_bad_input_is_one_clear_error():
+    with pytest.raises(InputError, match="packing_fraction"):
+        rasterize_mass(np.zeros((3, 3)), SPEC, particle_volume_m3=1e-4, packing_fraction=1.5)
+    with pytest.raises(InputError, match="either particle_volume_m3"):
+        rasterize_mass(np.zeros((3, 3)), SPEC)
+    with pytest.raises(InputError, match="not finite"):
+        rasterize_top_surface(np.array([[np.nan, 0, 0]]), 0.01, SPEC)
+    with pytest.raises(InputError, match="radii"):
+        rasterize_top_surface(np.zeros((3, 3)), np.ones(2), SPEC)
