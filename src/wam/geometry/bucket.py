@@ -398,12 +398,11 @@ class Bucket:
         half_w = 0.5 * self.width_m
         in_width = np.abs(y) <= half_w
         # Cavity: a convex polygon traversed clockwise in (x, z): inside iff right of every edge.
+        # One edge at a time keeps memory at O(P) for MPM-sized particle sets.
         poly = self.cavity_profile_xz
-        a, b = poly, np.roll(poly, -1, axis=0)
-        cross = (b[:, 0] - a[:, 0])[None] * (z[:, None] - a[:, 1][None]) - (b[:, 1] - a[:, 1])[None] * (
-            x[:, None] - a[:, 0][None]
-        )
-        inside = in_width & np.all(cross <= 0.0, axis=1)
+        inside = in_width.copy()
+        for (ax, az), (bx, bz) in zip(poly, np.roll(poly, -1, axis=0), strict=True):
+            inside &= (bx - ax) * (z - az) - (bz - az) * (x - ax) <= 0.0
         if not include_heap:
             return inside
         # Heap: strike-plane coordinates u (along the strike line from the lip) and h (outward normal).
