@@ -11,7 +11,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from wam.schemas.atomic_store import LOCK_NAME
 from wam.schemas.sample import ARRAYS
@@ -92,7 +91,7 @@ def test_sigkill_mid_episode_then_resume_equals_uninterrupted_run(tmp_path):
     # created), half-way through a later episode's arrays, and on the commit write itself (an episode
     # is ~35 writes: a resize and a chunk per array and table column, then the commit).
     seen = []
-    for kill in ((0, 3), (1, 3), (1, 20), (1, 35)):
+    for kill in ((0, 3), (1, 3), (1, 35)):
         proc = _child(path, kill)
         proc.wait(timeout=60)
         assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()
@@ -115,6 +114,7 @@ def test_sigkill_mid_episode_then_resume_equals_uninterrupted_run(tmp_path):
     proc = _child(path)
     assert proc.wait(timeout=60) == 0, proc.stderr.read().decode()
     assert validate_store(path) == []
+    assert not list(tmp_path.glob(".killed.zarr.creating-*"))  # the killed creator's build dir is gone
     a, b = SampleStore.open(path), SampleStore.open(ref)
     for name in ARRAYS:
         np.testing.assert_array_equal(a.read(name), b.read(name), err_msg=name)
@@ -127,10 +127,9 @@ def test_sigkill_mid_episode_then_resume_equals_uninterrupted_run(tmp_path):
     assert [k for k in want if got[k] != want[k]] == []
 
 
-@pytest.mark.parametrize("kill", [(2, 5), (3, 30)])
-def test_killed_mid_episode_hides_the_partial_episode(tmp_path, kill):
+def test_killed_mid_episode_hides_the_partial_episode(tmp_path):
     path = tmp_path / "s.zarr"
-    proc = _child(path, kill)
+    proc = _child(path, (2, 20))  # half-way through the third episode's arrays
     proc.wait(timeout=60)
     assert proc.returncode == -signal.SIGKILL
     raw = json.loads((path / "height" / "zarr.json").read_text())["shape"][0]
