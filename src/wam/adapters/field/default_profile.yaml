@@ -43,6 +43,7 @@ segmentation:
   speed_window_s: 0.5        # speed is a centred difference of RTK positions over this window
   dwell_s: 0.6               # the vehicle stands still at least this long before and after a scoop
   min_curl_deg: 20.0         # bucket curls at least this much during a scoop
+  min_retreat_m: 2.0         # the loader backs off at least this far after a scoop
   min_lift_deg: 10.0         # boom rises at least this much after the curl
   curl_rate_dps: 8.0         # bucket curl rate above which a frame is in the curl phase
   lift_rate_dps: 4.0         # boom rate above which a frame is in the lift phase

@@ -82,49 +82,73 @@ def find_events(
     o = options
     still = np.abs(speed_mps) < o.move_speed_mps
     stops = dwells(t_s, still, min_s=o.dwell_s)
+    dt = np.gradient(t_s) if t_s.size > 1 else np.ones_like(t_s)
     events: list[LoadingEvent] = []
     skipped: list[Skipped] = []
-    for (a0, a1), (b0, b1) in zip(stops[:-1], stops[1:], strict=True):
+
+    def analyse(a1: int, b0: int):
+        """('none'|'skip'|'short'|'ok', reason, retreat index) of the stretch between two dwells."""
         seg = slice(a1 + 1, b0)
-        v, boom, bucket, t = speed_mps[seg], boom_rad[seg], bucket_rad[seg], t_s[seg]
+        v, boom, bucket = speed_mps[seg], boom_rad[seg], bucket_rad[seg]
         fwd_low = np.flatnonzero((v > o.move_speed_mps) & (boom < o.boom_low_rad))
         if fwd_low.size == 0:
-            continue  # travel, dumping, repositioning: not a scoop
+            return "none", "", -1  # travel, dumping, repositioning: not a scoop
         i_f = int(fwd_low[0])
-        rev = np.flatnonzero((v < -o.move_speed_mps) & (np.arange(v.size) > i_f))
-        span = (float(t_s[a1]), float(t_s[b0]))
-        end = int(rev[0]) if rev.size else v.size
+        # The retreat is the last run of reverse motion before the stop (a lift may back the
+        # machine off a little earlier; that is not the retreat).
+        rev = (v < -o.move_speed_mps) & (np.arange(v.size) > i_f)
+        r0 = -1
+        if rev.any():
+            last = int(np.flatnonzero(rev)[-1])
+            r0 = last
+            while r0 > 0 and rev[r0 - 1]:
+                r0 -= 1
+        retreat_m = float(-(v[r0:] * dt[seg][r0:]).sum()) if r0 >= 0 else 0.0
+        end = r0 if r0 >= 0 else v.size
         curl_gain = bucket[i_f:end] - bucket[i_f]
-        has_curl = curl_gain.size > 0 and curl_gain.max() >= o.min_curl_rad
-        if not has_curl:
+        if curl_gain.size == 0 or curl_gain.max() < o.min_curl_rad:
             # Driving in with the boom low and no curl is repositioning, unless the loader then
             # backs out as after a scoop: only then is it a scoop that went wrong.
-            if rev.size:
+            if retreat_m >= o.min_retreat_m:
                 got = float(np.rad2deg(curl_gain.max())) if curl_gain.size else 0.0
-                skipped.append(
-                    Skipped(
-                        *span,
-                        f"no curl: the bucket curls {got:.0f} deg, less than "
-                        f"{np.rad2deg(o.min_curl_rad):.0f} deg",
-                    )
-                )
-            continue
+                return "skip", (f"no curl: the bucket curls {got:.0f} deg, less than "
+                                f"{np.rad2deg(o.min_curl_rad):.0f} deg"), -1
+            return "none", "", -1
         i_c = i_f + int(np.argmax(curl_gain >= o.min_curl_rad))
         # A rise of the boom above its lowest point so far (lowering it is no lift).
         after = boom[i_c:end]
         lift_gain = after - np.minimum.accumulate(after) if after.size else after
         if lift_gain.size == 0 or lift_gain.max() < o.min_lift_rad:
-            skipped.append(Skipped(*span, "no lift: the boom does not rise after the curl"))
+            return "skip", "no lift: the boom does not rise after the curl", -1
+        if r0 < 0 or retreat_m < o.min_retreat_m:
+            return "short", (f"no retreat: the loader backs off {retreat_m:.1f} m before it stops "
+                             f"(at least {o.min_retreat_m:.1f} m)"), -1
+        return "ok", "", a1 + 1 + r0
+
+    i = 0
+    while i < len(stops) - 1:
+        a0, a1 = stops[i]
+        j = i + 1
+        status, reason, r = analyse(a1, stops[j][0])
+        # A pause inside the scoop (the loader stands while it lifts) is no post-scoop stop: look
+        # past it, a few stops at most.
+        while status == "short" and j + 1 < len(stops) and j - i < 4:
+            j += 1
+            status, reason, r = analyse(a1, stops[j][0])
+        b0, b1 = stops[j]
+        if status == "none":
+            i += 1
             continue
-        if not rev.size:
-            skipped.append(Skipped(*span, "no retreat: the loader does not reverse before it stops"))
-            continue
-        events.append(
-            LoadingEvent(
-                pre_dwell=(float(t_s[a0]), float(t_s[a1])),
-                start_s=float(t_s[a1]),
-                retreat_s=float(t[end]),
-                post_dwell=(float(t_s[b0]), float(t_s[b1])),
+        if status == "ok":
+            events.append(
+                LoadingEvent(
+                    pre_dwell=(float(t_s[a0]), float(t_s[a1])),
+                    start_s=float(t_s[a1]),
+                    retreat_s=float(t_s[r]),
+                    post_dwell=(float(t_s[b0]), float(t_s[b1])),
+                )
             )
-        )
+        else:
+            skipped.append(Skipped(float(t_s[a1]), float(t_s[b0]), reason))
+        i = j
     return events, skipped

@@ -1,0 +1,65 @@
+"""``wam bench field``: how long converting a simulated loader log takes, and how well it recovers truth."""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+COMMAND = ("bench", "field")
+HELP = "time `convert field-logs` on a simulated loader log (default 1,000 events) and print the figure"
+DESCRIPTION = (
+    "Generate a simulated loader log (or reuse one with --bag), convert it, and print the conversion "
+    "time, events per second, the projected time of a 1,000-event log, and the recovery figures "
+    "against the log's ground truth (terrain MAE on valid cells, volume error vs label noise)."
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--events", type=int, default=1000, help="events of the generated log")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the generated log")
+    parser.add_argument("--bag", default=None, help="convert this simulated bag instead of generating one")
+    parser.add_argument("--workdir", default=None, help="where to put the log and store (default: a temp dir)")
+    parser.add_argument("--keep", action="store_true", help="keep the generated log and store")
+
+
+def run(args: argparse.Namespace) -> int:
+    from wam.adapters.field.convert import convert_field_logs
+    from wam.datagen.field_sim.recovery import recovery_metrics
+
+    work = Path(args.workdir) if args.workdir else Path(tempfile.mkdtemp(prefix="wam-bench-field-"))
+    work.mkdir(parents=True, exist_ok=True)
+    try:
+        if args.bag is None:
+            from wam.datagen.field_sim.log import simulate_field_log
+            from wam.datagen.field_sim.minslope_source import MinSlopeScoops
+
+            bag = work / f"field-{args.events}-s{args.seed}"
+            t0 = time.perf_counter()
+            simulate_field_log(bag, MinSlopeScoops(seed=args.seed), events=args.events, seed=args.seed)
+            print(f"generated {args.events} events in {time.perf_counter() - t0:.1f} s: {bag}")
+        else:
+            bag = Path(args.bag)
+        store = work / (bag.name + ".store")
+        shutil.rmtree(store, ignore_errors=True)
+        t0 = time.perf_counter()
+        report = convert_field_logs([bag], out=store)
+        seconds = time.perf_counter() - t0
+        n = len(report.events)
+        print(report.summary())
+        rate = n / seconds if seconds > 0 else float("inf")
+        print(f"convert field-logs: {n} events in {seconds:.1f} s ({rate:.2f} events/s); "
+              f"1,000 events: {1000 / rate:.0f} s (target <= 300 s)")
+        try:
+            m = recovery_metrics(bag, store)
+            print(f"recovery: pre-scoop MAE {m['pre_mae_m']:.3f} m, post-scoop MAE {m['post_mae_m']:.3f} m "
+                  f"(p95 {m['pre_p95_m']:.3f} m, {m['valid_cells_per_event']:.0f} valid cells/event); "
+                  f"volume MAE {m['volume_mae_m3']:.3f} m^3 vs label noise {m['label_mae_m3']:.3f} m^3")
+        except Exception as err:  # a real bag has no truth: the timing still stands
+            print(f"recovery: not measured ({err})")
+    finally:
+        if not args.keep and args.workdir is None:
+            shutil.rmtree(work, ignore_errors=True)
+    return 0

@@ -1,0 +1,37 @@
+"""``wam convert field-logs BAG... --out STORE``: loader ROS2 bags to a sample store."""
+
+from __future__ import annotations
+
+import argparse
+
+COMMAND = ("convert", "field-logs")
+HELP = "convert real-loader ROS2 bags (mcap or sqlite3) into a sample store, one episode per loading event"
+DESCRIPTION = (
+    "Read ROS2 bags of a wheel loader (LiDAR PointCloud2, RTK Odometry/PoseStamped, boom and bucket "
+    "JointState, volume labels from a topic or a sidecar CSV, extrinsics from /tf_static or a "
+    "calibration YAML; which topic is which comes from a log profile, see docs/field-logs.md), segment "
+    "them into loading events, build the pre- and post-scoop height maps (post ICP-aligned to pre) and "
+    "the bucket trajectory through the loader's kinematic model, and write a store that `wam validate` "
+    "accepts. Prints the events found and skipped with the reason for each; a fatal error leaves no store."
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 directories or .mcap/.db3 files")
+    parser.add_argument("--out", required=True, help="store directory to create (must not exist)")
+    parser.add_argument("--profile", default=None, help="log profile YAML (default: the built-in profile)")
+    parser.add_argument("--report", default=None, metavar="FILE", help="write the JSON report of every event")
+    parser.add_argument("--quiet", "-q", action="store_true", help="no progress bar and no summary")
+
+
+def run(args: argparse.Namespace) -> int:
+    from wam.adapters.field.convert import convert_field_logs
+
+    report = convert_field_logs(
+        args.bags, out=args.out, profile=args.profile, report_path=args.report,
+        progress=False if args.quiet else None,
+    )
+    if not args.quiet:
+        print(report.summary())
+        print(f"store: {args.out}")
+    return 0
