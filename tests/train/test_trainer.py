@@ -89,3 +89,19 @@ def test_input_subset_trains_a_model_with_fewer_channels(tiny_store, tmp_path):
 def test_training_throughput_reports_samples_per_second():
     r = training_throughput("unet", device="cpu", batch_size=4, roi_cells=16, steps=3, warmup=1, n_samples=16)
     assert r["samples_per_s"] > 0 and r["step_ms"] > 0
+
+
+@pytest.mark.gpu
+def test_dignet_l_speed_targets_on_cuda():
+    # The figures on one H100: >= 10,000 training samples/s (bf16, channels-last, resident
+    # data, batch 32) and batch-5 inference <= 1 ms.
+    if not torch.cuda.is_available():
+        pytest.skip("needs CUDA")
+    from wam.train.latency import measure_latency
+    from wam.train.models import build_model
+
+    r = training_throughput("dignet-l", device="cuda", batch_size=32, steps=300, warmup=50)
+    lat = measure_latency(build_model("dignet-l"), in_channels=6, roi_cells=50, device="cuda", repeats=200)
+    print(f"dignet-l: {r['samples_per_s']:.0f} samples/s, batch-1 {lat[1]:.3f} ms, batch-5 {lat[5]:.3f} ms")
+    assert r["samples_per_s"] >= 10_000
+    assert lat[5] <= 1.0

@@ -224,7 +224,9 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
     model = build_run_model(config).to(device)
     if channels_last:
         model = model.to(memory_format=torch.channels_last)
-    opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    # The fused CUDA kernel updates every parameter in a few launches instead of several per tensor.
+    opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay,
+                            fused=True if device.type == "cuda" else None)
     sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, mode="min", factor=config.plateau_factor,
                                                        patience=config.plateau_patience, min_lr=config.min_lr)
     start_epoch, best, best_epoch, bad = 0, math.inf, 0, 0
@@ -395,7 +397,7 @@ def training_throughput(model_name: str = "dignet-l", *, device: str = "auto", b
     if channels_last and cuda:
         model = model.to(memory_format=torch.channels_last)
     net = torch.compile(model, mode=None if compile_mode == "default" else compile_mode) if compile else model
-    opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3, fused=True if cuda else None)
     has_aux = callable(getattr(model, "auxiliary_loss", None))
     after_step = getattr(model, "after_optimizer_step", None)
     use_amp = amp and cuda
