@@ -46,8 +46,18 @@ def test_round_trip_arrays_attrs_and_episode_table(store_path):
     np.testing.assert_array_equal(s.read("height", idx), s.read("height")[idx])
     for code in range(3):
         np.testing.assert_array_equal(s.split_indices(code), np.flatnonzero(split == code))
-    for key in ("schema_version", "domain", "resolution_m", "roi_size_m", "roi_cells", "bucket_capacity_m3",
-                "tau_h_m", "norm", "provenance", "committed"):
+    for key in (
+        "schema_version",
+        "domain",
+        "resolution_m",
+        "roi_size_m",
+        "roi_cells",
+        "bucket_capacity_m3",
+        "tau_h_m",
+        "norm",
+        "provenance",
+        "committed",
+    ):
         assert key in s.attrs
     assert s.attrs["roi_size_m"] == pytest.approx(R * 0.2)
 
@@ -85,8 +95,14 @@ def test_xarray_opens_with_named_dimensions(store_path):
 def test_resume_appends_without_duplicates(tmp_path):
     path = tmp_path / "s.zarr"
     write_store(path, n_episodes=3)
-    with StoreWriter(path, domain="synthetic", roi_cells=R, bucket_capacity_m3=6.0, tau_h_m=0.02,
-                     provenance={"generator": "wam.schemas.synthetic", "seed": 7}) as w:
+    with StoreWriter(
+        path,
+        domain="synthetic",
+        roi_cells=R,
+        bucket_capacity_m3=6.0,
+        tau_h_m=0.02,
+        provenance={"generator": "wam.schemas.synthetic", "seed": 7},
+    ) as w:
         assert w.committed_episodes == {0, 1, 2} and w.n_samples == 12
         with pytest.raises(StoreError, match="already committed"):
             w.append_episode(1, episode(1))
@@ -103,11 +119,23 @@ def test_resume_appends_without_duplicates(tmp_path):
 
 def test_resume_refuses_other_parameters(store_path):
     with pytest.raises(StoreError, match="roi_cells"):
-        StoreWriter(store_path, domain="synthetic", roi_cells=R + 1, bucket_capacity_m3=6.0, tau_h_m=0.02,
-                    provenance={})
+        StoreWriter(
+            store_path,
+            domain="synthetic",
+            roi_cells=R + 1,
+            bucket_capacity_m3=6.0,
+            tau_h_m=0.02,
+            provenance={},
+        )
     with pytest.raises(StoreError, match="seed"):
-        StoreWriter(store_path, domain="synthetic", roi_cells=R, bucket_capacity_m3=6.0, tau_h_m=0.02,
-                    provenance={"seed": 8})
+        StoreWriter(
+            store_path,
+            domain="synthetic",
+            roi_cells=R,
+            bucket_capacity_m3=6.0,
+            tau_h_m=0.02,
+            provenance={"seed": 8},
+        )
 
 
 def test_second_writer_is_refused_while_first_is_open(tmp_path):
@@ -168,3 +196,38 @@ def test_resplit_is_group_disjoint_and_recomputes_norm(store_path):
     assert set(assignment.values()) == {0, 1, 2}
     assert s.norm["n_train_samples"] == int((split == 0).sum())
     assert s.norm != before or set(assignment.values()) == set()
+
+
+def test_batched_append_writes_the_same_bytes_as_single_appends(tmp_path):
+    single, batched = tmp_path / "single.zarr", tmp_path / "batched.zarr"
+    write_store(single, n_episodes=5)
+    kw = dict(
+        domain="synthetic",
+        roi_cells=R,
+        bucket_capacity_m3=6.0,
+        tau_h_m=0.02,
+        provenance={"generator": "wam.schemas.synthetic", "seed": 7},
+    )
+    with StoreWriter(batched, **kw) as w:
+        w.append_episodes(
+            [0, 1, 2], [episode(e) for e in range(3)], contexts=[synthetic_context(e) for e in range(3)]
+        )
+        with pytest.raises(InputError, match="episode 4"):  # one bad episode: nothing of the batch is written
+            bad = episode(4)
+            bad["volume"][:] = -1.0
+            w.append_episodes(
+                [3, 4], [episode(3), bad], contexts=[synthetic_context(3), synthetic_context(4)]
+            )
+        assert w.n_episodes == 3
+        w.append_episodes(
+            [3, 4], [episode(3), episode(4)], contexts=[synthetic_context(3), synthetic_context(4)]
+        )
+
+    def files(p):
+        return {
+            str(f.relative_to(p)): f.read_bytes()
+            for f in p.rglob("*")
+            if f.is_file() and not f.name.startswith(".")
+        }
+
+    assert files(single) == files(batched)

@@ -86,6 +86,7 @@ EPISODE_COLUMNS: dict[str, str] = {
 EPISODE_CHUNK = 1024
 TARGET_CHUNK_BYTES = 1 << 20
 _INT32 = np.iinfo(np.int32)
+_NORM_INPUTS = ("height", "normals", "sweep", "dig_depth", "delta_h", "valid", "volume", "volume_valid")
 
 
 def sample_chunk_length(roi_cells: int, *, target_bytes: int = TARGET_CHUNK_BYTES) -> int:
@@ -372,100 +373,138 @@ class StoreWriter:
                 episode and the array).
             StoreError: the episode is already committed.
         """
-        eid = int(episode_id)
-        where = f"{self.path}: episode {eid}"
-        if not _INT32.min <= eid <= _INT32.max:
-            raise InputError(f"{where}: episode id does not fit int32")
-        if eid in self._episode_ids:
-            raise StoreError(f"{where} is already committed")
-        data = _coerce_samples(samples, eid, roi_cells=self.roi_cells, where=where)
-        violations = check_samples(data, bucket_capacity_m3=self._attrs["bucket_capacity_m3"])
-        if violations:
+        self.append_episodes([episode_id], [samples], contexts=[context], splits=[split])
+
+    def append_episodes(
+        self,
+        episode_ids: Sequence[int],
+        samples: Sequence[Mapping[str, np.ndarray]],
+        *,
+        contexts: Sequence[Mapping[str, Any] | None] | None = None,
+        splits: Sequence[int | str | None] | None = None,
+    ) -> None:
+        """Append several episodes in one commit (all visible or none): fewer rewrites of shared chunks.
+
+        The store's bytes equal those of appending the same episodes one at a time. Arguments as in
+        :meth:`append_episode`, one entry per episode; every episode is checked before anything is written.
+        """
+        m = len(episode_ids)
+        contexts = list(contexts) if contexts is not None else [None] * m
+        splits = list(splits) if splits is not None else [None] * m
+        if not (len(samples) == len(contexts) == len(splits) == m) or m == 0:
             raise InputError(
-                f"{where}: " + "; ".join(str(v) for v in violations) + " (indices within the episode)"
+                f"{self.path}: append_episodes needs as many samples, contexts and splits as ids"
             )
-        k = data["height"].shape[0]
-        if split is None:
-            s = self._attrs["split"]
-            code = split_of_group(eid, seed=s["seed"], fractions=s["fractions"])
-        else:
-            try:
-                code = split_code(split)
-            except ValueError as err:
-                raise InputError(f"{where}: {err}") from None
-        data["split"] = np.full(k, code, dtype=np.uint8)
-        row, fields = self._context_row(context, where)
+        prepared = []
+        seen = set(self._episode_ids)
+        fields: dict[str, str] = dict(self._attrs.get("context_fields", {}))
+        for eid, episode, context, split in zip(episode_ids, samples, contexts, splits, strict=True):
+            eid = int(eid)
+            where = f"{self.path}: episode {eid}"
+            if not _INT32.min <= eid <= _INT32.max:
+                raise InputError(f"{where}: episode id does not fit int32")
+            if eid in seen:
+                raise StoreError(
+                    f"{where} is already committed"
+                    if eid in self._episode_ids
+                    else f"{where} appears twice in one append"
+                )
+            seen.add(eid)
+            data = _coerce_samples(episode, eid, roi_cells=self.roi_cells, where=where)
+            violations = check_samples(data, bucket_capacity_m3=self._attrs["bucket_capacity_m3"])
+            if violations:
+                raise InputError(
+                    f"{where}: " + "; ".join(str(v) for v in violations) + " (indices within the episode)"
+                )
+            if split is None:
+                cfg = self._attrs["split"]
+                code = split_of_group(eid, seed=cfg["seed"], fractions=cfg["fractions"])
+            else:
+                try:
+                    code = split_code(split)
+                except ValueError as err:
+                    raise InputError(f"{where}: {err}") from None
+            data["split"] = np.full(data["height"].shape[0], code, dtype=np.uint8)
+            row, fields = self._context_row(
+                context, where, fields, first=self._n_episodes + len(prepared) == 0
+            )
+            prepared.append((eid, data, code, row))
 
         n0, e0 = self._n, self._n_episodes
+        k = sum(d["height"].shape[0] for _, d, _, _ in prepared)
         for name, arr in self._arrays.items():
             arr.resize((n0 + k, *arr.shape[1:]))
-            arr[n0 : n0 + k] = data[name]
-        table_row = {"id": eid, "first_sample": n0, "n_samples": k, "split": code}
+            block = prepared[0][1][name] if m == 1 else np.concatenate([d[name] for _, d, _, _ in prepared])
+            arr[n0 : n0 + k] = block
+        counts = [d["height"].shape[0] for _, d, _, _ in prepared]
+        table = {
+            "id": [eid for eid, _, _, _ in prepared],
+            "first_sample": (n0 + np.concatenate([[0], np.cumsum(counts)[:-1]])).tolist(),
+            "n_samples": counts,
+            "split": [code for _, _, code, _ in prepared],
+        }
         for name, arr in self._table.items():
-            arr.resize((e0 + 1,))
-            arr[e0] = table_row[name]
+            arr.resize((e0 + m,))
+            arr[e0 : e0 + m] = np.asarray(table[name], dtype=arr.dtype)
+        self._ensure_context_columns(fields)
         for name, arr in self._context.items():
-            arr.resize((e0 + 1,))
-            arr[e0 : e0 + 1] = np.array([row[name]], dtype=str if fields[name] == "str" else arr.dtype)
+            arr.resize((e0 + m,))
+            values = [row[name] for _, _, _, row in prepared]
+            arr[e0 : e0 + m] = np.array(values, dtype=str if fields[name] == "str" else arr.dtype)
 
         acc = NormAccumulator.from_dict(self._acc.to_dict())
-        if code == 0:
-            acc.add(
-                **{
-                    name: data[name]
-                    for name in (
-                        "height",
-                        "normals",
-                        "sweep",
-                        "dig_depth",
-                        "delta_h",
-                        "valid",
-                        "volume",
-                        "volume_valid",
-                    )
-                }
-            )
+        for _, data, code, _ in prepared:  # one episode at a time: the same floats as single appends
+            if code == 0:
+                acc.add(**{name: data[name] for name in _NORM_INPUTS})
         attrs = dict(self._attrs)
         attrs["norm_accumulator"] = acc.to_dict()
         attrs["norm"] = acc.norm(bucket_capacity_m3=attrs["bucket_capacity_m3"], tau_h_m=attrs["tau_h_m"])
         attrs["context_fields"] = fields
-        attrs["committed"] = {"n_samples": n0 + k, "n_episodes": e0 + 1, "last_episode": eid}
+        attrs["committed"] = {"n_samples": n0 + k, "n_episodes": e0 + m, "last_episode": prepared[-1][0]}
         self._commit(attrs)
         self._acc = acc
-        self._n, self._n_episodes = n0 + k, e0 + 1
-        self._episode_ids.add(eid)
+        self._n, self._n_episodes = n0 + k, e0 + m
+        self._episode_ids.update(eid for eid, _, _, _ in prepared)
 
-    def _context_row(self, context: Mapping[str, Any] | None, where: str) -> tuple[dict, dict[str, str]]:
+    def _ensure_context_columns(self, fields: Mapping[str, str]) -> None:
+        for name in [n for n in self._context if n not in fields]:  # left by a failed first append
+            shutil.rmtree(self.path / EPISODE_GROUP / name, ignore_errors=True)
+            del self._context[name]
+        for name, kind in fields.items():
+            if name in self._context:
+                continue
+            dtype = str if kind == "str" else kind
+            # Created through a store rooted at episodes/: zarr's Group.create_array would also
+            # rewrite the parent groups' zarr.json, clobbering the root's committed marker.
+            self._context[name] = zarr.create_array(
+                store=AtomicLocalStore(self.path / EPISODE_GROUP, durable=self.durable),
+                name=name,
+                overwrite=True,
+                shape=(0,),
+                chunks=(EPISODE_CHUNK,),
+                dtype=dtype,
+                dimension_names=("episode",),
+                fill_value=_fill_value(np.dtype(dtype)),
+                compressors=_compressor(np.dtype("float64")),
+            )
+
+    def _context_row(
+        self, context: Mapping[str, Any] | None, where: str, fields: dict[str, str], *, first: bool
+    ) -> tuple[dict, dict[str, str]]:
+        """Flatten and check one episode's context; the store's first episode defines the fields."""
         flat = _flatten_context(context or {})
-        fields: dict[str, str] = dict(self._attrs.get("context_fields", {}))
         for name in flat:
             if name in EPISODE_COLUMNS:
                 raise InputError(f"{where}: context field {name!r} clashes with an episode-table column")
-        if self._n_episodes == 0 and not fields and flat:
-            kinds = {}
+        if first:
+            fields = {}
             for name, value in flat.items():
                 kind = _context_kind(value)
                 if kind is None:
                     raise InputError(
                         f"{where}: context field {name!r} has unsupported type {type(value).__name__}"
                     )
-                kinds[name] = kind
-            for name, kind in kinds.items():
-                dtype = str if kind == "str" else kind
-                # Created through a store rooted at episodes/: zarr's Group.create_array would also
-                # rewrite the parent groups' zarr.json, clobbering the root's committed marker.
-                self._context[name] = zarr.create_array(
-                    store=AtomicLocalStore(self.path / EPISODE_GROUP, durable=self.durable),
-                    name=name,
-                    overwrite=True,
-                    shape=(0,),
-                    chunks=(EPISODE_CHUNK,),
-                    dtype=dtype,
-                    dimension_names=("episode",),
-                    fill_value=_fill_value(np.dtype(dtype)),
-                    compressors=_compressor(np.dtype("float64")),
-                )
-            fields = kinds
+                fields[name] = kind
         if set(flat) != set(fields):
             missing, extra = sorted(set(fields) - set(flat)), sorted(set(flat) - set(fields))
             raise InputError(
