@@ -1,0 +1,308 @@
+"""Mass-conserving avalanche relaxation of a height field to the angle of repose.
+
+Thermal erosion (Musgrave, Kolb & Mace 1989) with eight neighbours and a distance-scaled talus:
+wherever the drop from a cell to a neighbour exceeds ``dist * tan(theta)`` (``dist`` = dx on the
+axes, sqrt(2) dx on the diagonals), the cell sheds half of its largest excess, shared among its
+downhill neighbours in proportion to their excess. Material only moves between cells of equal area,
+and the shed amount is the exact sum of what the neighbours receive, so the total volume is invariant
+to rounding. Because the diagonals have their own talus, the diagonal slope settles at theta, not
+at arctan(sqrt(2) tan theta) as with four neighbours.
+
+Avalanches start above the (static) angle of repose theta and stop at a slightly lower dynamic
+angle ``theta_d = theta - stop_margin`` (about one degree for dry granular media): a cell sheds when
+a drop exceeds the static talus, and each shed brings its steepest downhill neighbour exactly to the
+dynamic talus (with proportional sharing every other receiver ends at or below it).
+
+A cut into a face at repose makes the face above retreat parallel to itself up to the crest (as real
+stockpile faces do when undercut). With cell-to-neighbour moves that transport costs O(L^2) moves per
+column of L cells, so :func:`relax_multilevel` first relaxes block-averaged heights on 4x and 2x
+coarser grids (talus scaled with the spacing), adds each level's block-constant change back to the
+fine heights (exact in volume), and finishes on the fine grid, where only local fixes remain.
+
+The kernel is a worklist (queue of cells to check), seeded with the cells a scoop touched: only the
+avalanche front is visited, never the whole grid. A cell re-enters the queue when it or a neighbour
+changed, so when the queue drains every cell has been checked since its last change, which is the
+stopping criterion: no slope in any of the eight directions exceeds the talus by more than ``tol_m``.
+Cells outside the grid are a wall (no flux), so the volume inside the grid is conserved.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+__all__ = [
+    "STOP_MARGIN_RAD",
+    "max_slope_excess_deg",
+    "relax",
+    "relax_all",
+    "relax_multilevel",
+    "talus_heights",
+]
+
+# Avalanches stop this far below the static repose angle (dynamic angle of repose).
+STOP_MARGIN_RAD = math.radians(1.0)
+
+# Neighbour offsets: 4 axis neighbours then 4 diagonals.
+_DI = np.array([1, -1, 0, 0, 1, 1, -1, -1], dtype=np.int64)
+_DJ = np.array([0, 0, 1, -1, 1, -1, 1, -1], dtype=np.int64)
+
+
+def talus_heights(resolution_m: float, repose_angle_rad: float) -> tuple[float, float]:
+    """Largest stable height drop to an axis and to a diagonal neighbour [m]."""
+    t = math.tan(repose_angle_rad)
+    return resolution_m * t, math.sqrt(2.0) * resolution_m * t
+
+
+@nb.njit(cache=True)
+def _relax_kernel(
+    z, seeds, talus_axis, talus_diag, stop_axis, stop_diag, tol, max_visits, di, dj
+):  # pragma: no cover - numba
+    nx, ny = z.shape
+    n = nx * ny
+    inq = np.zeros(n, dtype=np.bool_)
+    queue = np.empty(n, dtype=np.int64)  # ring buffer: each cell is in it at most once
+    head = 0
+    count = 0
+    for k in range(seeds.shape[0]):
+        c = seeds[k]
+        if c >= 0 and c < n and not inq[c]:
+            inq[c] = True
+            queue[(head + count) % n] = c
+            count += 1
+    talus = np.empty(8)
+    stop = np.empty(8)
+    for k in range(8):
+        talus[k] = talus_axis if k < 4 else talus_diag
+        stop[k] = stop_axis if k < 4 else stop_diag
+    excess = np.empty(8)
+    visits = 0
+    moved = 0
+    while count > 0 and visits < max_visits:
+        c = queue[head]
+        head = (head + 1) % n
+        count -= 1
+        inq[c] = False
+        visits += 1
+        i = c // ny
+        j = c - i * ny
+        zc = z[i, j]
+        unstable = False
+        emax = 0.0
+        esum = 0.0
+        for k in range(8):
+            ii = i + di[k]
+            jj = j + dj[k]
+            e = 0.0
+            if ii >= 0 and ii < nx and jj >= 0 and jj < ny:
+                drop = zc - z[ii, jj]
+                e = drop - stop[k]
+                if drop - talus[k] > tol:
+                    unstable = True
+            if e > 0.0:
+                excess[k] = e
+                esum += e
+                if e > emax:
+                    emax = e
+            else:
+                excess[k] = 0.0
+        if not unstable:
+            continue
+        # Shed just enough that the steepest downhill neighbour ends at the stopping talus; with the
+        # proportional sharing every other neighbour then ends at or below it (one receiver: emax / 2).
+        shed = emax / (1.0 + emax / esum)
+        given = 0.0
+        for k in range(8):
+            if excess[k] > 0.0:
+                part = shed * (excess[k] / esum)
+                z[i + di[k], j + dj[k]] += part
+                given += part
+        z[i, j] = zc - given
+        moved += 1
+        # The cell and all its neighbours may now violate the talus: re-check them.
+        if not inq[c]:
+            inq[c] = True
+            queue[(head + count) % n] = c
+            count += 1
+        for k in range(8):
+            ii = i + di[k]
+            jj = j + dj[k]
+            if ii >= 0 and ii < nx and jj >= 0 and jj < ny:
+                cc = ii * ny + jj
+                if not inq[cc]:
+                    inq[cc] = True
+                    queue[(head + count) % n] = cc
+                    count += 1
+    return moved, count
+
+
+def relax(
+    z: np.ndarray,
+    seeds: np.ndarray,
+    *,
+    resolution_m: float,
+    repose_angle_rad: float,
+    tol_m: float = 2.5e-4,
+    stop_margin_rad: float = STOP_MARGIN_RAD,
+    max_visits: int = 50_000_000,
+) -> int:
+    """Relax ``z`` (float64, C-contiguous, modified in place) from the flat cell indices ``seeds``.
+
+    Args:
+        z: Heights [m], shape ``(nx, ny)``, float64.
+        seeds: Flat indices (``i * ny + j``) of cells whose heights changed.
+        resolution_m: Cell edge length dx [m].
+        repose_angle_rad: Angle of repose theta [rad].
+        tol_m: Allowed talus excess [m]; 2.5e-4 m at 0.2 m cells is under 0.1 degree of slope.
+        stop_margin_rad: Avalanches stop this far below the repose angle [rad].
+        max_visits: Safety bound on cell visits (never reached in practice).
+
+    Returns:
+        The number of cells that shed material.
+    """
+    if z.dtype != np.float64 or not z.flags.c_contiguous:
+        raise ValueError("relax needs a C-contiguous float64 height array")
+    ta, td = talus_heights(resolution_m, repose_angle_rad)
+    sa, sd = talus_heights(resolution_m, max(repose_angle_rad - stop_margin_rad, 0.0))
+    seeds = np.ascontiguousarray(seeds, dtype=np.int64).reshape(-1)
+    moved, left = _relax_kernel(z, seeds, ta, td, sa, sd, float(tol_m), int(max_visits), _DI, _DJ)
+    if left:
+        raise RuntimeError(f"relaxation did not converge within {max_visits} cell visits")
+    return int(moved)
+
+
+def relax_all(z: np.ndarray, *, resolution_m: float, repose_angle_rad: float, **options) -> int:
+    """Relax every cell of ``z`` in place (initial piles); see :func:`relax`."""
+    seeds = np.arange(z.size, dtype=np.int64)
+    return relax(z, seeds, resolution_m=resolution_m, repose_angle_rad=repose_angle_rad, **options)
+
+
+@nb.njit(cache=True)
+def _prolong(z, dzc, f, seeds):  # pragma: no cover - numba
+    """Add the coarse change ``dzc`` to the fine heights ``z``, block by block and exact in volume.
+
+    A gain is shared evenly over the block's f x f cells; a loss in proportion to the cells' heights,
+    so no cell goes below ground and slopes inside the block only flatten. Writes the fine cells of
+    changed blocks (dilated by one block) into ``seeds``; returns their count.
+    """
+    nxc, nyc = dzc.shape
+    ny = z.shape[1]
+    mark = np.zeros((nxc, nyc), dtype=np.bool_)
+    for bi in range(nxc):
+        for bj in range(nyc):
+            d = dzc[bi, bj]
+            if d == 0.0:
+                continue
+            if d > 0.0:
+                for a in range(f):
+                    for b in range(f):
+                        z[bi * f + a, bj * f + b] += d
+            else:
+                total = 0.0
+                for a in range(f):
+                    for b in range(f):
+                        total += z[bi * f + a, bj * f + b]
+                if total > 0.0:
+                    scale = max(1.0 + d * f * f / total, 0.0)
+                    for a in range(f):
+                        for b in range(f):
+                            z[bi * f + a, bj * f + b] *= scale
+            for da in range(-1, 2):
+                for db in range(-1, 2):
+                    ii = bi + da
+                    jj = bj + db
+                    if ii >= 0 and ii < nxc and jj >= 0 and jj < nyc:
+                        mark[ii, jj] = True
+    count = 0
+    for bi in range(nxc):
+        for bj in range(nyc):
+            if mark[bi, bj]:
+                for a in range(f):
+                    for b in range(f):
+                        seeds[count] = (bi * f + a) * ny + bj * f + b
+                        count += 1
+    return count
+
+
+def relax_multilevel(
+    z: np.ndarray,
+    box: tuple[int, int, int, int],
+    *,
+    resolution_m: float,
+    repose_angle_rad: float,
+    factors: tuple[int, ...] = (6, 3),
+    presmooth: float = 0.0,
+    tol_m: float = 2.5e-4,
+    stop_margin_rad: float = STOP_MARGIN_RAD,
+) -> int:
+    """Relax ``z`` in place after a change inside the cell box ``(i0, i1, j0, j1)`` (inclusive).
+
+    Coarse levels (block factors ``factors``, skipped where the grid does not divide) carry the long
+    transport; the fine level guarantees the talus everywhere. ``presmooth`` > 0 first runs a bounded
+    fine pass (that many visits per box cell). Returns the fine-level shed count.
+    """
+    i0, i1, j0, j1 = (int(v) for v in box)
+    nx, ny = z.shape
+    fine_seeds = [_box_seeds(i0, i1, j0, j1, ny)]
+    if presmooth > 0:
+        # Pre-smoothing: a bounded fine pass that knocks down the cut's own walls, so the coarse
+        # levels see the slide, not the slot.
+        ta, td = talus_heights(resolution_m, repose_angle_rad)
+        sa, sd = talus_heights(resolution_m, max(repose_angle_rad - stop_margin_rad, 0.0))
+        _relax_kernel(
+            z, fine_seeds[0], ta, td, sa, sd, float(tol_m), int(presmooth * fine_seeds[0].size), _DI, _DJ
+        )
+    for f in factors:
+        if nx % f or ny % f:
+            continue
+        zc = np.ascontiguousarray(z.reshape(nx // f, f, ny // f, f).mean(axis=(1, 3)))
+        before = zc.copy()
+        cs = _box_seeds(
+            max(i0 // f - 1, 0),
+            min(i1 // f + 1, nx // f - 1),
+            max(j0 // f - 1, 0),
+            min(j1 // f + 1, ny // f - 1),
+            ny // f,
+        )
+        relax(
+            zc,
+            cs,
+            resolution_m=resolution_m * f,
+            repose_angle_rad=repose_angle_rad,
+            tol_m=tol_m * f,
+            stop_margin_rad=stop_margin_rad,
+        )
+        seeds = np.empty(nx * ny, dtype=np.int64)
+        count = _prolong(z, zc - before, f, seeds)
+        fine_seeds.append(seeds[:count])
+    return relax(
+        z,
+        np.concatenate(fine_seeds),
+        resolution_m=resolution_m,
+        repose_angle_rad=repose_angle_rad,
+        tol_m=tol_m,
+        stop_margin_rad=stop_margin_rad,
+    )
+
+
+def _box_seeds(i0: int, i1: int, j0: int, j1: int, ny: int) -> np.ndarray:
+    if i1 < i0 or j1 < j0:
+        return np.zeros(0, dtype=np.int64)
+    ii, jj = np.meshgrid(np.arange(i0, i1 + 1), np.arange(j0, j1 + 1), indexing="ij")
+    return (ii * ny + jj).ravel()
+
+
+def max_slope_excess_deg(z: np.ndarray, *, resolution_m: float, repose_angle_rad: float) -> float:
+    """Largest slope over the eight neighbour directions minus the repose angle [deg] (<= 0 if stable)."""
+    z = np.ascontiguousarray(z, dtype=np.float64)
+    worst = -math.inf
+    for k in range(8):
+        di, dj = int(_DI[k]), int(_DJ[k])
+        dist = resolution_m * (math.sqrt(2.0) if k >= 4 else 1.0)
+        a = z[max(0, -di) : z.shape[0] - max(0, di), max(0, -dj) : z.shape[1] - max(0, dj)]
+        b = z[max(0, di) : z.shape[0] - max(0, -di) or None, max(0, dj) : z.shape[1] - max(0, -dj) or None]
+        drop = float(np.max(a - b))
+        worst = max(worst, math.degrees(math.atan(drop / dist)))
+    return worst - math.degrees(repose_angle_rad)
