@@ -231,3 +231,30 @@ def test_batched_append_writes_the_same_bytes_as_single_appends(tmp_path):
         }
 
     assert files(single) == files(batched)
+
+
+def test_reorder_buffer_appends_in_episode_order_whatever_the_arrival_order(tmp_path):
+    from wam.schemas.store import EpisodeReorderBuffer
+
+    ref = tmp_path / "ref.zarr"
+    write_store(ref, n_episodes=6, context=False)
+    path = tmp_path / "s.zarr"
+    kw = dict(
+        domain="synthetic",
+        roi_cells=R,
+        bucket_capacity_m3=6.0,
+        tau_h_m=0.02,
+        provenance={"generator": "wam.schemas.synthetic", "seed": 7},
+    )
+    with StoreWriter(path, **kw) as w:
+        w.append_episode(0, episode(0))  # a resumed run: episode 0 is already there
+        buf = EpisodeReorderBuffer(w, range(6), batch=2)
+        assert buf.pending == [1, 2, 3, 4, 5]
+        committed = [buf.push(e, episode(e)) for e in (3, 1, 5, 2, 4)]  # as workers finish
+        assert committed == [0, 0, 0, 3, 2] and w.n_episodes == 6  # 1, 2 and the held 3 go at once
+        with pytest.raises(StoreError, match="not expected"):
+            buf.push(3, episode(3))
+    a, b = SampleStore.open(path), SampleStore.open(ref)
+    for name in ARRAYS:
+        np.testing.assert_array_equal(a.read(name), b.read(name), err_msg=name)
+    assert a.norm == b.norm
