@@ -27,7 +27,7 @@
     <body name="base_link" pos="0 0 0">
       <geom name="chassis" type="box" pos="0.9 0 0.4" size="2.4 1.25 0.6" mass="14000" contype="0" conaffinity="0"/>
       <body name="boom" pos="1.95 0 1.55">
-        <joint name="boom" type="hinge" axis="0 -1 0" range="-1.2 1.2"/>
+        <joint name="boom" type="hinge" axis="0 -1 0" range="-1.2 0.6"/>
         <geom name="boom_arm" type="capsule" fromto="0 0 0 3.30 0 0" size="0.18" mass="2200" contype="0" conaffinity="0"/>
         <body name="bucket" pos="3.30 0 0">
           <joint name="bucket" type="hinge" axis="0 -1 0" range="-1.2 2.4"/>

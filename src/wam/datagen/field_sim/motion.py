@@ -34,7 +34,7 @@ class MotionOptions:
     retreat_m: float = 5.0
     retreat_speed_mps: float = 1.5
     carry_boom_rad: float = float(np.deg2rad(-30.0))
-    dump_boom_rad: float = float(np.deg2rad(35.0))
+    dump_boom_rad: float = float(np.deg2rad(30.0))
     dump_bucket_rad: float = float(np.deg2rad(-20.0))
     transit_s: float = 8.0
     # Keyframe scans: before the pre-scoop dwell ends (during the last metres of the drive in, so

@@ -1,0 +1,252 @@
+"""`convert field-logs` on a simulated loader log: recovery of the truth, and every bad input.
+
+One small simulated log (MinSlope pile, three loading events) is generated per module; each bad
+input is made by rewriting that bag message by message, so the converter meets real rosbags files.
+"""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+from wam.adapters.field.bag import BagReader, BagWriter, stamp_ns, time_msg
+from wam.adapters.field.convert import convert_field_logs
+from wam.adapters.field.profile import load_profile
+from wam.datagen.field_sim.log import simulate_field_log, truth_path
+from wam.datagen.field_sim.minslope_source import MinSlopeScoops
+from wam.datagen.field_sim.recovery import recovery_metrics
+from wam.errors import InputError, StoreError
+from wam.schemas.store import SampleStore
+from wam.schemas.validate import validate_store
+
+EVENTS = 3
+
+
+@pytest.fixture(scope="module")
+def sim_log(tmp_path_factory):
+    bag = tmp_path_factory.mktemp("field") / "sim"
+    simulate_field_log(bag, MinSlopeScoops(seed=5), events=EVENTS, seed=11, progress=False)
+    return bag
+
+
+@pytest.fixture(scope="module")
+def converted(sim_log, tmp_path_factory):
+    store = tmp_path_factory.mktemp("store") / "field.zarr"
+    report = convert_field_logs([sim_log], out=store, progress=False)
+    return store, report
+
+
+def rewrite(src, dst, edit=None, *, storage="mcap"):
+    """Copy a bag message by message; ``edit(topic, t_ns, msg)`` returns a list of (topic, t_ns, msg)."""
+    with BagReader(src) as bag, BagWriter(dst, storage=storage) as out:
+        for topic, t_ns, data in bag.raw(bag.topics):
+            msg = bag.decode(topic, t_ns, data)
+            for item in edit(topic, t_ns, msg) if edit else [(topic, t_ns, msg)]:
+                out.write(*item)
+    return dst
+
+
+def truth(sim_log):
+    return np.load(truth_path(sim_log))
+
+
+def test_recovers_truth(sim_log, converted):
+    store, report = converted
+    assert len(report.converted) == EVENTS and not report.skipped
+    assert validate_store(store) == []
+    m = recovery_metrics(sim_log, store)
+    assert m["matched"] == EVENTS
+    assert m["pre_mae_m"] <= 0.05 and m["post_mae_m"] <= 0.05
+    assert m["valid_cells_per_event"] > 500  # a 10 m ROI has 2,500 cells; occlusion hides the rest
+    # The stored volume is the logged label, whose error against the truth is the label noise.
+    t = truth(sim_log)
+    st = SampleStore.open(store)
+    vol, ok = st.read("volume"), st.read("volume_valid")
+    for k, e in enumerate(report.converted):
+        label = t["label_m3"][k]
+        if np.isnan(label):
+            assert ok[k] == 0
+        else:
+            assert ok[k] == 1 and vol[k] == pytest.approx(label, rel=1e-6)
+            assert abs(vol[k] - t["volume_m3"][k]) <= 4.0 * t["label_sigma_m3"][k]
+        assert e.episode == k
+    # Event-disjoint: one episode per event.
+    table = st.episodes_table()
+    assert sorted(table["id"].tolist()) == list(range(EVENTS)) and (table["n_samples"] == 1).all()
+
+
+def test_sqlite3_bag_converts_the_same(sim_log, converted, tmp_path):
+    db = rewrite(sim_log, tmp_path / "sqlite", storage="sqlite3")
+    store = tmp_path / "s.zarr"
+    report = convert_field_logs([db], out=store, progress=False)
+    ref = SampleStore.open(converted[0])
+    st = SampleStore.open(store)
+    assert len(report.converted) == EVENTS
+    np.testing.assert_array_equal(st.read("height"), ref.read("height"))
+
+
+def test_store_exists(converted, sim_log):
+    with pytest.raises(StoreError, match="exists already"):
+        convert_field_logs([sim_log], out=converted[0], progress=False)
+
+
+def _fails(bags, tmp_path, match, profile=None):
+    out = tmp_path / "out.zarr"
+    with pytest.raises(InputError, match=match) as err:
+        convert_field_logs(bags, out=out, profile=profile, progress=False)
+    assert not out.exists(), "a failed conversion left a store behind"
+    return str(err.value)
+
+
+def test_missing_topic(sim_log, tmp_path):
+    bag = rewrite(sim_log, tmp_path / "b", lambda tp, t, m: [] if tp == "/rtk/odom" else [(tp, t, m)])
+    msg = _fails([bag], tmp_path, "topic /rtk/odom is missing")
+    assert str(bag) in msg and "/lidar/front/points [sensor_msgs/msg/PointCloud2]" in msg
+
+
+def test_wrong_message_type(sim_log, tmp_path):
+    def edit(tp, t, m):
+        if tp == "/rtk/odom":
+            return [("/rtk/odom", t, _float(m.pose.pose.position.x))]
+        return [(tp, t, m)]
+
+    bag = rewrite(sim_log, tmp_path / "b", edit)
+    _fails([bag], tmp_path, r"topic /rtk/odom has type std_msgs/msg/Float64, expected nav_msgs/msg/Odometry")
+
+
+def _float(v):
+    from wam.adapters.field.bag import typestore
+
+    return typestore().types["std_msgs/msg/Float64"](data=float(v))
+
+
+def test_truncated_bag(sim_log, tmp_path):
+    bag = tmp_path / "b"
+    shutil.copytree(sim_log, bag)
+    (data,) = bag.glob("*.mcap")
+    raw = data.read_bytes()
+    data.write_bytes(raw[: int(len(raw) * 0.6)])
+    _fails([bag], tmp_path, f"bag {bag}")
+
+
+def test_time_going_backwards(sim_log, tmp_path):
+    t = truth(sim_log)
+    when = float(t["t_scoop0"][1]) + 2.0
+
+    def edit(tp, t_ns, m):
+        if tp == "/rtk/odom" and abs(t_ns * 1e-9 - when) < 0.026:
+            m.header.stamp = time_msg(t_ns - 400_000_000)
+        return [(tp, t_ns, m)]
+
+    bag = rewrite(sim_log, tmp_path / "b", edit)
+    msg = _fails([bag], tmp_path, "topic /rtk/odom: time goes backwards at t=")
+    assert str(bag) in msg
+
+
+def test_calibration_that_does_not_fit(sim_log, tmp_path):
+    calib = tmp_path / "calib.yaml"
+    # lidar_left mounted 0.5 m higher than it is: its ground sits 0.5 m above the other LiDARs'.
+    calib.write_text(
+        "frames:\n"
+        "  lidar_front: {xyz: [1.30, 0.0, 2.55], rpy_deg: [0, 8, 0]}\n"
+        "  lidar_left: {xyz: [1.00, 0.85, 2.95], rpy_deg: [0, 8, 55]}\n"
+        "  lidar_right: {xyz: [1.00, -0.85, 2.45], rpy_deg: [0, 8, -55]}\n"
+    )
+    profile = load_profile(overrides={"calibration": str(calib)})
+    msg = _fails([sim_log], tmp_path, "calibration of lidar_left does not fit", profile=profile)
+    assert "+0.5" in msg or "+0.4" in msg
+    far = tmp_path / "far.yaml"
+    far.write_text(
+        "frames:\n  lidar_front: {xyz: [30, 0, 2], rpy_deg: [0, 0, 0]}\n"
+        "  lidar_left: {xyz: [1, 1, 2]}\n  lidar_right: {xyz: [1, -1, 2]}\n"
+    )
+    _fails(
+        [sim_log],
+        tmp_path,
+        "calibration of lidar_front does not fit: it puts the sensor 30.1 m",
+        profile=load_profile(overrides={"calibration": str(far)}),
+    )
+    # A cloud in a frame the profile does not name.
+    renamed = load_profile(
+        overrides={"topics": {"lidars": [{"topic": "/lidar/front/points", "frame": "lidar_left"}]}}
+    )
+    _fails(
+        [sim_log], tmp_path, "cloud is in frame 'lidar_front', the profile says 'lidar_left'", profile=renamed
+    )
+
+
+def test_per_event_problems_are_skipped_or_kept(sim_log, tmp_path):
+    """Event 0: NaN post-scoop clouds (skipped); event 1: a pose gap (skipped); event 2: no label (kept)."""
+    t = truth(sim_log)
+    post0 = (float(t["t_scoop1"][0]), float(t["t_post1"][0]))
+    gap1 = (float(t["t_scoop0"][1]) + 1.0, float(t["t_scoop0"][1]) + 2.5)
+    lab2 = float(t["t_label"][2])
+
+    def edit(tp, t_ns, m):
+        s = t_ns * 1e-9
+        if tp.startswith("/lidar/") and post0[0] < s <= post0[1]:
+            m.data = np.frombuffer(np.full(m.data.size // 4, np.nan, np.float32).tobytes(), np.uint8)
+        if tp == "/rtk/odom" and gap1[0] < s < gap1[1]:
+            return []
+        if tp == "/loader/scoop_volume" and abs(s - lab2) < 0.01:
+            return []
+        return [(tp, t_ns, m)]
+
+    bag = rewrite(sim_log, tmp_path / "b", edit)
+    out = tmp_path / "s.zarr"
+    report = convert_field_logs([bag], out=out, progress=False, report_path=tmp_path / "r.json")
+    by_index = {e.index: e for e in report.events}
+    assert (
+        by_index[0].status == "skipped"
+        and "no LiDAR points in the post-scoop keyframes" in by_index[0].reason
+    )
+    assert "empty or all-NaN clouds: /lidar/" in by_index[0].reason
+    assert by_index[1].status == "skipped" and "topic /rtk/odom: gap of 1.5" in by_index[1].reason
+    assert str(bag) in by_index[1].reason
+    assert by_index[2].status == "converted" and not by_index[2].volume_valid
+    st = SampleStore.open(out)
+    assert len(st) == 1 and st.read("volume_valid")[0] == 0 and st.read("volume")[0] == 0
+    assert validate_store(out) == []
+    assert (tmp_path / "r.json").read_text().count('"status": "skipped"') == 2
+
+
+def test_nothing_convertible(sim_log, tmp_path):
+    def edit(tp, t_ns, m):
+        if tp.startswith("/lidar/"):
+            m.data = np.frombuffer(np.full(m.data.size // 4, np.nan, np.float32).tobytes(), np.uint8)
+        return [(tp, t_ns, m)]
+
+    bag = rewrite(sim_log, tmp_path / "b", edit)
+    _fails([bag], tmp_path, "no event could be converted.*no LiDAR points")
+
+
+def test_label_csv_sidecar(sim_log, tmp_path):
+    bag = rewrite(
+        sim_log, tmp_path / "b", lambda tp, t, m: [] if tp == "/loader/scoop_volume" else [(tp, t, m)]
+    )
+    t = truth(sim_log)
+    csv = tmp_path / "labels.csv"
+    csv.write_text(
+        "time_s,volume_m3\n"
+        + "".join(
+            f"{ts:.3f},{v:.4f}\n"
+            for ts, v in zip(t["t_label"], np.nan_to_num(t["label_m3"], nan=2.0), strict=True)
+        )
+    )
+    profile = load_profile(overrides={"topics": {"volume": None}, "labels_csv": "labels.csv"})
+    report = convert_field_logs([bag], out=tmp_path / "s.zarr", profile=profile, progress=False)
+    assert all(e.volume_valid for e in report.converted) and len(report.converted) == EVENTS
+    bad = tmp_path / "bad"
+    shutil.copytree(bag, bad)
+    (tmp_path / "labels.csv").write_text("time_s,volume_m3\n1.0,lots\n")
+    _fails([bad], tmp_path, r"labels .*labels.csv: line 2: not a number", profile=profile)
+
+
+def test_stamps_are_header_times(sim_log):
+    with BagReader(sim_log) as bag:
+        ((_, m),) = list(bag.messages("/tf_static", ("tf2_msgs/msg/TFMessage",)))[:1]
+        assert {tf.child_frame_id for tf in m.transforms} == {"lidar_front", "lidar_left", "lidar_right"}
+        t, odom = next(iter(bag.messages("/rtk/odom", ("nav_msgs/msg/Odometry",))))
+        assert stamp_ns(odom.header.stamp) == t
