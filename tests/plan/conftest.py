@@ -18,8 +18,9 @@ def small_env_factory():
 
             pile = replace(pile, volume_m3=500.0)
             material = MATERIALS[next(iter(MATERIALS))]
-        return MinSlopeEnv(pile, material, seed=seed, max_scoops=max_scoops,
-                           residual_threshold=residual_threshold), seed
+        return MinSlopeEnv(
+            pile, material, seed=seed, max_scoops=max_scoops, residual_threshold=residual_threshold
+        ), seed
 
     assert PileSpec is not None
     return make

@@ -18,8 +18,8 @@ from wam.plan.admissibility import (
 def _legal(n=1):
     """Quantities of a legal scoop: points well inside Omega, low corridor, 3 m^3 swept."""
     e = np.tile([[40.0, 30.0]], (n, 1))
-    b = e + [-4.0, 0.0]
-    c = b + [-3.5, 0.0]
+    b = e + np.array([-4.0, 0.0])
+    c = b + np.array([-3.5, 0.0])
     return np.zeros((n, 7)), PlanQuantities(e, b, c, np.full(n, 0.05), np.full(n, 3.0))
 
 
@@ -51,9 +51,18 @@ def test_legal_action_is_accepted():
         ("corridor", lambda a, q: (a, _replace(q, corridor_height_m=np.array([0.2501])))),
         ("swept_volume", lambda a, q: (a, _replace(q, swept_volume_m3=np.array([0.049])))),
         ("swept_volume", lambda a, q: (a, _replace(q, swept_volume_m3=np.array([np.nan])))),
-        ("entry_displacement", lambda a, q: (a, _replace(q, e_xy=np.array([[40.0, 34.5]]),
-                                                         b_xy=np.array([[36.0, 34.5]]),
-                                                         c_xy=np.array([[32.5, 34.5]])))),
+        (
+            "entry_displacement",
+            lambda a, q: (
+                a,
+                _replace(
+                    q,
+                    e_xy=np.array([[40.0, 34.5]]),
+                    b_xy=np.array([[36.0, 34.5]]),
+                    c_xy=np.array([[32.5, 34.5]]),
+                ),
+            ),
+        ),
     ],
 )
 def test_each_rule_rejects_its_violation(rule, mutate):
@@ -67,7 +76,9 @@ def test_each_rule_rejects_its_violation(rule, mutate):
 
 def test_displacement_rule_lifted_on_first_scoop_and_after_two_low_scoops():
     a, q = _legal()
-    far = _replace(q, e_xy=np.array([[40.0, 40.0]]), b_xy=np.array([[36.0, 40.0]]), c_xy=np.array([[32.5, 40.0]]))
+    far = _replace(
+        q, e_xy=np.array([[40.0, 40.0]]), b_xy=np.array([[36.0, 40.0]]), c_xy=np.array([[32.5, 40.0]])
+    )
     assert not check(a, far, LATER).admissible[0]  # 15 m from the previous entry
     assert check(a, far, DecisionState(0, None, 0)).admissible[0]
     assert not check(a, far, DecisionState(5, (40.0, 25.0), 1)).admissible[0]
@@ -77,8 +88,14 @@ def test_displacement_rule_lifted_on_first_scoop_and_after_two_low_scoops():
 def test_capacity_limit_and_boundaries():
     a, q = _legal()
     # Exactly at the thresholds is legal: h_cor <= 0.25, min(G, C) >= 0.05, d_e <= 9.
-    edge = _replace(q, corridor_height_m=np.array([0.25]), swept_volume_m3=np.array([0.05]),
-                    e_xy=np.array([[40.0, 34.0]]), b_xy=np.array([[36.0, 34.0]]), c_xy=np.array([[32.0, 34.0]]))
+    edge = _replace(
+        q,
+        corridor_height_m=np.array([0.25]),
+        swept_volume_m3=np.array([0.05]),
+        e_xy=np.array([[40.0, 34.0]]),
+        b_xy=np.array([[36.0, 34.0]]),
+        c_xy=np.array([[32.0, 34.0]]),
+    )
     assert check(a, edge, LATER).admissible[0]
     assert check(a, _replace(q, swept_volume_m3=np.array([50.0])), LATER).admissible[0]
     cfg = AdmissibilityConfig(capacity_m3=0.04)  # min(G, C) = 0.04 < 0.05
@@ -107,6 +124,8 @@ def test_agrees_with_the_environment_planner(small_env_factory, rng):
     env, _ = small_env_factory()
     a = rng.uniform(-1.0, 1.0, size=(64, 7))
     plans = env.plan_batch(a)
-    ours = check_plans(a, plans, DecisionState.from_env(env), config=AdmissibilityConfig(capacity_m3=env.capacity_m3))
+    ours = check_plans(
+        a, plans, DecisionState.from_env(env), config=AdmissibilityConfig(capacity_m3=env.capacity_m3)
+    )
     assert ours.admissible.tolist() == admissible_mask(plans, env).tolist()
     assert 0 < ours.admissible.sum() < len(a) or ours.admissible.all()

@@ -3,9 +3,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from wam.errors import InputError
 from wam.plan.closed_loop import run_episode
 from wam.plan.policies import POLICY_NAMES, STAGES, make_policy
-from wam.errors import InputError
 
 
 def test_geometric_heuristic_depletes_a_small_pile_to_its_threshold(small_env_factory):
@@ -24,7 +24,9 @@ def test_geometric_heuristic_depletes_a_small_pile_to_its_threshold(small_env_fa
 
 
 @pytest.mark.parametrize("name", ["diffusion-direct", "wam", "geometric-wm"])
-def test_short_closed_loop_terminates_at_scoop_limit(name, small_env_factory, untrained_proposal, tiny_world_model):
+def test_short_closed_loop_terminates_at_scoop_limit(
+    name, small_env_factory, untrained_proposal, tiny_world_model
+):
     env, seed = small_env_factory(small=True, max_scoops=4)
     pol = make_policy(name, proposal=untrained_proposal, world_model=tiny_world_model)
     res = run_episode(env, pol, episode_seed=seed)
@@ -38,7 +40,9 @@ def test_short_closed_loop_terminates_at_scoop_limit(name, small_env_factory, un
 
 def test_wam_picks_the_largest_predicted_volume(small_env_factory, untrained_proposal, tiny_world_model):
     env, seed = small_env_factory(small=True)
-    d = make_policy("wam", proposal=untrained_proposal, world_model=tiny_world_model).decide(env, episode_seed=seed)
+    d = make_policy("wam", proposal=untrained_proposal, world_model=tiny_world_model).decide(
+        env, episode_seed=seed
+    )
     assert d.predicted_volume_m3.shape == (len(d.candidates),)
     assert d.index == int(np.argmax(d.predicted_volume_m3))
     np.testing.assert_array_equal(d.action, d.candidates.actions[d.index])

@@ -16,7 +16,6 @@ from wam.plan.diffusion import (
 )
 from wam.plan.seeding import proposal_generator
 
-
 CELLS = 30  # a coarse 2 m terrain grid keeps the CPU training short
 
 
@@ -75,15 +74,21 @@ def test_stage_weights_balance_episodes_and_strata():
 
 def test_short_training_covers_action_ranges_and_follows_condition(tmp_path):
     data, _ = _synthetic()
-    model = train_proposal(data, train=TrainConfig(coverage_steps=200, finetune_steps=40, batch_size=64),
-                           device="cpu", progress=False)
+    model = train_proposal(
+        data,
+        train=TrainConfig(coverage_steps=200, finetune_steps=40, batch_size=64),
+        device="cpu",
+        progress=False,
+    )
     hist = model.meta["history"]
     assert [h["stage"] for h in hist] == ["coverage", "finetune"]
     samples = {}
     for cy in (22.0, 38.0):
         h = _pile(cy)
         cond = model.condition(h, 0.5, 0.85)
-        samples[cy] = np.vstack([model.sample(cond, 16, generator=proposal_generator(3, 0, r)) for r in range(8)])
+        samples[cy] = np.vstack(
+            [model.sample(cond, 16, generator=proposal_generator(3, 0, r)) for r in range(8)]
+        )
     a = np.vstack(list(samples.values()))
     assert np.all(np.abs(a) <= 1.0)
     for j in (0, 2, 3, 5, 6):  # the free coordinates span most of [-1, 1]
@@ -96,9 +101,11 @@ def test_short_training_covers_action_ranges_and_follows_condition(tmp_path):
     again = ProposalModel.load(tmp_path / "run", device="cpu")
     h = _pile(30.0)
     g = proposal_generator(1, 2, 3)
-    np.testing.assert_allclose(again.sample(again.condition(h, 0.5, 0.85), 16, generator=g),
-                               model.sample(model.condition(h, 0.5, 0.85), 16, generator=proposal_generator(1, 2, 3)),
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        again.sample(again.condition(h, 0.5, 0.85), 16, generator=g),
+        model.sample(model.condition(h, 0.5, 0.85), 16, generator=proposal_generator(1, 2, 3)),
+        atol=1e-6,
+    )
 
 
 def test_bad_inputs_raise_input_error(tmp_path):

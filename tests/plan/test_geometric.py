@@ -30,7 +30,8 @@ def test_role_targets_offsets_and_clipping():
 def test_j_geom_terms():
     q = PlanQuantities(
         e_xy=np.array([[10.0, 10.0], [10.0, 18.0], [10.0, 10.0]]),
-        b_xy=np.zeros((3, 2)), c_xy=np.zeros((3, 2)),
+        b_xy=np.zeros((3, 2)),
+        c_xy=np.zeros((3, 2)),
         corridor_height_m=np.array([0.0, 0.10, 0.0]),
         swept_volume_m3=np.array([5.1, 8.0, np.nan]),
     )
@@ -53,7 +54,9 @@ def test_assign_roles_takes_nearest_unused_distinct():
     ok[0] = False  # the anchor target itself inadmissible -> its near-duplicate takes the role
     assert assign_roles(pool, ok, np.zeros(len(pool)), targets)[0] == 5
     # J_role prefers the lower J_geom between equally distant candidates.
-    j = j_role(np.array([[0.01, 0, 0, 0, 0, 0, 0], [-0.01, 0, 0, 0, 0, 0, 0]]), np.zeros(7), np.array([3.0, 1.0]))
+    j = j_role(
+        np.array([[0.01, 0, 0, 0, 0, 0, 0], [-0.01, 0, 0, 0, 0, 0, 0]]), np.zeros(7), np.array([3.0, 1.0])
+    )
     assert j[1] < j[0]
 
 
@@ -71,7 +74,11 @@ def test_geometric5_yields_five_distinct_admissible_roles(small_env_factory):
     v_star = 0.85 * env.capacity_m3
     assert abs(g.plans[0].capacity_limited_volume_m3 - v_star) < v_star / 3
     # Cut variants are shorter/shallower and longer/deeper than the anchor in (l, d_max).
-    assert g.actions[1, 3] + g.actions[1, 4] < g.actions[0, 3] + g.actions[0, 4] < g.actions[2, 3] + g.actions[2, 4]
+    assert (
+        g.actions[1, 3] + g.actions[1, 4]
+        < g.actions[0, 3] + g.actions[0, 4]
+        < g.actions[2, 3] + g.actions[2, 4]
+    )
 
 
 def test_geometric5_is_deterministic(small_env_factory):

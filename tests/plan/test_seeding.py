@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from wam.plan.seeding import proposal_generator, proposal_seed
 
@@ -45,3 +46,24 @@ def test_fast_sampler_matches_diffusers_scheduler(untrained_proposal):
         with torch.no_grad():
             m.net.out.weight.zero_()
             m.net.out.bias.zero_()
+
+
+@pytest.mark.gpu
+def test_cuda_graph_sampler_matches_eager():
+    import torch
+
+    from wam.plan.diffusion import DiffusionConfig, ProposalModel
+
+    if not torch.cuda.is_available():
+        pytest.skip("needs CUDA")
+    torch.manual_seed(0)
+    m = ProposalModel(DiffusionConfig(), device="cuda")
+    with torch.no_grad():
+        m.net.out.weight.normal_(0.0, 0.3)
+    z = np.random.default_rng(0).uniform(0, 4, size=(300, 300))
+    cond = m.condition(z, 0.5, 0.85)
+    graph = m.sample(cond, 16, generator=proposal_generator(2, 3, 4))
+    assert m.use_cuda_graph and 16 in m._graphs
+    m.use_cuda_graph = False
+    eager = m.sample(cond, 16, generator=proposal_generator(2, 3, 4))
+    np.testing.assert_allclose(graph, eager, atol=1e-5)

@@ -129,8 +129,11 @@ class PlanQuantities:
     def from_plans(cls, plans: Sequence) -> PlanQuantities:
         """Stack the fields of ``ScoopPlan`` objects (``e_xy``, ``b_xy``, ``c_xy``, ``corridor_height_m``,
         ``swept_volume_m3``)."""
+
         def stack(name):
-            return np.asarray([np.asarray(getattr(p, name), dtype=np.float64) for p in plans], dtype=np.float64)
+            return np.asarray(
+                [np.asarray(getattr(p, name), dtype=np.float64) for p in plans], dtype=np.float64
+            )
 
         if len(plans) == 0:
             empty = np.zeros((0, 2))
@@ -209,7 +212,9 @@ def check(
         volume = quantities.capacity_limited_volume(config.capacity_m3) >= config.min_swept_volume_m3
         d_e = entry_displacement_m(quantities.e_xy, state)
         relocation_allowed = state.first_scoop or state.low_volume_streak >= config.relocation_streak
-        displacement = np.ones(len(a), dtype=bool) if relocation_allowed else d_e <= config.max_entry_displacement_m
+        displacement = (
+            np.ones(len(a), dtype=bool) if relocation_allowed else d_e <= config.max_entry_displacement_m
+        )
     rules = {
         "finite_in_range": in_range,
         "in_workspace": in_ws,
@@ -222,7 +227,11 @@ def check(
 
 
 def check_plans(
-    actions: np.ndarray, plans: Sequence, state: DecisionState, *, config: AdmissibilityConfig = AdmissibilityConfig()
+    actions: np.ndarray,
+    plans: Sequence,
+    state: DecisionState,
+    *,
+    config: AdmissibilityConfig = AdmissibilityConfig(),
 ) -> AdmissibilityReport:
     """:func:`check` on ``ScoopPlan`` objects (as returned by ``env.plan_batch``)."""
     return check(actions, PlanQuantities.from_plans(plans), state, config=config)

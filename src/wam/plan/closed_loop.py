@@ -74,8 +74,16 @@ def timing_summary(per_decision: dict[str, list[float]]) -> dict[str, dict[str, 
     return out
 
 
-def run_episode(env, policy, *, episode_seed: int, episode: int = 0, max_scoops: int | None = None,
-                progress: bool | None = False, reset: bool = True) -> EpisodeResult:
+def run_episode(
+    env,
+    policy,
+    *,
+    episode_seed: int,
+    episode: int = 0,
+    max_scoops: int | None = None,
+    progress: bool | None = False,
+    reset: bool = True,
+) -> EpisodeResult:
     """Run ``policy`` on ``env`` until the environment reports done (threshold or its own scoop limit)
     or ``max_scoops`` scoops, whichever comes first.
 
@@ -101,8 +109,12 @@ def run_episode(env, policy, *, episode_seed: int, episode: int = 0, max_scoops:
     sources: dict[str, int] = {}
     previous = None
     t_start = time.perf_counter()
-    bar = tqdm(total=limit, desc=f"{getattr(policy, 'name', 'policy')} ep {episode}", leave=False,
-               disable=(not progress) if progress is not None else None)
+    bar = tqdm(
+        total=limit,
+        desc=f"{getattr(policy, 'name', 'policy')} ep {episode}",
+        leave=False,
+        disable=(not progress) if progress is not None else None,
+    )
     try:
         while not env.done and len(volumes) < limit:
             d = policy.decide(env, episode_seed=episode_seed, previous_action=previous)

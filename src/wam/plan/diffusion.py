@@ -23,6 +23,7 @@ Training (:func:`train_proposal`) has two stages over five loaded-volume strata 
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import time
@@ -37,6 +38,7 @@ from wam.geometry.action import ACTION_DIM
 __all__ = [
     "CONDITION_CELLS",
     "STRATUM_EDGES",
+    "Conditioning",
     "DiffusionConfig",
     "ProposalData",
     "ProposalModel",
@@ -62,7 +64,9 @@ def downsample_height(z: np.ndarray, *, cells: int = CONDITION_CELLS) -> np.ndar
     z = np.asarray(z, dtype=np.float32)
     n = z.shape[-1]
     if z.shape[-2] != n or n % cells:
-        raise ValueError(f"height must be square with a side that is a multiple of {cells}, got {z.shape[-2:]}")
+        raise ValueError(
+            f"height must be square with a side that is a multiple of {cells}, got {z.shape[-2:]}"
+        )
     f = n // cells
     blocks = z.reshape(*z.shape[:-2], cells, f, cells, f)
     if np.isnan(blocks).any():
@@ -127,7 +131,7 @@ def _build_net(cfg: DiffusionConfig):
             # 1 m grid needs little capacity.
             chans = (4, 16, 32, 32, 32)
             layers = []
-            for cin, cout in zip(chans[:-1], chans[1:], strict=True):
+            for cin, cout in itertools.pairwise(chans):
                 layers += [nn.Conv2d(cin, cout, 3, stride=2, padding=1), nn.SiLU()]
             self.conv = nn.Sequential(*layers)
             side = cfg.cells
@@ -207,6 +211,17 @@ def _resolve_device(device: str):
     return torch.device(device)
 
 
+class Conditioning:
+    """The per-step conditioning of one decision: block shifts ``(blocks, T, hidden)`` on the model's
+    device, and the same as ``per_step[k] = [(1, hidden) per block]`` views for the sampling loop."""
+
+    def __init__(self, tensor):
+        self.tensor = tensor
+        self.per_step = [
+            [tensor[b, k : k + 1] for b in range(tensor.shape[0])] for k in range(tensor.shape[1])
+        ]
+
+
 class ProposalModel:
     """A trained proposal DDPM with a fast, exact ancestral sampler.
 
@@ -224,7 +239,6 @@ class ProposalModel:
         sched = _scheduler(config)
         self.scheduler = sched
         a_bar = sched.alphas_cumprod.to(torch.float64)
-        T = config.num_train_timesteps
         a_prev = torch.cat([torch.ones(1, dtype=torch.float64), a_bar[:-1]])
         beta = 1.0 - a_bar / a_prev
         alpha = 1.0 - beta
@@ -241,6 +255,8 @@ class ProposalModel:
             dim=1,
         )
         self._coeff_list = [tuple(float(v) for v in row) for row in coeff]  # (T, 5) as Python floats
+        self.use_cuda_graph = True
+        self._graphs: dict[int, tuple] = {}
         self.meta: dict = {}
 
     # -- persistence ------------------------------------------------------------------------------
@@ -262,7 +278,9 @@ class ProposalModel:
         run_dir = Path(run_dir)
         cfg_path, w_path = run_dir / CHECKPOINT_CONFIG, run_dir / CHECKPOINT_WEIGHTS
         if not cfg_path.is_file() or not w_path.is_file():
-            raise InputError(f"{run_dir}: not a proposal-model run (needs {CHECKPOINT_CONFIG} and {CHECKPOINT_WEIGHTS})")
+            raise InputError(
+                f"{run_dir}: not a proposal-model run (needs {CHECKPOINT_CONFIG} and {CHECKPOINT_WEIGHTS})"
+            )
         try:
             payload = json.loads(cfg_path.read_text())
             cfg = DiffusionConfig(**payload["config"])
@@ -282,7 +300,7 @@ class ProposalModel:
             z = downsample_height(z, cells=self.config.cells)
         return z
 
-    def condition(self, height_m: np.ndarray, rho: float, fill: float):
+    def condition(self, height_m: np.ndarray, rho: float, fill: float) -> Conditioning:
         """Precompute the per-step conditioning of one decision (terrain, rho_t, g_t) for :meth:`sample`."""
         torch = _torch()
         with torch.inference_mode():
@@ -293,9 +311,8 @@ class ProposalModel:
             T = self.config.num_train_timesteps
             c = torch.tensor([[rho, fill]], dtype=torch.float32, device=self.device).expand(T, 2)
             k = torch.arange(T, device=self.device)
-            shifts = self.net.context(k, feat.expand(T, -1), c)  # blocks x (T, hidden)
-            # Per diffusion index, the list of (1, hidden) shifts of the residual blocks.
-            return [[s[i : i + 1] for s in shifts] for i in range(T)]
+            shifts = torch.stack(self.net.context(k, feat.expand(T, -1), c), dim=0)  # (blocks, T, hidden)
+            return Conditioning(shifts)
 
     def draw_noise(self, n: int, *, generator):
         """The noise of one round ``(T + 1, n, 7)``: the initial ``a_T`` first, then the noise of the
@@ -308,28 +325,79 @@ class ProposalModel:
             noise[i] = torch.randn((n, ACTION_DIM), generator=generator, dtype=torch.float32)
         return noise
 
-    def sample(self, conditioning, n: int, *, generator) -> np.ndarray:
+    def _reverse(self, noise, per_step):
+        """The 50 ancestral steps from ``noise[0]``; ``per_step[k]`` the block shifts of index k."""
+        torch = _torch()
+        coeff = self._coeff_list
+        x = noise[0]
+        for step, k in enumerate(range(self.config.num_train_timesteps - 1, -1, -1)):
+            eps = self.net.eps_from_context(x, per_step[k])
+            c_inv, c_eps, c_x0, c_xk, c_sig = coeff[k]
+            # Python-float coefficients and fused ops: one step is the MLP plus four small kernels.
+            x0 = torch.add(x, eps, alpha=-c_eps).mul_(c_inv).clamp_(-1.0, 1.0)
+            x = torch.add(x0.mul_(c_x0), x, alpha=c_xk)
+            if c_sig > 0.0:
+                x.add_(noise[step + 1], alpha=c_sig)
+        return x.clamp_(-1.0, 1.0)
+
+    def sample(self, conditioning: Conditioning, n: int, *, generator) -> np.ndarray:
         """Draw ``n`` proposals ``(n, 7)`` by the full ancestral reverse process, clipped to ``[-1, 1]``.
 
         ``generator`` (a CPU ``torch.Generator``, see :mod:`wam.plan.seeding`) draws the initial noise
-        and then the noise of every step, so the seed controls all randomness.
+        and then the noise of every step, so the seed controls all randomness. On CUDA the 50 steps are
+        replayed as one captured CUDA graph (about 400 small kernels would otherwise cost more in
+        launches than in arithmetic); set ``use_cuda_graph = False`` to run them eagerly.
         """
         torch = _torch()
-        noise = self.draw_noise(n, generator=generator).to(self.device)
-        coeff = self._coeff_list
+        noise = self.draw_noise(n, generator=generator)
+        if self.device.type == "cuda" and self.use_cuda_graph:
+            out = self._graph_sample(noise, conditioning, n)
+            if out is not None:
+                return out
         with torch.inference_mode():
-            x = noise[0]
-            for step, k in enumerate(range(self.config.num_train_timesteps - 1, -1, -1)):
-                eps = self.net.eps_from_context(x, conditioning[k])
-                c_inv, c_eps, c_x0, c_xk, c_sig = coeff[k]
-                # Python-float coefficients and fused ops: one step is the MLP plus four small kernels.
-                x0 = torch.add(x, eps, alpha=-c_eps).mul_(c_inv).clamp_(-1.0, 1.0)
-                x = torch.add(x0.mul_(c_x0), x, alpha=c_xk)
-                if c_sig > 0.0:
-                    x.add_(noise[step + 1], alpha=c_sig)
-            return x.clamp_(-1.0, 1.0).cpu().numpy().astype(np.float64)
+            return (
+                self._reverse(noise.to(self.device), conditioning.per_step).cpu().numpy().astype(np.float64)
+            )
 
-    def sample_with_scheduler(self, height_m: np.ndarray, rho: float, fill: float, n: int, *, generator) -> np.ndarray:
+    def _graph_sample(self, noise, conditioning: Conditioning, n: int) -> np.ndarray | None:
+        torch = _torch()
+        graph = self._graphs.get(n)
+        try:
+            if graph is None:
+                static_noise = torch.zeros(noise.shape, device=self.device)
+                static_shift = torch.zeros_like(conditioning.tensor)
+                per_step = Conditioning(static_shift).per_step
+                with torch.inference_mode():
+                    side = torch.cuda.Stream()
+                    side.wait_stream(torch.cuda.current_stream())
+                    with torch.cuda.stream(side):
+                        for _ in range(2):  # warm up kernels and allocator outside the capture
+                            self._reverse(static_noise, per_step)
+                    torch.cuda.current_stream().wait_stream(side)
+                    g = torch.cuda.CUDAGraph()
+                    with torch.cuda.graph(g):
+                        static_out = self._reverse(static_noise, per_step)
+                graph = (g, static_noise, static_shift, static_out)
+                self._graphs[n] = graph
+            g, static_noise, static_shift, static_out = graph
+            with torch.inference_mode():
+                static_noise.copy_(noise, non_blocking=True)
+                static_shift.copy_(conditioning.tensor)
+                g.replay()
+                return static_out.cpu().numpy().astype(np.float64)
+        except RuntimeError as err:  # capture unsupported here: run eagerly from now on
+            import warnings
+
+            warnings.warn(
+                f"CUDA-graph sampling disabled ({err}); sampling eagerly", RuntimeWarning, stacklevel=2
+            )
+            self.use_cuda_graph = False
+            self._graphs.clear()
+            return None
+
+    def sample_with_scheduler(
+        self, height_m: np.ndarray, rho: float, fill: float, n: int, *, generator
+    ) -> np.ndarray:
         """Reference sampler: the plain network and ``DDPMScheduler.step`` with the same generator
         (slow; tests check :meth:`sample` against it)."""
         torch = _torch()
@@ -372,7 +440,9 @@ class ProposalData:
             raise InputError(f"proposal data: action must have shape (N, 7), got {self.action.shape}")
         for name in ("rho", "fill", "episode"):
             if getattr(self, name).shape != (n,):
-                raise InputError(f"proposal data: {name} must have shape ({n},), got {getattr(self, name).shape}")
+                raise InputError(
+                    f"proposal data: {name} must have shape ({n},), got {getattr(self, name).shape}"
+                )
         if self.height_m.shape[0] != n:
             raise InputError(f"proposal data: {self.height_m.shape[0]} heights for {n} actions")
 
@@ -380,8 +450,15 @@ class ProposalData:
         return len(self.action)
 
     @classmethod
-    def from_store(cls, path: str | Path, *, capacity_m3: float = 6.0, split: str = "train",
-                   cells: int = CONDITION_CELLS, chunk: int = 512) -> ProposalData:
+    def from_store(
+        cls,
+        path: str | Path,
+        *,
+        capacity_m3: float = 6.0,
+        split: str = "train",
+        cells: int = CONDITION_CELLS,
+        chunk: int = 512,
+    ) -> ProposalData:
         """Read the transitions of one split of a sample store whose ``height`` covers the whole
         workspace (a Global-60 store: 300 x 300 cells, world-fixed frame)."""
         from wam.schemas.store import SampleStore
@@ -395,7 +472,9 @@ class ProposalData:
             )
         pose = store.read("roi_pose")
         if pose.size and np.any(np.abs(pose[:, 2]) > 1e-6):
-            raise StoreError(f"{path}: height is not world-fixed (roi_pose heading varies); use a Global-60 store")
+            raise StoreError(
+                f"{path}: height is not world-fixed (roi_pose heading varies); use a Global-60 store"
+            )
         keep = store.split_indices(split)
         if len(keep) == 0:
             raise StoreError(f"{path}: no samples in the {split!r} split")
@@ -403,10 +482,16 @@ class ProposalData:
         action = store.read("action", keep).astype(np.float64)
         vol = store.read("volume", keep).astype(np.float64)
         rho = store.read("remaining_ratio", keep).astype(np.float64)
-        ok = np.all(np.isfinite(action), axis=1) & store.read("volume_valid", keep).astype(bool) & np.isfinite(rho)
+        ok = (
+            np.all(np.isfinite(action), axis=1)
+            & store.read("volume_valid", keep).astype(bool)
+            & np.isfinite(rho)
+        )
         keep, action, vol, rho = keep[ok], action[ok], vol[ok], rho[ok]
         if len(keep) == 0:
-            raise StoreError(f"{path}: no {split} sample has an action, a loaded volume and a remaining ratio")
+            raise StoreError(
+                f"{path}: no {split} sample has an action, a loaded volume and a remaining ratio"
+            )
         heights = np.empty((len(keep), cells, cells), dtype=np.float16)
         for s in range(0, len(keep), chunk):
             block = store.read("height", keep[s : s + chunk])
@@ -482,9 +567,14 @@ def train_proposal(
     hm = np.asarray(data.height_m, dtype=np.float32)
     finite = hm[np.isfinite(hm)]
     base = config or DiffusionConfig()
-    cfg = DiffusionConfig(**{**asdict(base), "cells": hm.shape[-1],
-                             "height_mean_m": float(finite.mean()) if finite.size else 0.0,
-                             "height_std_m": float(max(finite.std(), 1e-3)) if finite.size else 1.0})
+    cfg = DiffusionConfig(
+        **{
+            **asdict(base),
+            "cells": hm.shape[-1],
+            "height_mean_m": float(finite.mean()) if finite.size else 0.0,
+            "height_std_m": float(max(finite.std(), 1e-3)) if finite.size else 1.0,
+        }
+    )
     torch.manual_seed(train.seed)
     model = ProposalModel(cfg, device=device)
     net, dev = model.net, model.device
@@ -498,8 +588,10 @@ def train_proposal(
     T = cfg.num_train_timesteps
     history = []
     show = progress if progress is not None else None
-    for stage, steps, lr in (("coverage", train.coverage_steps, train.lr),
-                             ("finetune", train.finetune_steps, train.lr * train.finetune_lr_scale)):
+    for stage, steps, lr in (
+        ("coverage", train.coverage_steps, train.lr),
+        ("finetune", train.finetune_steps, train.lr * train.finetune_lr_scale),
+    ):
         if steps <= 0:
             continue
         p, w = stage_weights(data, stage=stage, boost=train.boost)
@@ -508,8 +600,12 @@ def train_proposal(
         opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=train.weight_decay)
         lr_sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps, eta_min=lr * 0.05)
         t0, run = time.perf_counter(), 0.0
-        bar = tqdm(range(steps), desc=f"proposal {stage}", disable=(not show) if show is not None else None,
-                   leave=False)
+        bar = tqdm(
+            range(steps),
+            desc=f"proposal {stage}",
+            disable=(not show) if show is not None else None,
+            leave=False,
+        )
         for i in bar:
             idx = torch.multinomial(p_t, train.batch_size, replacement=True, generator=gen).to(dev)
             a0 = actions[idx]
@@ -527,11 +623,16 @@ def train_proposal(
             run = loss.item() if i == 0 else 0.98 * run + 0.02 * loss.item()
             if i % 200 == 0:
                 bar.set_postfix(loss=f"{run:.4f}")
-        history.append({"stage": stage, "steps": steps, "final_loss_ema": run,
-                        "seconds": time.perf_counter() - t0})
+        history.append(
+            {"stage": stage, "steps": steps, "final_loss_ema": run, "seconds": time.perf_counter() - t0}
+        )
         if log is not None:
             log(f"proposal {stage}: {steps} steps, loss {run:.4f}, {time.perf_counter() - t0:.1f} s")
     net.eval()
-    model.meta = {"train": asdict(train), "history": history, "n_transitions": len(data),
-                  "n_episodes": int(len(np.unique(data.episode)))}
+    model.meta = {
+        "train": asdict(train),
+        "history": history,
+        "n_transitions": len(data),
+        "n_episodes": len(np.unique(data.episode)),
+    }
     return model

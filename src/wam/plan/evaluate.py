@@ -67,20 +67,24 @@ def table_v(results: Sequence[EpisodeResult], *, policies: Sequence[str] | None 
             continue
         n10 = [r.n10 for r in rs if r.success]
         ms = [r.timing_ms.get("total", {}).get("median", math.nan) for r in rs]
-        rows.append({
-            "policy": p,
-            "name": DISPLAY_NAMES.get(p, p),
-            "episodes": len(rs),
-            "success": len(n10),
-            "censored": len(rs) - len(n10),
-            "mean_n10": float(np.mean(n10)) if n10 else math.nan,
-            "terminal_residual_pct": float(np.mean([100.0 * r.terminal_residual for r in rs])),
-            "mean_load_m3": float(np.mean([r.mean_load_m3 for r in rs])),
-            "mean_scoops": float(np.mean([r.n_scoops for r in rs])),
-            "decision_ms_median": float(np.nanmedian(ms)) if np.isfinite(ms).any() else math.nan,
-            "fallback_fraction": float(
-                sum(r.sources.get("geometric-fallback", 0) for r in rs) / max(sum(r.n_scoops for r in rs), 1)),
-        })
+        rows.append(
+            {
+                "policy": p,
+                "name": DISPLAY_NAMES.get(p, p),
+                "episodes": len(rs),
+                "success": len(n10),
+                "censored": len(rs) - len(n10),
+                "mean_n10": float(np.mean(n10)) if n10 else math.nan,
+                "terminal_residual_pct": float(np.mean([100.0 * r.terminal_residual for r in rs])),
+                "mean_load_m3": float(np.mean([r.mean_load_m3 for r in rs])),
+                "mean_scoops": float(np.mean([r.n_scoops for r in rs])),
+                "decision_ms_median": float(np.nanmedian(ms)) if np.isfinite(ms).any() else math.nan,
+                "fallback_fraction": float(
+                    sum(r.sources.get("geometric-fallback", 0) for r in rs)
+                    / max(sum(r.n_scoops for r in rs), 1)
+                ),
+            }
+        )
     return rows
 
 
@@ -115,8 +119,16 @@ def paired_n10(results: Sequence[EpisodeResult], a: str, b: str) -> dict | None:
             b_better += 1
         else:
             undecided += 1
-    out = {"a": a, "b": b, "pairs": len(eps), "both_success": len(na), "a_better": a_better,
-           "b_better": b_better, "ties": ties, "both_failed": undecided}
+    out = {
+        "a": a,
+        "b": b,
+        "pairs": len(eps),
+        "both_success": len(na),
+        "a_better": a_better,
+        "b_better": b_better,
+        "ties": ties,
+        "both_failed": undecided,
+    }
     if na:
         na_, nb_ = np.asarray(na, float), np.asarray(nb, float)
         out["mean_n10_a_both"] = float(na_.mean())
@@ -136,8 +148,9 @@ def paired_n10(results: Sequence[EpisodeResult], a: str, b: str) -> dict | None:
 
 
 # ---------------------------------------------------------------------------------------- plots
-def plot_paired_n10(results: Sequence[EpisodeResult], path: str | Path, *, a: str = "wam",
-                    b: str = "diffusion-direct") -> Path | None:
+def plot_paired_n10(
+    results: Sequence[EpisodeResult], path: str | Path, *, a: str = "wam", b: str = "diffusion-direct"
+) -> Path | None:
     """Scatter of paired N10 (x: ``b``, y: ``a``); failures drawn at their censoring count, hollow."""
     import matplotlib
 
@@ -171,8 +184,9 @@ def plot_paired_n10(results: Sequence[EpisodeResult], path: str | Path, *, a: st
     return path
 
 
-def plot_residual_curves(results: Sequence[EpisodeResult], path: str | Path, *,
-                         threshold: float = 0.10) -> Path | None:
+def plot_residual_curves(
+    results: Sequence[EpisodeResult], path: str | Path, *, threshold: float = 0.10
+) -> Path | None:
     """Residual pile volume [%] against scoop count, one thin line per episode, coloured by policy."""
     import matplotlib
 
@@ -188,8 +202,14 @@ def plot_residual_curves(results: Sequence[EpisodeResult], path: str | Path, *,
         for r in (r for r in results if r.policy == p):
             if not r.remaining:
                 continue
-            ax.plot(np.arange(1, len(r.remaining) + 1), 100.0 * np.asarray(r.remaining), color=f"C{k}",
-                    lw=0.6, alpha=0.5, label=DISPLAY_NAMES.get(p, p) if first else None)
+            ax.plot(
+                np.arange(1, len(r.remaining) + 1),
+                100.0 * np.asarray(r.remaining),
+                color=f"C{k}",
+                lw=0.6,
+                alpha=0.5,
+                label=DISPLAY_NAMES.get(p, p) if first else None,
+            )
             first = False
     ax.axhline(100.0 * threshold, color="k", ls="--", lw=0.8)
     ax.set_xlabel("scoops executed")
@@ -207,43 +227,78 @@ def _fmt(v, spec):
     return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
 
 
-def write_outputs(results: Sequence[EpisodeResult], out_dir: str | Path, *,
-                  policies: Sequence[str] | None = None, meta: dict | None = None) -> dict:
+def write_outputs(
+    results: Sequence[EpisodeResult],
+    out_dir: str | Path,
+    *,
+    policies: Sequence[str] | None = None,
+    meta: dict | None = None,
+) -> dict:
     """Write the per-episode CSV, Table V (csv, md), the paired comparisons and the plots."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     results = sorted(results, key=lambda r: (r.policy, r.episode))
     with open(out / "episodes.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["policy", "episode", "seed", "success", "n10", "n_scoops", "terminal_residual_pct",
-                    "mean_load_m3", "fallback_decisions", "decision_ms_median", "wall_s"])
+        w.writerow(
+            [
+                "policy",
+                "episode",
+                "seed",
+                "success",
+                "n10",
+                "n_scoops",
+                "terminal_residual_pct",
+                "mean_load_m3",
+                "fallback_decisions",
+                "decision_ms_median",
+                "wall_s",
+            ]
+        )
         for r in results:
-            w.writerow([r.policy, r.episode, r.seed, int(r.success), "" if r.n10 is None else r.n10, r.n_scoops,
-                        f"{100 * r.terminal_residual:.3f}", f"{r.mean_load_m3:.4f}",
-                        r.sources.get("geometric-fallback", 0),
-                        f"{r.timing_ms.get('total', {}).get('median', math.nan):.3f}", f"{r.wall_s:.2f}"])
+            w.writerow(
+                [
+                    r.policy,
+                    r.episode,
+                    r.seed,
+                    int(r.success),
+                    "" if r.n10 is None else r.n10,
+                    r.n_scoops,
+                    f"{100 * r.terminal_residual:.3f}",
+                    f"{r.mean_load_m3:.4f}",
+                    r.sources.get("geometric-fallback", 0),
+                    f"{r.timing_ms.get('total', {}).get('median', math.nan):.3f}",
+                    f"{r.wall_s:.2f}",
+                ]
+            )
     rows = table_v(results, policies=policies)
     with open(out / "table5.csv", "w", newline="") as f:
         if rows:
             w = csv.DictWriter(f, fieldnames=list(rows[0]))
             w.writeheader()
             w.writerows(rows)
-    lines = ["| Policy | Success | Mean N10 | Terminal resid. (%) | Mean load (m^3) | Decision ms (median) |",
-             "| --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        "| Policy | Success | Mean N10 | Terminal resid. (%) | Mean load (m^3) | Decision ms (median) |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
     for r in rows:
-        lines.append(f"| {r['name']} | {r['success']}/{r['episodes']} | {_fmt(r['mean_n10'], '.1f')} | "
-                     f"{r['terminal_residual_pct']:.2f} | {r['mean_load_m3']:.2f} | "
-                     f"{_fmt(r['decision_ms_median'], '.1f')} |")
+        lines.append(
+            f"| {r['name']} | {r['success']}/{r['episodes']} | {_fmt(r['mean_n10'], '.1f')} | "
+            f"{r['terminal_residual_pct']:.2f} | {r['mean_load_m3']:.2f} | "
+            f"{_fmt(r['decision_ms_median'], '.1f')} |"
+        )
     pairs = [p for p in (paired_n10(results, a, b) for a, b in PAIRS) if p is not None]
     if pairs:
         lines.append("")
         for p in pairs:
             red = p.get("n10_reduction_pct_both")
-            lines.append(f"- {DISPLAY_NAMES.get(p['a'], p['a'])} vs {DISPLAY_NAMES.get(p['b'], p['b'])}: "
-                         f"better in {p['a_better']}/{p['pairs']} paired episodes, worse in {p['b_better']}, "
-                         f"{p['both_failed']} both failed; N10 reduction over the {p['both_success']} pairs "
-                         f"both completed: {_fmt(red, '.1f')}%"
-                         + (f" (Wilcoxon p = {p['wilcoxon_p']:.2g})" if "wilcoxon_p" in p else ""))
+            lines.append(
+                f"- {DISPLAY_NAMES.get(p['a'], p['a'])} vs {DISPLAY_NAMES.get(p['b'], p['b'])}: "
+                f"better in {p['a_better']}/{p['pairs']} paired episodes, worse in {p['b_better']}, "
+                f"{p['both_failed']} both failed; N10 reduction over the {p['both_success']} pairs "
+                f"both completed: {_fmt(red, '.1f')}%"
+                + (f" (Wilcoxon p = {p['wilcoxon_p']:.2g})" if "wilcoxon_p" in p else "")
+            )
     (out / "table5.md").write_text("\n".join(lines) + "\n")
     (out / "paired.json").write_text(json.dumps({"pairs": pairs, "meta": meta or {}}, indent=2))
     plot_paired_n10(results, out / "paired_n10.png")
@@ -279,9 +334,11 @@ _WORKER: dict = {}
 
 
 def _init_worker(settings: EvalSettings, threads: int) -> None:
+    """Per-process set-up; ``threads`` 0 leaves torch's thread count alone."""
     import torch
 
-    torch.set_num_threads(max(1, threads))
+    if threads > 0:
+        torch.set_num_threads(threads)
     _WORKER.clear()
     _WORKER["settings"] = settings
     _WORKER["policies"] = {}
@@ -296,8 +353,13 @@ def episode_env(index: int, settings: EvalSettings):
         configs[settings.episodes] = test_configurations(n=settings.episodes)
     cfg = configs[settings.episodes][index]
     pile, material, seed = _unpack_configuration(cfg)
-    env = MinSlopeEnv(pile, material, seed=seed, max_scoops=settings.max_scoops,
-                      residual_threshold=settings.residual_threshold)
+    env = MinSlopeEnv(
+        pile,
+        material,
+        seed=seed,
+        max_scoops=settings.max_scoops,
+        residual_threshold=settings.residual_threshold,
+    )
     return env, int(seed)
 
 
@@ -313,8 +375,13 @@ def _run_task(policy: str, index: int) -> dict:
     settings: EvalSettings = _WORKER["settings"]
     pols = _WORKER["policies"]
     if policy not in pols:
-        pols[policy] = make_policy(policy, proposal=settings.proposal, world_model=settings.world_model,
-                                   sac=settings.sac, device=settings.device)
+        pols[policy] = make_policy(
+            policy,
+            proposal=settings.proposal,
+            world_model=settings.world_model,
+            sac=settings.sac,
+            device=settings.device,
+        )
     env, seed = episode_env(index, settings)
     return run_episode(env, pols[policy], episode_seed=seed, episode=index, progress=False).to_dict()
 
@@ -365,42 +432,61 @@ def evaluate(
     # Episode-major order: every policy's episode i runs before episode i + 1, so a time-boxed run
     # leaves complete pairs.
     tasks = [(p, i) for i in range(settings.episodes) for p in policies if (p, i) not in done]
-    workers = workers or max(1, (os.cpu_count() or 2) - 0)
+    workers = workers or os.cpu_count() or 1
     workers = max(1, min(workers, len(tasks))) if tasks else 1
     log(f"evaluate: {len(tasks)} episodes to run ({len(done)} already done) on {workers} worker(s)")
     t0 = time.perf_counter()
     if tasks:
-        import multiprocessing as mp
+        bar = tqdm(
+            total=len(tasks), desc="episodes", disable=(not progress) if progress is not None else None
+        )
 
-        bar = tqdm(total=len(tasks), desc="episodes", disable=(not progress) if progress is not None else None)
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                 initializer=_init_worker, initargs=(settings, 1)) as pool, \
-                open(journal, "a") as jf:
-            pending = {}
-            queue = list(tasks)
-            while queue or pending:
-                over = time_budget_s is not None and time.perf_counter() - t0 > time_budget_s
-                while queue and len(pending) < 2 * workers and not over:
-                    p, i = queue.pop(0)
-                    pending[pool.submit(_run_task, p, i)] = (p, i)
-                if not pending:
-                    break
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    p, i = pending.pop(fut)
-                    res = fut.result()
-                    jf.write(json.dumps(res) + "\n")
-                    jf.flush()
-                    bar.update(1)
-                    log(f"  {p:>20s} ep {i:2d}: {'ok ' if res['success'] else 'FAIL'} "
-                        f"scoops {res['n_scoops']:4d} residual {100 * res['terminal_residual']:5.2f}% "
-                        f"load {res['mean_load_m3']:.2f} m3 ({res['wall_s']:.0f} s)")
-                if over:
-                    queue.clear()
+        def record(jf, p, i, res):
+            jf.write(json.dumps(res) + "\n")
+            jf.flush()
+            bar.update(1)
+            log(
+                f"  {p:>20s} ep {i:2d}: {'ok ' if res['success'] else 'FAIL'} "
+                f"scoops {res['n_scoops']:4d} residual {100 * res['terminal_residual']:5.2f}% "
+                f"load {res['mean_load_m3']:.2f} m3 ({res['wall_s']:.0f} s)"
+            )
+
+        def over():
+            return time_budget_s is not None and time.perf_counter() - t0 > time_budget_s
+
+        with open(journal, "a") as jf:
+            if workers == 1:  # in this process: no spawn cost (tests, small runs)
+                _init_worker(settings, 0)
+                for p, i in tasks:
+                    if over():
+                        break
+                    record(jf, p, i, _run_task(p, i))
+            else:
+                import multiprocessing as mp
+
+                with ProcessPoolExecutor(
+                    max_workers=workers,
+                    mp_context=mp.get_context("spawn"),
+                    initializer=_init_worker,
+                    initargs=(settings, 1),
+                ) as pool:
+                    pending = {}
+                    queue = list(tasks)
+                    while queue or pending:
+                        while queue and len(pending) < 2 * workers and not over():
+                            p, i = queue.pop(0)
+                            pending[pool.submit(_run_task, p, i)] = (p, i)
+                        if not pending:
+                            break
+                        finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                        for fut in finished:
+                            p, i = pending.pop(fut)
+                            record(jf, p, i, fut.result())
         bar.close()
     results = [r for r in load_results(journal) if r.policy in policies and r.episode < settings.episodes]
-    complete = all((p, i) in {(r.policy, r.episode) for r in results}
-                   for p in policies for i in range(settings.episodes))
+    complete = all(
+        (p, i) in {(r.policy, r.episode) for r in results} for p in policies for i in range(settings.episodes)
+    )
     meta = {"settings": settings.__dict__, "complete": complete, "wall_s": time.perf_counter() - t0}
     summary = write_outputs(results, out, policies=policies, meta=meta)
     summary["complete"] = complete

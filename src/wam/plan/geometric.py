@@ -258,10 +258,24 @@ def build_geometric5(
         cand_j = np.concatenate([grid_j, all_j])
         best = int(np.argmin(cand_j))
         plans = grid_plans + all_plans
-        return GeometricSet(cand_a[best : best + 1], ["fallback"], [plans[best]], cand_j[best : best + 1],
-                            np.zeros(1, dtype=bool), anchor, planned, report)
+        return GeometricSet(
+            cand_a[best : best + 1],
+            ["fallback"],
+            [plans[best]],
+            cand_j[best : best + 1],
+            np.zeros(1, dtype=bool),
+            anchor,
+            planned,
+            report,
+        )
     idx = [c for _, c in picks]
     return GeometricSet(
-        actions_all[idx], [r for r, _ in picks], [all_plans[i] for i in idx], all_j[idx],
-        np.ones(len(idx), dtype=bool), anchor, planned, report,
+        actions_all[idx],
+        [r for r, _ in picks],
+        [all_plans[i] for i in idx],
+        all_j[idx],
+        np.ones(len(idx), dtype=bool),
+        anchor,
+        planned,
+        report,
     )

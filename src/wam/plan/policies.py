@@ -152,10 +152,15 @@ class GeometricHeuristicPolicy:
         self.target_fill = target_fill
 
     def candidates(self, env, *, episode_seed: int, previous_action: np.ndarray | None) -> CandidateSet:
-        return geometric_candidates(env, episode_seed=episode_seed, state=DecisionState.from_env(env),
-                                    config=config_for_env(env, self.config), target_fill=self.target_fill,
-                                    previous_action=previous_action,
-                                    timing={"proposal": 0.0, "admissibility": 0.0})
+        return geometric_candidates(
+            env,
+            episode_seed=episode_seed,
+            state=DecisionState.from_env(env),
+            config=config_for_env(env, self.config),
+            target_fill=self.target_fill,
+            previous_action=previous_action,
+            timing={"proposal": 0.0, "admissibility": 0.0},
+        )
 
     def decide(self, env, *, episode_seed: int, previous_action: np.ndarray | None = None) -> Decision:
         cs = self.candidates(env, episode_seed=episode_seed, previous_action=previous_action)
@@ -213,14 +218,26 @@ def _need(res: dict, key: str, name: str):
     return res[key]
 
 
-register_policy("diffusion-direct", lambda r: DiffusionDirectPolicy(
-    DiffusionProposer(_need(r, "proposal", "diffusion-direct"), config=r.get("config"))))
-register_policy("wam", lambda r: WamPolicy(
-    DiffusionProposer(_need(r, "proposal", "wam"), config=r.get("config")),
-    WorldModelRanker(_need(r, "world_model", "wam"))))
+register_policy(
+    "diffusion-direct",
+    lambda r: DiffusionDirectPolicy(
+        DiffusionProposer(_need(r, "proposal", "diffusion-direct"), config=r.get("config"))
+    ),
+)
+register_policy(
+    "wam",
+    lambda r: WamPolicy(
+        DiffusionProposer(_need(r, "proposal", "wam"), config=r.get("config")),
+        WorldModelRanker(_need(r, "world_model", "wam")),
+    ),
+)
 register_policy("geometric-heuristic", lambda r: GeometricHeuristicPolicy(config=r.get("config")))
-register_policy("geometric-wm", lambda r: GeometricWMPolicy(
-    WorldModelRanker(_need(r, "world_model", "geometric-wm")), config=r.get("config")))
+register_policy(
+    "geometric-wm",
+    lambda r: GeometricWMPolicy(
+        WorldModelRanker(_need(r, "world_model", "geometric-wm")), config=r.get("config")
+    ),
+)
 register_policy("sac", lambda r: SacPolicy(_need(r, "sac", "sac")))
 
 POLICY_NAMES: tuple[str, ...] = ("diffusion-direct", "wam", "geometric-heuristic", "geometric-wm", "sac")

@@ -58,15 +58,30 @@ class CandidateSet:
         return len(self.actions)
 
 
-def geometric_candidates(env, *, episode_seed: int, state: DecisionState, config: AdmissibilityConfig,
-                         target_fill: float, previous_action: np.ndarray | None, source: str = "geometric",
-                         timing: dict[str, float] | None = None) -> CandidateSet:
+def geometric_candidates(
+    env,
+    *,
+    episode_seed: int,
+    state: DecisionState,
+    config: AdmissibilityConfig,
+    target_fill: float,
+    previous_action: np.ndarray | None,
+    source: str = "geometric",
+    timing: dict[str, float] | None = None,
+) -> CandidateSet:
     """The Geometric-5 set as a :class:`CandidateSet` (proposal time = construction minus planning)."""
     timing = {} if timing is None else timing
     inner: dict[str, float] = {}
     t0 = time.perf_counter()
-    g = build_geometric5(env, episode_seed=episode_seed, state=state, config=config, target_fill=target_fill,
-                         previous_action=previous_action, timing=inner)
+    g = build_geometric5(
+        env,
+        episode_seed=episode_seed,
+        state=state,
+        config=config,
+        target_fill=target_fill,
+        previous_action=previous_action,
+        timing=inner,
+    )
     total = time.perf_counter() - t0
     timing["admissibility"] = timing.get("admissibility", 0.0) + inner.get("admissibility", 0.0)
     timing["proposal"] = timing.get("proposal", 0.0) + total - inner.get("admissibility", 0.0)
@@ -85,8 +100,16 @@ class DiffusionProposer:
         config: The admissibility thresholds (shared with every policy).
     """
 
-    def __init__(self, model: ProposalModel, *, per_round: int = 16, max_rounds: int = 8, n_candidates: int = 5,
-                 target_fill: float = TARGET_FILL, config: AdmissibilityConfig | None = None):
+    def __init__(
+        self,
+        model: ProposalModel,
+        *,
+        per_round: int = 16,
+        max_rounds: int = 8,
+        n_candidates: int = 5,
+        target_fill: float = TARGET_FILL,
+        config: AdmissibilityConfig | None = None,
+    ):
         self.model = model
         self.per_round = per_round
         self.max_rounds = max_rounds
@@ -94,8 +117,14 @@ class DiffusionProposer:
         self.target_fill = target_fill
         self.config = config or AdmissibilityConfig()
 
-    def propose(self, env, *, episode_seed: int, state: DecisionState | None = None,
-                previous_action: np.ndarray | None = None) -> CandidateSet:
+    def propose(
+        self,
+        env,
+        *,
+        episode_seed: int,
+        state: DecisionState | None = None,
+        previous_action: np.ndarray | None = None,
+    ) -> CandidateSet:
         """The candidate set of the environment's current decision (no side effects on ``env``)."""
         state = state or DecisionState.from_env(env)
         config = config_for_env(env, self.config)
@@ -110,14 +139,16 @@ class DiffusionProposer:
         for r in range(self.max_rounds):
             rounds = r + 1
             t0 = time.perf_counter()
-            props = self.model.sample(cond, self.per_round,
-                                      generator=proposal_generator(episode_seed, state.scoop_index, r))
+            props = self.model.sample(
+                cond, self.per_round, generator=proposal_generator(episode_seed, state.scoop_index, r)
+            )
             t1 = time.perf_counter()
             round_plans = list(env.plan_batch(props))
             report = check_plans(props, round_plans, state, config=config)
             prior = np.asarray(accepted).reshape(-1, ACTION_DIM)
-            new = select_distinct(props, report.admissible, accepted=prior, limit=self.n_candidates,
-                                  delta=config.distinct_delta)
+            new = select_distinct(
+                props, report.admissible, accepted=prior, limit=self.n_candidates, delta=config.distinct_delta
+            )
             t2 = time.perf_counter()
             timing["proposal"] += t1 - t0
             timing["admissibility"] += t2 - t1
@@ -127,8 +158,15 @@ class DiffusionProposer:
             plans.extend(round_plans[i] for i in new)
             if len(accepted) >= self.n_candidates:
                 return CandidateSet(np.asarray(accepted), plans, "diffusion", rounds, examined, timing=timing)
-        fallback = geometric_candidates(env, episode_seed=episode_seed, state=state, config=config,
-                                        target_fill=self.target_fill, previous_action=previous_action,
-                                        source="geometric-fallback", timing=timing)
+        fallback = geometric_candidates(
+            env,
+            episode_seed=episode_seed,
+            state=state,
+            config=config,
+            target_fill=self.target_fill,
+            previous_action=previous_action,
+            source="geometric-fallback",
+            timing=timing,
+        )
         fallback.rounds, fallback.examined = rounds, examined
         return fallback
