@@ -1,4 +1,4 @@
-"""ROS2 bags written with rosbags round-trip through wam's reader (mcap and sqlite3); bad bags fail clearly."""
+"""Bags written with rosbags round-trip through wam's reader (mcap and sqlite3); bad bags fail clearly."""
 
 from __future__ import annotations
 
@@ -101,5 +101,5 @@ def test_not_a_bag(tmp_path):
         BagReader(tmp_path / "nothing")
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"this is not an mcap file at all")
-    with pytest.raises(InputError, match="junk.mcap"):
+    with pytest.raises(InputError, match=r"junk\.mcap"):
         BagReader(junk)

@@ -63,7 +63,7 @@ def test_overrides_move_the_edge_and_inverse_round_trips(rng):
 
 
 def test_bad_overrides():
-    with pytest.raises(InputError, match="kinematics.boom_lenght_m is not a loader dimension"):
+    with pytest.raises(InputError, match=r"kinematics\.boom_lenght_m is not a loader dimension"):
         LoaderKinematics.from_profile({"boom_lenght_m": 3.0})
-    with pytest.raises(InputError, match="boom_length_m = 40.0 m"):
+    with pytest.raises(InputError, match=r"boom_length_m = 40\.0 m"):
         LoaderKinematics.from_profile({"boom_length_m": 40.0})

@@ -85,7 +85,7 @@ def test_bad_clouds():
     msg = make_pointcloud2(
         {"x": np.ones(4, np.float32), "y": np.ones(4, np.float32)}, frame_id="f", stamp_ns=0
     )
-    with pytest.raises(InputError, match="lacks field.*z.*has x, y"):
+    with pytest.raises(InputError, match=r"lacks field.*z.*has x, y"):
         read_points(msg, source="bag b: topic /t at t=1.000 s: ")
     full = make_pointcloud2({c: np.ones(4, np.float32) for c in "xyz"}, frame_id="f", stamp_ns=0)
     full.data = full.data[:-5]

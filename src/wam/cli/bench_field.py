@@ -21,7 +21,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--events", type=int, default=1000, help="events of the generated log")
     parser.add_argument("--seed", type=int, default=0, help="seed of the generated log")
     parser.add_argument("--bag", default=None, help="convert this simulated bag instead of generating one")
-    parser.add_argument("--workdir", default=None, help="where to put the log and store (default: a temp dir)")
+    parser.add_argument(
+        "--workdir", default=None, help="where to put the log and store (default: a temp dir)"
+    )
     parser.add_argument("--keep", action="store_true", help="keep the generated log and store")
 
 
@@ -50,13 +52,17 @@ def run(args: argparse.Namespace) -> int:
         n = len(report.events)
         print(report.summary())
         rate = n / seconds if seconds > 0 else float("inf")
-        print(f"convert field-logs: {n} events in {seconds:.1f} s ({rate:.2f} events/s); "
-              f"1,000 events: {1000 / rate:.0f} s (target <= 300 s)")
+        print(
+            f"convert field-logs: {n} events in {seconds:.1f} s ({rate:.2f} events/s); "
+            f"1,000 events: {1000 / rate:.0f} s (target <= 300 s)"
+        )
         try:
             m = recovery_metrics(bag, store)
-            print(f"recovery: pre-scoop MAE {m['pre_mae_m']:.3f} m, post-scoop MAE {m['post_mae_m']:.3f} m "
-                  f"(p95 {m['pre_p95_m']:.3f} m, {m['valid_cells_per_event']:.0f} valid cells/event); "
-                  f"volume MAE {m['volume_mae_m3']:.3f} m^3 vs label noise {m['label_mae_m3']:.3f} m^3")
+            print(
+                f"recovery: pre-scoop MAE {m['pre_mae_m']:.3f} m, post-scoop MAE {m['post_mae_m']:.3f} m "
+                f"(p95 {m['pre_p95_m']:.3f} m, {m['valid_cells_per_event']:.0f} valid cells/event); "
+                f"volume MAE {m['volume_mae_m3']:.3f} m^3 vs label noise {m['label_mae_m3']:.3f} m^3"
+            )
         except Exception as err:  # a real bag has no truth: the timing still stands
             print(f"recovery: not measured ({err})")
     finally:

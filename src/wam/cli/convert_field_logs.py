@@ -28,7 +28,10 @@ def run(args: argparse.Namespace) -> int:
     from wam.adapters.field.convert import convert_field_logs
 
     report = convert_field_logs(
-        args.bags, out=args.out, profile=args.profile, report_path=args.report,
+        args.bags,
+        out=args.out,
+        profile=args.profile,
+        report_path=args.report,
         progress=False if args.quiet else None,
     )
     if not args.quiet:

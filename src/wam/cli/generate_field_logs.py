@@ -30,7 +30,11 @@ def run(args: argparse.Namespace) -> int:
 
     source = MinSlopeScoops(seed=args.seed, material_name=args.material)
     out = simulate_field_log(
-        args.out, source, events=args.events, seed=args.seed, options=FieldSimOptions(storage=args.storage),
+        args.out,
+        source,
+        events=args.events,
+        seed=args.seed,
+        options=FieldSimOptions(storage=args.storage),
         progress=False if args.quiet else None,
     )
     if not args.quiet:

@@ -201,7 +201,7 @@ def _trajectory(ev: LoadingEvent, clock: _Clock, kin: LoaderKinematics, source: 
 def _label_phases(
     traj: BucketTrajectory, pre, boom: np.ndarray, bucket: np.ndarray, profile: LogProfile
 ) -> np.ndarray:
-    """Approach until the lip is below the pre-scoop surface, then cut, curl (bucket rate), lift (boom rate)."""
+    """Phases: approach until the lip is below the pre-scoop surface, then cut, curl, lift (by rates)."""
     o = profile.segmentation
     i, j = pre.index_of(traj.lip_xyz[:, 0], traj.lip_xyz[:, 1])
     inside = (i >= 0) & (i < pre.shape[0]) & (j >= 0) & (j < pre.shape[1])

@@ -122,7 +122,7 @@ def rotation_rpy(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.nda
 
 
 def base_to_world(points_base: np.ndarray, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-    """Points ``(..., 3)`` in base_link to the world, for a base pose ``(3,)`` / ``(3, 3)`` or per-frame batches."""
+    """Points ``(..., 3)`` in base_link to the world for a base pose ``(3,)``, ``(3, 3)`` (or batches)."""
     return np.einsum("...ij,...j->...i", rotation, points_base) + position
 
 

@@ -111,8 +111,14 @@ def find_events(
             # backs out as after a scoop: only then is it a scoop that went wrong.
             if retreat_m >= o.min_retreat_m:
                 got = float(np.rad2deg(curl_gain.max())) if curl_gain.size else 0.0
-                return "skip", (f"no curl: the bucket curls {got:.0f} deg, less than "
-                                f"{np.rad2deg(o.min_curl_rad):.0f} deg"), -1
+                return (
+                    "skip",
+                    (
+                        f"no curl: the bucket curls {got:.0f} deg, less than "
+                        f"{np.rad2deg(o.min_curl_rad):.0f} deg"
+                    ),
+                    -1,
+                )
             return "none", "", -1
         i_c = i_f + int(np.argmax(curl_gain >= o.min_curl_rad))
         # A rise of the boom above its lowest point so far (lowering it is no lift).
@@ -121,8 +127,14 @@ def find_events(
         if lift_gain.size == 0 or lift_gain.max() < o.min_lift_rad:
             return "skip", "no lift: the boom does not rise after the curl", -1
         if r0 < 0 or retreat_m < o.min_retreat_m:
-            return "short", (f"no retreat: the loader backs off {retreat_m:.1f} m before it stops "
-                             f"(at least {o.min_retreat_m:.1f} m)"), -1
+            return (
+                "short",
+                (
+                    f"no retreat: the loader backs off {retreat_m:.1f} m before it stops "
+                    f"(at least {o.min_retreat_m:.1f} m)"
+                ),
+                -1,
+            )
         return "ok", "", a1 + 1 + r0
 
     i = 0

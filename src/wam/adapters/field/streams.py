@@ -131,7 +131,8 @@ def read_joints(bag: BagReader, topic: str, boom: str, bucket: str) -> JointSeri
         if names not in index:
             if boom not in names or bucket not in names:
                 raise InputError(
-                    f"bag {bag.path}: topic {topic}: joint state at t={stamp_ns(msg.header.stamp) * 1e-9:.3f} s "
+                    f"bag {bag.path}: topic {topic}: joint state at "
+                    f"t={stamp_ns(msg.header.stamp) * 1e-9:.3f} s "
                     f"has joints {list(names)}, the profile needs {boom!r} and {bucket!r}"
                 )
             index[names] = (names.index(boom), names.index(bucket))

@@ -118,7 +118,7 @@ def _cast(
             gap = pz - _height(z, x0, y0, res, px, py)
             if gap <= 0.0:
                 lo, hi = max(t - step, min_range), t
-                for _ in range(20):
+                for _ in range(30):
                     mid = 0.5 * (lo + hi)
                     g = (
                         origin[2]
@@ -262,7 +262,7 @@ class LidarSpec:
 
     @property
     def columns(self) -> int:
-        return int(round(self.azimuth_fov_deg / self.azimuth_step_deg))
+        return round(self.azimuth_fov_deg / self.azimuth_step_deg)
 
     def beam_directions(self) -> np.ndarray:
         """Unit beam directions in the sensor frame, ``(rings * columns, 3)``, ring-major (organized)."""
