@@ -1,0 +1,92 @@
+"""Repose-angle calibration: slump a steep cone of particles, measure the settled flank angle.
+
+Protocol (docs/mpm.md): a cone of ``height_m`` with a 50 degree flank, steeper than the repose
+angles of the presets, stands on the rough ground plane; it slumps and settles (no bucket). The top surface
+is the highest particle top (z + s/2) in each ``spacing`` cell; the flank angle is the least-squares
+slope of top height against distance from the pile axis over the cells between 20 % and 80 % of the
+settled peak height (the rounded crest and the toe are left out).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from wam.geometry.grid import HeightGrid
+
+from .materials import MpmMaterial
+from .scene import MpmScene
+from .settings import COARSE, SolverSettings
+
+__all__ = ["ReposeMeasurement", "cone_terrain", "flank_angle_deg", "measure_repose_angle"]
+
+
+def cone_terrain(*, height_m: float, flank_deg: float = 60.0, resolution_m: float = 0.1,
+                 margin_m: float = 3.0) -> HeightGrid:
+    """A cone of ``height_m`` with flank angle ``flank_deg``, centred in a grid at the origin."""
+    radius = height_m / math.tan(math.radians(flank_deg))
+    half = radius + margin_m + height_m  # room for the slumped toe
+    n = int(np.ceil(2 * half / resolution_m))
+    xs = -half + (np.arange(n) + 0.5) * resolution_m
+    r = np.hypot(*np.meshgrid(xs, xs, indexing="ij"))
+    z = np.clip(height_m - r * math.tan(math.radians(flank_deg)), 0.0, None)
+    return HeightGrid(z, -half, -half, resolution_m)
+
+
+def flank_angle_deg(points: np.ndarray, *, spacing_m: float, low: float = 0.2, high: float = 0.8) -> float:
+    """Flank angle [deg] of a conical pile of particles, fitted on its top surface (see module doc)."""
+    pts = np.asarray(points, float)
+    centre = pts[:, :2].mean(axis=0)
+    ij = np.floor((pts[:, :2] - centre) / spacing_m).astype(np.int64)
+    keys, inv = np.unique(ij, axis=0, return_inverse=True)
+    top = np.full(len(keys), -np.inf)
+    np.maximum.at(top, inv.ravel(), pts[:, 2] + 0.5 * spacing_m)
+    r = np.hypot(*((keys + 0.5) * spacing_m).T)
+    peak = top.max()
+    sel = (top >= low * peak) & (top <= high * peak)
+    if sel.sum() < 5:
+        return float("nan")
+    slope, _ = np.polyfit(r[sel], top[sel], 1)
+    return float(math.degrees(math.atan(-slope)))
+
+
+@dataclass(frozen=True)
+class ReposeMeasurement:
+    friction: float
+    angle_deg: float
+    settle_time_s: float
+    particles: int
+    peak_height_m: float
+
+
+def measure_repose_angle(material: MpmMaterial, *, settings: SolverSettings = COARSE, height_m: float = 3.0,
+                         flank_deg: float = 50.0, settle_s: float = 4.0, device: str = "cpu",
+                         seed: int = 0) -> ReposeMeasurement:
+    """Slump a cone of ``material`` (initial flank ``flank_deg``) and return its settled flank angle."""
+    terrain = cone_terrain(height_m=height_m, flank_deg=flank_deg, resolution_m=settings.spacing_m / 2)
+    scene = MpmScene([terrain], material=material, settings=settings, bucket=None, device=device, seed=seed)
+    t = scene.settle(max_time_s=settle_s, min_time_s=1.5)
+    pts = scene.positions(0)
+    angle = flank_angle_deg(pts, spacing_m=settings.spacing_m)
+    return ReposeMeasurement(material.friction, angle, t, len(pts), float(pts[:, 2].max()))
+
+
+def calibration_table(frictions, *, base: MpmMaterial, settings: SolverSettings = COARSE,
+                      height_m: float = 3.0, device: str = "cpu") -> list[ReposeMeasurement]:
+    """Measure :func:`measure_repose_angle` for each Newton ``friction`` (the docs' table)."""
+    from dataclasses import replace
+
+    return [measure_repose_angle(replace(base, friction=float(mu)), settings=settings, height_m=height_m,
+                                 device=device) for mu in frictions]
+
+
+if __name__ == "__main__":  # python -m wam.datagen.mpm.calibrate 0.8 0.9 1.0 ...
+    import sys
+
+    from .materials import MPM_PRESETS
+
+    for m in calibration_table([float(v) for v in sys.argv[1:]], base=MPM_PRESETS["dry_sand"]):
+        print(f"friction {m.friction:.3f}  angle {m.angle_deg:5.1f} deg  peak {m.peak_height_m:.2f} m  "
+              f"settled in {m.settle_time_s:.1f} s  ({m.particles} particles)", flush=True)

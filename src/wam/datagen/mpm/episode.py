@@ -1,0 +1,82 @@
+"""MPM episodes: a working-face section of a MinSlope pile, scoops chosen the MinSlope way.
+
+The pile, its seeded surface roughness, its material and the initial face anchor come from
+:class:`wam.datagen.minslope.env.MinSlopeEnv`, so an MPM episode starts from the very terrain a
+MinSlope episode of the same (pile, material, seed) starts from. The MPM scene simulates only a
+``section_m`` square around the anchor (the face side gets ``face_margin_m`` of open ground for the
+bucket's approach); walls hold the cut sides. Actions are drawn like MinSlope's heuristic
+(:func:`~wam.datagen.minslope.env.sample_near_anchor`), planned on the *current MPM surface* with
+the shared :mod:`wam.geometry.scoop_path`, and the one whose swept volume is closest to 85 % of the
+bucket's capacity is executed (the same 7-D action means the same scoop in every domain).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from wam.datagen.minslope.cutting import swept_volumes
+from wam.datagen.minslope.env import MinSlopeEnv, sample_near_anchor
+from wam.datagen.minslope.materials import Material
+from wam.datagen.minslope.piles import PileSpec
+from wam.geometry.bucket import Bucket
+from wam.geometry.grid import HeightGrid
+from wam.geometry.scoop_path import ScoopPath, path_from_profiles, scoop_profiles
+
+__all__ = ["EpisodeSpec", "choose_action", "pile_section"]
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One MPM episode: a MinSlope pile, material and seed, and its split."""
+
+    episode_id: int
+    pile: PileSpec
+    material: Material
+    seed: int
+    split: str
+
+    def context(self) -> dict:
+        return {"pile": self.pile.name, "family": self.pile.family, "material": self.material.name,
+                "seed": int(self.seed)}
+
+
+def pile_section(spec: EpisodeSpec, *, section_m: float = 12.0, face_margin_m: float = 4.0,
+                 bucket: Bucket | None = None) -> tuple[HeightGrid, np.ndarray]:
+    """The initial terrain of the episode's working-face section and the face anchor (world, m).
+
+    The section spans ``[ax - section_m + face_margin_m, ax + face_margin_m]`` in x (the loader
+    comes from +x) and ``ay +- section_m / 2`` in y, on the MinSlope 0.2 m cells.
+    """
+    env = MinSlopeEnv(spec.pile, spec.material, seed=spec.seed, bucket=bucket, max_scoops=1)
+    terrain = env.terrain
+    anchor = env.anchor_xy.copy()
+    res = terrain.resolution_m
+    i0 = int(np.floor((anchor[0] + face_margin_m - section_m - terrain.x0_m) / res))
+    j0 = int(np.floor((anchor[1] - 0.5 * section_m - terrain.y0_m) / res))
+    n = round(section_m / res)
+    nx, ny = terrain.shape
+    i0, j0 = min(max(i0, 0), nx - n), min(max(j0, 0), ny - n)
+    z = terrain.z[i0:i0 + n, j0:j0 + n].copy()
+    return HeightGrid(z, terrain.x0_m + i0 * res, terrain.y0_m + j0 * res, res), anchor
+
+
+def choose_action(terrain: HeightGrid, anchor_xy: np.ndarray, rng: np.random.Generator, *, bucket: Bucket,
+                  candidates: int = 16, target_fill: float = 0.85) -> tuple[np.ndarray, ScoopPath]:
+    """A productive action on ``terrain``: of ``candidates`` near the anchor, the one whose swept
+    volume is closest to ``target_fill`` of the capacity with its cut inside the section."""
+    a = sample_near_anchor(rng, candidates)
+    prof = scoop_profiles(terrain, a, np.asarray(anchor_xy, float))
+    g = swept_volumes(terrain, prof, bucket=bucket)
+    nx, ny = terrain.shape
+    x0, y0 = terrain.x0_m, terrain.y0_m
+    x1, y1 = x0 + nx * terrain.resolution_m, y0 + ny * terrain.resolution_m
+    pts = np.stack([prof.b_xy, prof.c_xy], axis=1)
+    margin = 0.5 * bucket.outer_width_m
+    inside = np.all((pts[..., 0] > x0 + 0.5) & (pts[..., 0] < x1) & (pts[..., 1] > y0 + margin)
+                    & (pts[..., 1] < y1 - margin), axis=1)
+    score = np.abs(g - target_fill * bucket.heaped_capacity_m3)
+    score = np.where(inside, score, np.inf) if inside.any() else -g
+    k = int(np.argmin(score))
+    return a[k], path_from_profiles(prof, k)

@@ -1,0 +1,191 @@
+"""wam materials as Newton implicit-MPM parameters, and the repose-angle calibration table.
+
+Newton's implicit MPM bounds the deviatoric stress by a Drucker-Prager cone,
+``|dev sigma| <= yield_stress + friction * p`` in its own tensor-to-vector scaling, so its
+``friction`` is *not* ``tan(phi)``. The map from a repose angle to ``friction`` is measured: a
+cone of particles steeper than any repose angle slumps on a rough ground and the settled flank
+angle is read off its top surface (:func:`wam.datagen.mpm.calibrate.measure_repose_angle`). The
+measured table is :data:`REPOSE_CALIBRATION`; :func:`friction_for_repose` interpolates it.
+
+Cohesion c [Pa] enters as ``yield_stress = sqrt(2) * c``: in simple shear the Frobenius norm of
+the deviatoric stress is ``sqrt(2) * tau``, and Mohr-Coulomb gives ``tau = c`` at zero pressure.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from wam.errors import InputError
+
+__all__ = [
+    "MPM_PRESETS",
+    "REPOSE_CALIBRATION",
+    "MpmMaterial",
+    "friction_for_repose",
+    "mpm_material",
+    "repose_for_friction",
+]
+
+# (Newton friction, settled flank angle [deg]) measured by ``python -m wam.datagen.mpm.calibrate``
+# on the CPU with the COARSE settings (0.2 m particles, 0.4 m voxels, dt 1/30 s, 24 iterations, PIC,
+# 100 Pa numerical cohesion): a 3 m cone with a 50-degree flank slumps for 4 s (docs/mpm.md). A
+# repeat at friction 0.95 gave 44.7 deg (the 50-degree start caps the range): left out, so the table
+# is monotone. The response is steep: +0.05 in friction is about +6 deg near 30 deg.
+REPOSE_CALIBRATION: tuple[tuple[float, float], ...] = (
+    (0.700, 20.2),
+    (0.750, 26.2),
+    (0.800, 34.3),
+    (0.825, 38.2),
+    (0.850, 40.0),
+    (0.875, 41.9),
+    (0.900, 45.1),
+    (1.000, 48.9),
+)
+
+
+def _table() -> tuple[np.ndarray, np.ndarray]:
+    mu = np.array([m for m, _ in REPOSE_CALIBRATION])
+    angle = np.array([a for _, a in REPOSE_CALIBRATION])
+    return mu, angle
+
+
+def friction_for_repose(repose_angle_deg: float) -> float:
+    """Newton ``friction`` whose settled pile stands at ``repose_angle_deg`` (interpolated table)."""
+    mu, angle = _table()
+    if not angle[0] <= repose_angle_deg <= angle[-1]:
+        raise InputError(
+            f"repose angle {repose_angle_deg:.1f} deg is outside the calibrated range "
+            f"{angle[0]:.0f}-{angle[-1]:.0f} deg of wam.datagen.mpm.materials.REPOSE_CALIBRATION"
+        )
+    return float(np.interp(repose_angle_deg, angle, mu))
+
+
+def repose_for_friction(friction: float) -> float:
+    """Settled repose angle [deg] the calibration table predicts for a Newton ``friction``."""
+    mu, angle = _table()
+    return float(np.interp(friction, mu, angle))
+
+
+@dataclass(frozen=True)
+class MpmMaterial:
+    """One granular material in Newton's implicit-MPM parameters.
+
+    Attributes:
+        name: Material name (the wam/MinSlope name where it comes from one).
+        bulk_density_kg_m3: Loose bulk density; each particle carries ``bulk_density * spacing^3``.
+        packing_fraction: Solid fraction of the bulk; bulk volume = solid volume / packing fraction.
+        repose_angle_deg: Angle of repose the preset is calibrated to [deg].
+        friction: Newton ``mpm:friction`` (the Drucker-Prager slope, not tan(phi)).
+        cohesion_pa: Cohesion c [Pa]; Newton's ``yield_stress`` is ``sqrt(2) * c``.
+        young_modulus_pa: Newton ``mpm:young_modulus`` [Pa]; very stiff is the inelastic limit.
+        poisson_ratio: Newton ``mpm:poisson_ratio``.
+        bucket_friction: Coulomb friction of the steel bucket on the material.
+        ground_friction: Coulomb friction of the ground plane on the material.
+        numerical_cohesion_pa: A small cohesion added to every material [Pa]: without it the
+            zero-pressure surface layer creeps for ever (measured: a 45-degree cone loses ~1 deg/s).
+    """
+
+    name: str
+    bulk_density_kg_m3: float
+    packing_fraction: float
+    repose_angle_deg: float
+    friction: float
+    cohesion_pa: float = 0.0
+    young_modulus_pa: float = 1.0e15
+    poisson_ratio: float = 0.3
+    bucket_friction: float = 0.4
+    ground_friction: float = 0.8
+    numerical_cohesion_pa: float = 100.0
+
+    def __post_init__(self):
+        if not (self.bulk_density_kg_m3 > 0 and 0 < self.packing_fraction <= 1 and self.friction >= 0):
+            raise InputError(
+                f"MPM material {self.name!r}: density, packing fraction and friction must be positive"
+            )
+        if self.cohesion_pa < 0:
+            raise InputError(f"MPM material {self.name!r}: cohesion must be >= 0 Pa, got {self.cohesion_pa}")
+
+    @property
+    def solid_density_kg_m3(self) -> float:
+        return self.bulk_density_kg_m3 / self.packing_fraction
+
+    @property
+    def yield_stress_pa(self) -> float:
+        return math.sqrt(2.0) * (self.cohesion_pa + self.numerical_cohesion_pa)
+
+    def newton_parameters(self) -> dict[str, float]:
+        """The per-particle ``model.mpm.*`` values this material sets."""
+        return {
+            "friction": float(self.friction),
+            "yield_stress": float(self.yield_stress_pa),
+            "young_modulus": float(self.young_modulus_pa),
+            "poisson_ratio": float(self.poisson_ratio),
+            # No tensile strength beyond cohesion, no compressive cap: a granular material.
+            "tensile_yield_ratio": 0.0,
+            "yield_pressure": 1.0e12,
+        }
+
+    def with_repose(self, repose_angle_deg: float) -> MpmMaterial:
+        mu = friction_for_repose(repose_angle_deg)
+        return replace(self, repose_angle_deg=repose_angle_deg, friction=mu)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _preset(name, bulk_density, packing, repose, cohesion=0.0, bucket_friction=0.4):
+    return MpmMaterial(name, bulk_density, packing, repose, friction_for_repose(repose), cohesion,
+                       bucket_friction=bucket_friction)
+
+
+# The MinSlope materials (wam.datagen.minslope.materials.MATERIALS), same names, densities, cohesion
+# and repose angles; the friction comes from the calibration table. Packing 0.60 (physics.md).
+def _from_minslope() -> dict[str, MpmMaterial]:
+    from wam.datagen.minslope.materials import MATERIALS
+
+    return {name: _preset(name, m.bulk_density_kg_m3, 0.60, m.repose_angle_deg, m.cohesion_pa)
+            for name, m in MATERIALS.items()}
+
+
+MPM_PRESETS: dict[str, MpmMaterial] = _from_minslope()
+
+
+def mpm_material(material: Any, *, repose_angle_deg: float | None = None) -> MpmMaterial:
+    """An :class:`MpmMaterial` from a preset name, an ``MpmMaterial``, or any wam material object.
+
+    A wam material (MinSlope's ``MATERIALS`` entries) is read by attribute: bulk density,
+    repose angle (falling back to the internal friction angle), cohesion, packing fraction.
+    """
+    if isinstance(material, MpmMaterial):
+        out = material
+    elif isinstance(material, str):
+        if material not in MPM_PRESETS:
+            raise InputError(f"unknown MPM material {material!r}; presets: {', '.join(MPM_PRESETS)}")
+        out = MPM_PRESETS[material]
+    else:
+        def pick(*names, default=None):
+            for n in names:
+                v = material.get(n) if isinstance(material, dict) else getattr(material, n, None)
+                if v is not None:
+                    return float(v)
+            return default
+
+        name = material.get("name") if isinstance(material, dict) else getattr(material, "name", None)
+        name = name or "custom"
+        density = pick("bulk_density_kg_m3", "density_kg_m3", "bulk_density", "density")
+        repose = pick("repose_angle_deg", "angle_of_repose_deg")
+        if repose is None:
+            rad = pick("repose_angle_rad", "friction_angle_rad", "internal_friction_rad")
+            repose = math.degrees(rad) if rad is not None else pick("friction_angle_deg")
+        if density is None or repose is None:
+            raise InputError(f"material {name!r}: needs a bulk density and a repose (or friction) angle")
+        cohesion = pick("cohesion_pa", "cohesion", default=0.0)
+        packing = pick("packing_fraction", default=0.6)
+        out = MpmMaterial(str(name), density, packing, repose, friction_for_repose(repose), cohesion)
+    if repose_angle_deg is not None:
+        out = out.with_repose(repose_angle_deg)
+    return out

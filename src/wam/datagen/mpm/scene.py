@@ -1,0 +1,379 @@
+"""A Newton implicit-MPM scene: granular piles from height maps, a ground plane, kinematic buckets.
+
+One :class:`MpmScene` holds ``E`` independent piles (environments) side by side in one Newton model,
+each with its own kinematic bucket, so one solver step advances every pile at once (GPU throughput).
+Piles are placed ``env_stride_m`` apart along x, far enough that their grids never touch; each pile
+keeps its own world frame (the pile's height map coordinates) in this API, the offset is internal.
+
+Particles fill the terrain volume on a regular lattice of ``spacing_m``: in each column every lattice
+point below the terrain height is a particle of mass ``bulk_density * spacing^3``. Heights are any
+:class:`~wam.geometry.grid.HeightGrid`, so a user may start from any terrain and let it settle with
+no bucket at all (:meth:`MpmScene.settle`).
+
+The bucket is a closed triangle mesh (:meth:`wam.geometry.bucket.Bucket.mesh`) on a kinematic body;
+its pose and velocity are written every step (``body_q``/``body_qd``, Newton's "forward" collider
+velocity mode). Heightfields are not MPM colliders in Newton 1.8, so the ground is a plane at z = 0.
+Particles leave the simulation by losing Newton's ``ParticleFlags.ACTIVE`` flag: arrays keep their
+size, the solver ignores them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from wam.errors import InputError, StoreError
+from wam.geometry.bucket import Bucket, BucketPose
+from wam.geometry.grid import HeightGrid
+
+from .materials import MpmMaterial
+from .settings import COARSE, SolverSettings
+from .warp_env import init_warp
+
+__all__ = ["PARK_HEIGHT_M", "MpmScene", "particles_from_heights"]
+
+# Where an idle bucket waits: far above any pile, so it never meets a particle.
+PARK_HEIGHT_M = 40.0
+
+
+def particles_from_heights(
+    terrain: HeightGrid, *, spacing_m: float, jitter: float = 0.0, rng: np.random.Generator | None = None
+) -> np.ndarray:
+    """Lattice particles filling the volume under ``terrain`` (world frame), shape ``(N, 3)`` [m].
+
+    Columns sit at ``x0 + (i + 0.5) s`` (s = ``spacing_m``) over the grid's extent, layers at
+    ``(k + 0.5) s``; a point is kept when it is below the height of the cell it falls in. NaN cells
+    hold no material. ``jitter`` (fraction of s, uniform) breaks the lattice's symmetry; it needs ``rng``.
+    """
+    if not spacing_m > 0:
+        raise InputError(f"particle spacing must be positive, got {spacing_m}")
+    z = np.asarray(terrain.z, float)
+    nx, ny = z.shape
+    ext_x, ext_y = nx * terrain.resolution_m, ny * terrain.resolution_m
+    xs = terrain.x0_m + (np.arange(int(np.floor(ext_x / spacing_m))) + 0.5) * spacing_m
+    ys = terrain.y0_m + (np.arange(int(np.floor(ext_y / spacing_m))) + 0.5) * spacing_m
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    i, j = terrain.index_of(gx, gy)
+    h = z[np.clip(i, 0, nx - 1), np.clip(j, 0, ny - 1)]
+    h = np.where(np.isfinite(h), h, 0.0)
+    layers = np.floor(h / spacing_m + 0.5).astype(np.int64)  # lattice points with (k + 0.5) s < h
+    count = np.maximum(layers, 0)
+    cx = np.repeat(gx.ravel(), count.ravel())
+    cy = np.repeat(gy.ravel(), count.ravel())
+    starts = np.cumsum(count.ravel()) - count.ravel()
+    k = np.arange(int(count.sum())) - np.repeat(starts, count.ravel())
+    pts = np.stack([cx, cy, (k + 0.5) * spacing_m], axis=1)
+    if jitter > 0:
+        if rng is None:
+            raise ValueError("jitter needs an rng")
+        pts += rng.uniform(-0.5, 0.5, pts.shape) * jitter * spacing_m
+        pts[:, 2] = np.maximum(pts[:, 2], 0.25 * spacing_m)
+    return pts
+
+
+def _quat_xyzw(rot: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(rot).as_quat()  # scalar-last, Warp's layout
+
+
+@dataclass
+class _Env:
+    first: int
+    count: int
+    offset: np.ndarray  # world offset of this pile inside the Newton model [m]
+    body: int
+
+
+class MpmScene:
+    """``E`` granular piles in one Newton implicit-MPM model, each with a kinematic bucket.
+
+    Args:
+        piles: One initial terrain per environment (world frame of that pile).
+        material: The granular material (Newton parameters and densities), or one per pile.
+        settings: Solver settings (spacing, time step, iterations...).
+        bucket: Bucket geometry, or None for a scene without a bucket (settling, calibration).
+        device: Warp device, ``"cpu"`` or ``"cuda"``.
+        seed: Seed of the lattice jitter; the same seed reproduces the run on the CPU.
+        jitter: Lattice jitter as a fraction of the spacing.
+        env_stride_m: Distance between piles along x in the model [m].
+        particles: Optional explicit initial particles per environment (world frame), instead of
+            filling ``piles``; used to resume from a checkpoint.
+        walls: Static frictional walls on the sides of each pile's grid where the terrain meets the
+            grid edge with material (a section cut out of a larger pile stays a section instead of
+            collapsing outward); sides where the terrain is at ground level stay open.
+    """
+
+    def __init__(
+        self,
+        piles: Sequence[HeightGrid],
+        *,
+        material: MpmMaterial | Sequence[MpmMaterial],
+        settings: SolverSettings = COARSE,
+        bucket: Bucket | None = None,
+        device: str = "cpu",
+        seed: int = 0,
+        jitter: float = 0.1,
+        env_stride_m: float | None = None,
+        particles: Sequence[np.ndarray] | None = None,
+        walls: bool = False,
+    ):
+        init_warp()
+        import newton
+        import warp as wp
+        from newton.solvers import SolverImplicitMPM
+
+        if len(piles) == 0:
+            raise InputError("an MPM scene needs at least one pile")
+        materials = [material] * len(piles) if isinstance(material, MpmMaterial) else list(material)
+        if len(materials) != len(piles):
+            raise InputError(f"{len(materials)} materials for {len(piles)} piles")
+        self.materials = materials
+        self.material = materials[0]
+        self.settings = settings
+        self.bucket = bucket
+        self.device = device
+        self.seed = seed
+        rng = np.random.default_rng(seed)
+        s = settings.spacing_m
+        if particles is None:
+            particles = [particles_from_heights(p, spacing_m=s, jitter=jitter, rng=rng) for p in piles]
+        extents = [
+            (p.x0_m, p.x0_m + p.shape[0] * p.resolution_m) for p in piles
+        ]
+        width = max(hi - lo for lo, hi in extents)
+        stride = env_stride_m if env_stride_m is not None else width + 16.0 * settings.voxel_size_m + 10.0
+        self.piles = list(piles)
+
+        builder = newton.ModelBuilder(up_axis=newton.Axis.Z, gravity=(0.0, 0.0, -9.81))
+        SolverImplicitMPM.register_custom_attributes(builder)
+        builder.add_ground_plane(cfg=newton.ModelBuilder.ShapeConfig(mu=self.material.ground_friction))
+        self.envs: list[_Env] = []
+        mesh = None
+        if bucket is not None:
+            tm = bucket.mesh()
+            mesh = newton.Mesh(np.asarray(tm.vertices, np.float32), np.asarray(tm.faces, np.int32).ravel())
+        for e, (pts, (lo, _), mat) in enumerate(zip(particles, extents, materials, strict=True)):
+            mass = mat.bulk_density_kg_m3 * s**3
+            pts = np.asarray(pts, float)
+            if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
+                raise InputError(f"pile {e}: no particles (empty or flat terrain?)")
+            offset = np.array([e * stride - lo + extents[0][0], 0.0, 0.0])
+            first = builder.particle_count
+            builder.add_particles(
+                pos=[tuple(p) for p in (pts + offset)],
+                vel=[(0.0, 0.0, 0.0)] * len(pts),
+                mass=[mass] * len(pts),
+                radius=[0.5 * s] * len(pts),
+            )
+            body = -1
+            if mesh is not None:
+                body = builder.add_body(is_kinematic=True, label=f"bucket_{e}")
+                builder.add_shape_mesh(
+                    body, mesh=mesh,
+                    cfg=newton.ModelBuilder.ShapeConfig(mu=mat.bucket_friction, density=0.0),
+                )
+            self.envs.append(_Env(first, len(pts), offset, body))
+            if walls:
+                self._add_walls(builder, self.piles[e], offset, mat)
+        self.model = builder.finalize(device=device)
+        for key in materials[0].newton_parameters():
+            values = np.concatenate([np.full(env.count, m.newton_parameters()[key], np.float32)
+                                     for env, m in zip(self.envs, materials, strict=True)])
+            getattr(self.model.mpm, key).assign(values)
+        self.state = self.model.state()
+        self._wp = wp
+        self._newton = newton
+        self.sim_time_s = 0.0
+        self.steps = 0
+        for e in range(len(self.envs)):
+            self._write_body(e, None, None)
+        self.solver = SolverImplicitMPM(self.model, settings.newton_config())
+        self.solver.reset(self.state)
+
+    @staticmethod
+    def _add_walls(builder, terrain: HeightGrid, offset: np.ndarray, material: MpmMaterial) -> None:
+        import newton
+        import warp as wp
+
+        z = np.nan_to_num(np.asarray(terrain.z, float))
+        res = terrain.resolution_m
+        nx, ny = z.shape
+        x0, y0 = terrain.x0_m + offset[0], terrain.y0_m + offset[1]
+        x1, y1 = x0 + nx * res, y0 + ny * res
+        t = 0.5  # wall half-thickness [m]
+        cfg = newton.ModelBuilder.ShapeConfig(mu=material.ground_friction, density=0.0)
+        sides = {  # edge heights, wall centre, half extents
+            "x-": (z[0, :], (x0 - t, 0.5 * (y0 + y1)), (t, 0.5 * (y1 - y0) + 2 * t)),
+            "x+": (z[-1, :], (x1 + t, 0.5 * (y0 + y1)), (t, 0.5 * (y1 - y0) + 2 * t)),
+            "y-": (z[:, 0], (0.5 * (x0 + x1), y0 - t), (0.5 * (x1 - x0) + 2 * t, t)),
+            "y+": (z[:, -1], (0.5 * (x0 + x1), y1 + t), (0.5 * (x1 - x0) + 2 * t, t)),
+        }
+        for edge, (cx, cy), (hx, hy) in sides.values():
+            top = float(edge.max())
+            if top <= 2 * res:
+                continue
+            hz = 0.5 * (top + 1.0)
+            builder.add_shape_box(body=-1, xform=wp.transform(wp.vec3(cx, cy, hz), wp.quat_identity()),
+                                  hx=hx, hy=hy, hz=hz, cfg=cfg)
+
+    # ---- sizes ---------------------------------------------------------------------------------
+    @property
+    def env_count(self) -> int:
+        return len(self.envs)
+
+    @property
+    def particle_count(self) -> int:
+        return int(self.model.particle_count)
+
+    def active_mask(self, env: int | None = None) -> np.ndarray:
+        """Boolean mask of particles still in the simulation (all, or of one environment)."""
+        flags = self.model.particle_flags.numpy()
+        active = (flags & int(self._newton.ParticleFlags.ACTIVE)) != 0
+        return active if env is None else active[self._slice(env)]
+
+    def _slice(self, env: int) -> slice:
+        e = self.envs[env]
+        return slice(e.first, e.first + e.count)
+
+    # ---- particles -----------------------------------------------------------------------------
+    def positions(self, env: int, *, active_only: bool = True) -> np.ndarray:
+        """Particle positions of one pile in its own world frame, ``(N, 3)`` [m]."""
+        q = self.state.particle_q.numpy()[self._slice(env)].astype(np.float64) - self.envs[env].offset
+        return q[self.active_mask(env)] if active_only else q
+
+    def velocities(self, env: int, *, active_only: bool = True) -> np.ndarray:
+        qd = self.state.particle_qd.numpy()[self._slice(env)].astype(np.float64)
+        return qd[self.active_mask(env)] if active_only else qd
+
+    def active_mass_kg(self, env: int) -> float:
+        m = self.model.particle_mass.numpy()[self._slice(env)].astype(np.float64)
+        return float(m[self.active_mask(env)].sum())
+
+    def remove(self, env: int, local_index: np.ndarray) -> int:
+        """Take particles of one pile out of the simulation (the load leaving with the bucket).
+
+        ``local_index`` indexes the pile's particle array (``positions(env, active_only=False)``).
+        Returns how many active particles were removed.
+        """
+        idx = np.asarray(local_index, np.int64) + self.envs[env].first
+        flags = self.model.particle_flags.numpy()
+        active_flag = int(self._newton.ParticleFlags.ACTIVE)
+        was = (flags[idx] & active_flag) != 0
+        flags[idx] &= ~active_flag
+        self.model.particle_flags.assign(flags)
+        qd = self.state.particle_qd.numpy()
+        qd[idx] = 0.0
+        self.state.particle_qd.assign(qd)
+        self.solver.notify_model_changed(self._newton.ModelFlags.MODEL_PROPERTIES)
+        return int(was.sum())
+
+    # ---- bucket --------------------------------------------------------------------------------
+    def _write_body(self, env: int, pose: BucketPose | None, velocity: np.ndarray | None,
+                    angular: np.ndarray | None = None) -> None:
+        e = self.envs[env]
+        if e.body < 0:
+            return
+        if pose is None:
+            centre = e.offset + np.array([self.piles[env].x0_m, self.piles[env].y0_m, PARK_HEIGHT_M])
+            pos, quat = centre, np.array([0.0, 0.0, 0.0, 1.0])
+        else:
+            pos, quat = np.asarray(pose.lip_xyz, float) + e.offset, _quat_xyzw(pose.rotation())
+        q = self.state.body_q.numpy()
+        q[e.body] = np.concatenate([pos, quat])
+        self.state.body_q.assign(q)
+        qd = self.state.body_qd.numpy()
+        lin = np.zeros(3) if velocity is None else np.asarray(velocity, float)
+        ang = np.zeros(3) if angular is None else np.asarray(angular, float)
+        qd[e.body] = np.concatenate([lin, ang])
+        self.state.body_qd.assign(qd)
+
+    def set_bucket(self, env: int, pose: BucketPose | None, *, velocity_m_s: np.ndarray | None = None,
+                   angular_rad_s: np.ndarray | None = None) -> None:
+        """Place one pile's bucket (None parks it above the scene) with its linear/angular velocity."""
+        if self.bucket is None:
+            raise InputError("this MPM scene has no bucket")
+        self._write_body(env, pose, velocity_m_s, angular_rad_s)
+
+    # ---- time ----------------------------------------------------------------------------------
+    def step(self, n: int = 1) -> None:
+        """Advance every pile by ``n`` steps of ``settings.dt_s``."""
+        dt = self.settings.dt_s
+        for _ in range(n):
+            self.solver.step(self.state, self.state, None, None, dt)
+            if self.bucket is not None:
+                # Push any particle that ended inside a plate back out (thin plates, coarse grid).
+                self.solver.project_outside(self.state, self.state, dt)
+            self.sim_time_s += dt
+            self.steps += 1
+
+    def max_speed_m_s(self) -> float:
+        qd = self.state.particle_qd.numpy()
+        act = self.active_mask()
+        return float(np.linalg.norm(qd[act], axis=1).max()) if act.any() else 0.0
+
+    def settle(self, *, max_time_s: float | None = None, speed_m_s: float | None = None,
+               min_time_s: float = 0.5) -> float:
+        """Step until every particle is slower than ``speed_m_s`` (checked every 0.25 s) or time runs out.
+
+        Returns the simulated settling time [s].
+        """
+        max_time_s = self.settings.max_settle_s if max_time_s is None else max_time_s
+        speed = self.settings.settle_speed_m_s if speed_m_s is None else speed_m_s
+        chunk = max(1, round(0.25 / self.settings.dt_s))
+        t0 = self.sim_time_s
+        while self.sim_time_s - t0 < max_time_s - 1e-9:
+            self.step(chunk)
+            if self.sim_time_s - t0 >= min_time_s and self.max_speed_m_s() < speed:
+                break
+        return self.sim_time_s - t0
+
+    # ---- checkpoints ---------------------------------------------------------------------------
+    _STATE_ARRAYS = ("particle_elastic_strain", "particle_Jp", "particle_qd_grad", "particle_stress",
+                     "particle_transform")
+
+    def checkpoint(self) -> dict[str, np.ndarray]:
+        """Particle state (positions, velocities, flags, MPM history) as numpy arrays."""
+        out = {
+            "particle_q": self.state.particle_q.numpy(),
+            "particle_qd": self.state.particle_qd.numpy(),
+            "particle_flags": self.model.particle_flags.numpy(),
+            "sim_time_s": np.array(self.sim_time_s),
+            "steps": np.array(self.steps),
+        }
+        for name in self._STATE_ARRAYS:
+            out[f"mpm_{name}"] = getattr(self.state.mpm, name).numpy()
+        return out
+
+    def save_checkpoint(self, path: Path) -> None:
+        path = Path(path)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, **self.checkpoint())
+        tmp.replace(path)  # atomic: a killed run never leaves half a checkpoint
+
+    def restore(self, data: dict[str, np.ndarray], *, source: str = "checkpoint") -> None:
+        """Load a :meth:`checkpoint` into this scene (same piles and particle counts)."""
+        if data["particle_q"].shape[0] != self.particle_count:
+            raise StoreError(
+                f"{source}: {data['particle_q'].shape[0]} particles, scene has {self.particle_count}"
+            )
+        self.state.particle_q.assign(data["particle_q"])
+        self.state.particle_qd.assign(data["particle_qd"])
+        self.model.particle_flags.assign(data["particle_flags"])
+        for name in self._STATE_ARRAYS:
+            getattr(self.state.mpm, name).assign(data[f"mpm_{name}"])
+        self.sim_time_s = float(data["sim_time_s"])
+        self.steps = int(data["steps"])
+        self.solver.notify_model_changed(self._newton.ModelFlags.MODEL_PROPERTIES)
+
+    def load_checkpoint(self, path: Path) -> None:
+        path = Path(path)
+        try:
+            with np.load(path) as f:
+                data = {k: f[k] for k in f.files}
+        except (OSError, ValueError, KeyError) as err:
+            raise StoreError(f"{path}: not a readable MPM checkpoint ({err})") from err
+        self.restore(data, source=str(path))
