@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from wam.datasets.torch_dataset import INPUT_SETS
+from wam.datasets.channels import INPUT_SETS
 
 __all__ = ["COMMAND", "HELP", "add_arguments", "run"]
 

@@ -32,7 +32,11 @@ from typing import Any
 import numpy as np
 import torch
 
+from wam.datasets.channels import CHANNELS, INPUT_SETS, channel_indices
 from wam.errors import InputError, StoreError
+
+# Arrays a split needs from the store.
+_READ = ("height", "normals", "sweep", "dig_depth", "delta_h", "valid", "volume", "volume_valid")
 
 __all__ = [
     "CHANNELS",
@@ -50,27 +54,6 @@ __all__ = [
     "split_bytes",
 ]
 
-CHANNELS: tuple[str, ...] = ("height", "normal_x", "normal_y", "normal_z", "sweep", "dig_depth")
-
-# The paper's input ablation (Figure 3): H height, N the three normals, A the action maps
-# (sweep and dig depth). Channel order stays the full model's order.
-INPUT_SETS: dict[str, tuple[int, ...]] = {
-    "H": (0,),
-    "H+N": (0, 1, 2, 3),
-    "H+A": (0, 4, 5),
-    "H+N+A": (0, 1, 2, 3, 4, 5),
-}
-
-# Arrays a split needs from the store.
-_READ = ("height", "normals", "sweep", "dig_depth", "delta_h", "valid", "volume", "volume_valid")
-
-
-def channel_indices(inputs: str) -> tuple[int, ...]:
-    """Channel indices (into :data:`CHANNELS`) of an input subset name such as ``"H+A"``."""
-    key = inputs.replace(" ", "").upper()
-    if key not in INPUT_SETS:
-        raise InputError(f"unknown input set {inputs!r}: expected one of {', '.join(INPUT_SETS)}")
-    return INPUT_SETS[key]
 
 
 @dataclass(frozen=True)
