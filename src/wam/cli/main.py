@@ -53,7 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     for name in sorted(names, key=lambda n: (rank.get(n, len(ORDER)), n)):
         module = next((m for m in leaves if m.COMMAND == name), None)
         if module is not None:
-            sub = top.add_parser(name, help=module.HELP, description=getattr(module, "DESCRIPTION", module.HELP))
+            description = getattr(module, "DESCRIPTION", module.HELP)
+            sub = top.add_parser(name, help=module.HELP, description=description)
             module.add_arguments(sub)
             sub.set_defaults(_run=module.run)
         else:
