@@ -113,3 +113,16 @@ def test_bad_inputs_raise_input_error(tmp_path):
         ProposalModel.load(tmp_path)
     with pytest.raises(InputError, match="action"):
         ProposalData(np.zeros((3, 4, 4)), np.zeros((3, 6)), np.zeros(3), np.zeros(3), np.zeros(3))
+
+
+def test_simulated_training_transitions(tmp_path):
+    from wam.plan.proposal_data import load_transitions, save_transitions, simulate_training_data
+
+    data = simulate_training_data(max_scoops=12, limit=2, workers=1, progress=False)
+    assert len(data) == 24 and len(np.unique(data.episode)) == 2
+    assert data.height_m.shape == (24, 60, 60) and np.isfinite(data.height_m.astype(np.float32)).all()
+    assert np.all(np.abs(data.action) <= 1.0)
+    assert np.all(np.diff(data.rho[:12]) <= 0) and data.rho[11] < data.rho[0]  # scoops remove material
+    assert len(np.unique(strata(data.fill))) >= 3  # the behaviour visits several loaded-volume strata
+    again = load_transitions(save_transitions(data, tmp_path / "t.npz"))
+    np.testing.assert_array_equal(again.action, data.action)

@@ -28,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=None, help="processes simulating behaviour episodes")
     parser.add_argument("--max-scoops", type=int, default=1600, help="scoop limit of a behaviour episode")
     parser.add_argument(
-        "--explore", type=float, default=0.5, help="share of uniform random admissible actions"
+        "--explore", type=float, default=0.3, help="share of uniform random admissible actions"
     )
 
 

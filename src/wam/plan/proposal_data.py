@@ -6,9 +6,9 @@ simulated directly: one episode per training configuration (24 geometries x 4 ma
 pre-scoop heights averaged to the model's 60 x 60 grid, with the executed action, the remaining ratio
 before it and the loaded volume.
 
-The behaviour policy mixes, per scoop, the environment's productive heuristic with a random fill target
-(so every loaded-volume stratum is visited) and uniformly random admissible actions (coverage of the
-action box); both go through the one admissibility filter.
+The behaviour is the MinSlope datasets' own (:class:`wam.datagen.minslope.behaviour.BehaviourPolicy`):
+uniform admissible actions for coverage of the action box, and stratum-targeted heuristic actions so
+every loaded-volume stratum is visited while the pile is depleted.
 """
 
 from __future__ import annotations
@@ -21,27 +21,14 @@ import numpy as np
 
 from wam.errors import InputError
 from wam.geometry.action import ACTION_DIM
-from wam.plan.admissibility import DecisionState, check_plans, config_for_env
 from wam.plan.diffusion import CONDITION_CELLS, ProposalData, downsample_height
 
 __all__ = [
-    "behaviour_action",
     "load_transitions",
     "save_transitions",
     "simulate_episode",
     "simulate_training_data",
 ]
-
-
-def behaviour_action(env, rng: np.random.Generator, *, explore: float = 0.5, tries: int = 16) -> np.ndarray:
-    """One behaviour action: with probability ``explore`` the first admissible of ``tries`` uniform
-    actions, else the environment's heuristic aiming at a fill fraction drawn from U(0.1, 1.0)."""
-    if rng.random() < explore:
-        a = rng.uniform(-1.0, 1.0, size=(tries, ACTION_DIM))
-        rep = check_plans(a, env.plan_batch(a), DecisionState.from_env(env), config=config_for_env(env))
-        if rep.admissible.any():
-            return a[int(np.flatnonzero(rep.admissible)[0])]
-    return np.asarray(env.heuristic_action(rng, target_fill=float(rng.uniform(0.1, 1.0))), dtype=np.float64)
 
 
 def simulate_episode(
@@ -51,20 +38,22 @@ def simulate_episode(
     *,
     episode: int,
     max_scoops: int = 1600,
-    explore: float = 0.5,
+    explore: float = 0.3,
     cells: int = CONDITION_CELLS,
 ) -> dict[str, np.ndarray]:
     """Transitions of one behaviour episode (arrays ``height_m`` float16, ``action``, ``rho``,
     ``volume_m3``, ``episode``)."""
     from wam.datagen.minslope import MinSlopeEnv
+    from wam.datagen.minslope.behaviour import BehaviourPolicy
 
     env = MinSlopeEnv(pile, material, seed=seed, max_scoops=max_scoops)
+    behaviour = BehaviourPolicy(uniform_fraction=explore)
     rng = np.random.default_rng([seed, 0x5052])
     hs, acts, rhos, vols = [], [], [], []
     while not env.done:
         hs.append(downsample_height(env.heights, cells=cells).astype(np.float16))
         rhos.append(env.remaining_ratio)
-        a = behaviour_action(env, rng, explore=explore)
+        a, _ = behaviour(env, rng)
         res = env.step(a)
         acts.append(a)
         vols.append(res.volume_m3)
@@ -90,7 +79,7 @@ def _job(args):
 def simulate_training_data(
     *,
     max_scoops: int = 1600,
-    explore: float = 0.5,
+    explore: float = 0.3,
     workers: int | None = None,
     seed: int = 0,
     limit: int | None = None,
