@@ -1,0 +1,148 @@
+"""Newton implicit-MPM domain: scene, materials, scoops, store (real Newton/Warp on the CPU)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from wam.datagen.minslope.materials import MATERIALS
+from wam.datagen.mpm.materials import MPM_PRESETS, REPOSE_CALIBRATION, friction_for_repose, mpm_material
+from wam.datagen.mpm.scene import particles_from_heights
+from wam.errors import InputError
+from wam.geometry.grid import HeightGrid
+
+newton = pytest.importorskip("newton")
+
+SPACING = 0.25
+
+
+def _face(nx=24, ny=20, res=0.25, height=1.0, face_x=4.0):
+    """A bench of material with a 34-degree face towards +x (the loader's side)."""
+    xs = (np.arange(nx) + 0.5) * res
+    z = np.clip(math.tan(math.radians(34.0)) * (face_x - xs), 0.0, height)[:, None] * np.ones((1, ny))
+    return HeightGrid(z, 0.0, 0.0, res)
+
+
+def test_particles_fill_the_terrain_volume():
+    terrain = _face()
+    pts = particles_from_heights(terrain, spacing_m=0.125)
+    volume = float(terrain.z.sum()) * terrain.cell_area_m2
+    assert abs(len(pts) * 0.125**3 - volume) / volume < 0.05
+    # Every particle lies under the terrain of its cell and above the ground.
+    i, j = terrain.index_of(pts[:, 0], pts[:, 1])
+    assert np.all(pts[:, 2] < terrain.z[i, j]) and np.all(pts[:, 2] > 0)
+
+
+def test_material_map_and_calibration_table():
+    angles = [a for _, a in REPOSE_CALIBRATION]
+    assert np.all(np.diff(angles) > 0)
+    # Newton's friction is not tan(phi): the calibrated value for 34 degrees differs from tan(34).
+    assert abs(friction_for_repose(34.0) - math.tan(math.radians(34.0))) > 0.05
+    with pytest.raises(InputError, match="calibrated range"):
+        friction_for_repose(70.0)
+    sand = mpm_material(MATERIALS["dry_sand"])
+    assert sand.bulk_density_kg_m3 == MATERIALS["dry_sand"].bulk_density_kg_m3
+    assert sand.friction == pytest.approx(friction_for_repose(34.0))
+    wet = MPM_PRESETS["moist_sand"]
+    assert wet.newton_parameters()["yield_stress"] == pytest.approx(math.sqrt(2) * (3000.0 + 100.0))
+    with pytest.raises(InputError, match="unknown MPM material"):
+        mpm_material("butter")
+
+
+@pytest.fixture(scope="module")
+def scooped():
+    """Two piles in one model: env 0 cuts into the face, env 1 runs the same path 3 m higher (air)."""
+    from wam.datagen.mpm.generate import trim_approach
+    from wam.datagen.mpm.scene import MpmScene
+    from wam.datagen.mpm.scoop import run_scoops
+    from wam.datagen.mpm.settings import COARSE
+    from wam.geometry.bucket import Bucket
+    from wam.geometry.scoop_path import scoop_path
+    from wam.geometry.trajectory import BucketTrajectory
+
+    terrain = _face()
+    a = np.zeros(7)
+    a[3], a[4] = -0.5, 0.6  # 3 m cut, 0.48 m deep
+    path = scoop_path(terrain, a, anchor_xy=np.array([4.0, 2.5]))
+    cut = trim_approach(path.trajectory)
+    air = BucketTrajectory(cut.t_s, cut.lip_xyz + [0.0, 0.0, 3.0], cut.heading_rad, cut.pitch_rad,
+                           cut.roll_rad, cut.phase)
+    settings = COARSE.with_(spacing_m=SPACING)
+    scene = MpmScene([terrain, terrain], material=MPM_PRESETS["dry_sand"], settings=settings, bucket=Bucket(),
+                     seed=3)
+    scene.settle(max_time_s=0.5, min_time_s=0.5)
+    count0 = [int(scene.active_mask(e).sum()) for e in range(2)]
+    out = run_scoops(scene, [cut, air], [terrain, terrain], settle_s=0.5)
+    return scene, out, count0
+
+
+def test_scoop_conserves_particles_and_mass_except_the_load(scooped):
+    scene, out, count0 = scooped
+    s = scene.settings.spacing_m
+    m = MPM_PRESETS["dry_sand"].bulk_density_kg_m3 * s**3
+    for e, oc in enumerate(out):
+        assert oc.active_before == count0[e]
+        assert oc.active_after == oc.active_before - oc.removed_particles
+        assert oc.mass_after_kg == pytest.approx(oc.mass_before_kg - oc.removed_particles * m, rel=1e-5)
+        # The removed load is the loaded volume: count x s^3 (bulk volume through the packing fraction).
+        assert oc.loaded_volume_m3 == pytest.approx(oc.removed_particles * s**3, rel=1e-6)
+        assert np.all(np.isfinite(scene.positions(e)))
+
+
+def test_loaded_volume_positive_for_a_cut_and_zero_through_air(scooped):
+    _, (cut, air), _ = scooped
+    assert cut.loaded_volume_m3 > 0.3
+    assert cut.loaded_volume_m3 < 1.5 * 6.0
+    assert air.loaded_volume_m3 == 0.0 and air.removed_particles == 0
+    # The cut lowers the surface by more than the air pass, in which only settling changes it.
+    drop_cut = (np.nansum(cut.pre.z) - np.nansum(cut.post.z)) * cut.pre.cell_area_m2
+    drop_air = (np.nansum(air.pre.z) - np.nansum(air.post.z)) * air.pre.cell_area_m2
+    print(f"loaded {cut.loaded_volume_m3:.2f} m^3, surface drop cut {drop_cut:.2f} m^3, air {drop_air:.2f} m^3")
+    assert drop_cut > drop_air + 0.5 * cut.loaded_volume_m3
+
+
+def test_fixed_seed_reproduces_on_cpu():
+    from wam.datagen.mpm.scene import MpmScene
+    from wam.datagen.mpm.settings import COARSE
+
+    def run(seed):
+        scene = MpmScene([_face(nx=12, ny=10)], material=MPM_PRESETS["gravel"],
+                         settings=COARSE.with_(spacing_m=SPACING), seed=seed)
+        scene.step(10)
+        return scene.positions(0)
+
+    a, b, c = run(7), run(7), run(8)
+    np.testing.assert_array_equal(a, b)
+    assert a.shape != c.shape or not np.array_equal(a, c)
+
+
+def test_checkpoint_round_trip(tmp_path):
+    from wam.datagen.mpm.scene import MpmScene
+    from wam.datagen.mpm.settings import COARSE
+
+    settings = COARSE.with_(spacing_m=SPACING)
+    scene = MpmScene([_face(nx=12, ny=10)], material=MPM_PRESETS["dry_sand"], settings=settings, seed=1)
+    scene.step(5)
+    scene.remove(0, np.arange(10))
+    scene.save_checkpoint(tmp_path / "c.npz")
+    other = MpmScene([_face(nx=12, ny=10)], material=MPM_PRESETS["dry_sand"], settings=settings, seed=1)
+    other.load_checkpoint(tmp_path / "c.npz")
+    np.testing.assert_array_equal(other.positions(0), scene.positions(0))
+    assert other.active_mask(0).sum() == scene.active_mask(0).sum() == scene.envs[0].count - 10
+    (tmp_path / "bad.npz").write_bytes(b"not a checkpoint")
+    from wam.errors import StoreError
+
+    with pytest.raises(StoreError, match="bad.npz"):
+        other.load_checkpoint(tmp_path / "bad.npz")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["dry_sand", "gravel"])
+def test_settled_pile_slope_within_3_degrees_of_preset(name):
+    from wam.datagen.mpm.calibrate import measure_repose_angle
+
+    mat = MPM_PRESETS[name]
+    m = measure_repose_angle(mat)
+    assert abs(m.angle_deg - mat.repose_angle_deg) <= 3.0, m
