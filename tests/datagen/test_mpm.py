@@ -67,7 +67,7 @@ def scooped():
     a[3], a[4] = -0.5, 0.6  # 3 m cut, 0.48 m deep
     path = scoop_path(terrain, a, anchor_xy=np.array([4.0, 2.5]))
     cut = trim_approach(path.trajectory)
-    air = BucketTrajectory(cut.t_s, cut.lip_xyz + [0.0, 0.0, 3.0], cut.heading_rad, cut.pitch_rad,
+    air = BucketTrajectory(cut.t_s, cut.lip_xyz + np.array([0.0, 0.0, 3.0]), cut.heading_rad, cut.pitch_rad,
                            cut.roll_rad, cut.phase)
     settings = COARSE.with_(spacing_m=SPACING)
     scene = MpmScene([terrain, terrain], material=MPM_PRESETS["dry_sand"], settings=settings, bucket=Bucket(),
@@ -99,7 +99,7 @@ def test_loaded_volume_positive_for_a_cut_and_zero_through_air(scooped):
     # The cut lowers the surface by more than the air pass, in which only settling changes it.
     drop_cut = (np.nansum(cut.pre.z) - np.nansum(cut.post.z)) * cut.pre.cell_area_m2
     drop_air = (np.nansum(air.pre.z) - np.nansum(air.post.z)) * air.pre.cell_area_m2
-    print(f"loaded {cut.loaded_volume_m3:.2f} m^3, surface drop cut {drop_cut:.2f} m^3, air {drop_air:.2f} m^3")
+    print(f"loaded {cut.loaded_volume_m3:.2f} m^3, drop {drop_cut:.2f} (cut) {drop_air:.2f} (air) m^3")
     assert drop_cut > drop_air + 0.5 * cut.loaded_volume_m3
 
 
@@ -134,7 +134,7 @@ def test_checkpoint_round_trip(tmp_path):
     (tmp_path / "bad.npz").write_bytes(b"not a checkpoint")
     from wam.errors import StoreError
 
-    with pytest.raises(StoreError, match="bad.npz"):
+    with pytest.raises(StoreError, match=r"bad\.npz"):
         other.load_checkpoint(tmp_path / "bad.npz")
 
 

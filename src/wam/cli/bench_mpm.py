@@ -1,0 +1,63 @@
+"""``wam bench mpm``: particles, steps/s and seconds per scoop of Newton's implicit MPM on a device."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+COMMAND = ("bench", "mpm")
+HELP = "time Newton implicit-MPM scoops (particles, steps/s, s/scoop) on this device"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--device", default="cpu", help="Warp device: cpu, cuda or cuda:N")
+    parser.add_argument("--spacing", type=float, default=None, help="particle spacing [m]")
+    parser.add_argument("--envs", type=int, default=1, help="piles simulated together")
+    parser.add_argument("--section", type=float, default=12.0, help="side of each pile section [m]")
+    parser.add_argument("--dt", type=float, default=None, help="time step [s]")
+    parser.add_argument("--iterations", type=int, default=None, help="rheology iterations per step")
+    parser.add_argument("--seed", type=int, default=0)
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from wam.datagen.mpm.episode import choose_action, pile_section
+    from wam.datagen.mpm.generate import episode_specs, trim_approach
+    from wam.datagen.mpm.materials import mpm_material
+    from wam.datagen.mpm.scene import MpmScene
+    from wam.datagen.mpm.scoop import run_scoops, surface
+    from wam.datagen.mpm.settings import COARSE, FINE
+    from wam.datagen.mpm.warp_env import versions
+    from wam.geometry.bucket import DEFAULT_BUCKET
+
+    settings = FINE if args.device.startswith("cuda") else COARSE
+    changes = {k: v for k, v in (("spacing_m", args.spacing), ("dt_s", args.dt),
+                                 ("max_iterations", args.iterations)) if v is not None}
+    settings = settings.with_(**changes)
+    specs = episode_specs(args.envs, seed=args.seed)
+    sections = [pile_section(s, section_m=args.section) for s in specs]
+    scene = MpmScene([g for g, _ in sections], material=[mpm_material(s.material) for s in specs],
+                     settings=settings, bucket=DEFAULT_BUCKET, device=args.device, seed=args.seed, walls=True)
+    # Warm-up (kernel compilation, first grid allocation) is not timed.
+    scene.step(2)
+    t0 = time.perf_counter()
+    n = 10
+    scene.step(n)
+    steps_s = n / (time.perf_counter() - t0)
+    grids = [g for g, _ in sections]
+    rng = np.random.default_rng(args.seed)
+    trajs = [trim_approach(choose_action(surface(scene, e, grids[e]), sections[e][1], rng,
+                                         bucket=DEFAULT_BUCKET)[1].trajectory) for e in range(args.envs)]
+    t0 = time.perf_counter()
+    out = run_scoops(scene, trajs, grids)
+    wall = time.perf_counter() - t0
+    sim = out[0].sim_time_s
+    print(f"device {args.device} ({versions()}), spacing {settings.spacing_m} m, "
+          f"voxel {settings.voxel_size_m} m, "
+          f"dt {settings.dt_s:.4f} s, {settings.max_iterations} iterations")
+    print(f"particles {scene.particle_count} ({args.envs} piles), {steps_s:.2f} steps/s, "
+          f"{wall:.1f} s per batch of {args.envs} scoops ({sim:.1f} s simulated each, settling included) "
+          f"= {wall / args.envs:.2f} s/scoop, {args.envs / wall:.3f} scoops/s; loaded "
+          + ", ".join(f"{o.loaded_volume_m3:.2f}" for o in out) + " m^3")
+    return 0
