@@ -12,12 +12,13 @@ Shared by every simulated domain (MinSlope, Newton MPM). For an action ``a`` (pa
    and ``face_found`` is False (the scoop then cuts only what lies there).
 3. **Edge profile.** From ``e`` to ``b`` the lip skims the ground (z = 0). From ``b`` to ``c`` it follows
    the pre-scoop surface at a depth that ramps in (first ``ramp_in_fraction`` of the cut) to
-   ``d_max`` and out again (last ``ramp_out_fraction``): the depth is measured normal to the local
-   surface along the path (vertical offset ``d / cos(slope)``), and the lip never goes below ground.
+   ``d_max`` and out again (last ``ramp_out_fraction``): the depth is vertical, like the dig-depth map
+   (``depth_normal_to_surface`` measures it normal to the surface instead), and the lip never goes
+   below ground.
 4. **Machine attitude.** The wheels run on the floor the bucket has just cut (the track is narrower
    than the bucket), so wheel heights are the cut floor where the lip has passed and the terrain
-   elsewhere; machine pitch and roll follow from the four wheel heights. The bucket rolls with the
-   machine (its edge tilts across), and its floor stays aligned with the lip's path (pitch).
+   elsewhere; machine pitch and roll follow from the four wheel heights. The bucket rolls and pitches
+   with the machine (its edge tilts across) until the curl.
 5. **Curl and lift.** At ``c`` the bucket curls by ``kappa`` about the boom hinge (the lip rises on an
    arc), then lifts by ``lift_height_m`` while the machine reverses ``lift_reverse_m``.
 
@@ -79,6 +80,8 @@ class ScoopPathConfig:
         corridor_half_width_m: Lateral half-width of the corridor about the heading [m] (paper: 1.65).
         corridor_lateral_samples: Lateral samples across the corridor width.
         max_frames: Upper bound on approach + cut frames (array sizing).
+        depth_normal_to_surface: Measure the cutting depth normal to the surface (vertical offset
+            d / cos(slope)) instead of vertically, as the dig-depth map does.
     """
 
     face_threshold_m: float = 0.15
@@ -104,6 +107,7 @@ class ScoopPathConfig:
     corridor_half_width_m: float = 1.65
     corridor_lateral_samples: int = 9
     max_frames: int = 128
+    depth_normal_to_surface: bool = False
 
     def kernel_args(self) -> np.ndarray:
         return np.array(
@@ -173,6 +177,7 @@ def _profiles_kernel(
     xlo, ylo = x0, y0
     xhi, yhi = x0 + nx * res, y0 + ny * res
     thr, spacing, r_in, r_out, tan_max = cfg[0], cfg[1], cfg[2], cfg[3], cfg[4]
+    normal_depth = cfg[13] > 0.5
     a_front, wb, track = cfg[5], cfg[6], cfg[7]
     c_near, c_far, c_n, c_hw, c_nl = cfg[8], cfg[9], int(cfg[10]), cfg[11], int(cfg[12])
     step = 0.5 * res
@@ -245,7 +250,7 @@ def _profiles_kernel(
             frac = s / length
             ramp = min(1.0, frac / r_in, (1.0 - frac) / r_out)
             ramp = max(ramp, 0.0)
-            depth = d_max * ramp * math.sqrt(1.0 + slope * slope)
+            depth = d_max * ramp * (math.sqrt(1.0 + slope * slope) if normal_depth else 1.0)
             edge_out[k, f] = max(h - depth, 0.0)
         # Machine attitude: wheels on the cut floor where the lip has passed, terrain elsewhere.
         nf = na + nc + 1
@@ -451,9 +456,9 @@ def path_from_profiles(
     ds = np.diff(s, prepend=s[0])
     v = np.where(np.arange(nf) <= na, config.approach_speed_m_s, config.cut_speed_m_s) * speed
     t = np.cumsum(ds / v)
-    # Bucket floor along the lip's path (pitch positive = lip down, so climbing is negative).
-    grad = np.gradient(zed, s) if nf > 1 else np.zeros(nf)
-    pitch = -np.arctan(np.clip(grad, -math.tan(config.max_slope_rad), math.tan(config.max_slope_rad)))
+    # The bucket is held level with the machine frame while crowding (pitch = machine pitch, positive
+    # lip down); the curl then tilts it back.
+    pitch = mp.copy()
     # Curl about the hinge: the lip rotates nose-up by kappa (pitch decreases by kappa).
     hx, hz = config.hinge_xz_m
     lip_c = np.array([xy[-1, 0], xy[-1, 1], zed[-1]])
@@ -499,7 +504,7 @@ def path_from_profiles(
         roll_rad=roll,
         phase=phase,
         source="scoop_path",
-    )
+    ).resampled(spacing_m=config.spacing_m)  # climbing, curl and lift: keep 3-D steps <= spacing
     return ScoopPath(
         physical=q.copy(),
         heading_rad=psi,

@@ -8,8 +8,10 @@ Given a :class:`wam.geometry.scoop_path.ScoopPath` on the pre-scoop terrain:
   the order the lip meets the material. While the bucket passes, the walls of the slot stand
   vertical: that is the short time for which cohesion (and friction) hold a steeper face; the
   avalanche to the repose angle runs after the lift (:mod:`wam.datagen.minslope.relax`).
-* **Fill.** A fraction ``eta`` of each bin enters the bucket (material, wall friction and speed, see
-  :meth:`Material.fill_efficiency`) until the bucket holds its repose-angle heap (struck volume plus
+* **Fill.** A fraction of each bin enters the bucket: the material's ``eta`` (material, wall friction
+  and speed, see :meth:`Material.fill_efficiency`) scaled by the layer depth d as
+  ``d / (d + d_half)`` (normalised at ``d_ref``: thin skims push more aside than they load), until
+  the bucket holds its repose-angle heap (struck volume plus
   the 2:1 heap scaled to the material's repose slope). The rest is pushed: ``side_fraction`` of it
   spills over the side plates into berms beside the slot, the remainder is bulldozed ahead of the lip.
   A full bucket bulldozes everything it cuts.
@@ -62,6 +64,8 @@ class LoaderSpec:
         full_heap_curl_rad: Curl angle at which the whole 2:1 heap stays in the bucket [rad].
         min_curl_rad: Smallest curl angle of the action range [rad].
         heap_retained_at_min_curl: Part of the 2:1 heap retained at ``min_curl_rad`` [-].
+        fill_depth_ref_m: Layer depth at which the fill efficiency is the material's eta [m].
+        fill_depth_half_m: Depth scale of the fill efficiency's rise, ``d / (d + d_half)`` [m].
     """
 
     mass_kg: float = 30_000.0
@@ -76,6 +80,8 @@ class LoaderSpec:
     full_heap_curl_rad: float = math.radians(52.0)
     min_curl_rad: float = math.radians(44.0)
     heap_retained_at_min_curl: float = 0.6
+    fill_depth_ref_m: float = 0.45
+    fill_depth_half_m: float = 0.3
 
 
 def carry_limits_m3(
@@ -295,6 +301,8 @@ def _fill_and_force(
     crr,
     mu,
     slip_k,
+    depth_ref,
+    depth_half,
 ):  # pragma: no cover
     g = 9.81
     gamma = rho * g
@@ -309,12 +317,23 @@ def _fill_and_force(
     for f in range(nf - 1):
         ds = s_prof[f + 1] - s_prof[f]
         dv = bin_vol[f]
-        into = min(eta * dv, max(cap_push - content, 0.0))
+        # Layer depth from three bins: cells (0.2 m) are coarser than bins (0.1 m), so single
+        # bins alias between empty and doubly full.
+        lo = max(f - 1, 0)
+        hi = min(f + 1, nf - 2)
+        span = s_prof[hi + 1] - s_prof[lo]
+        vol3 = 0.0
+        for q in range(lo, hi + 1):
+            vol3 += bin_vol[q]
+        d = vol3 / (width * span) if span > 0.0 else 0.0
+        # A thin layer does not build the wedge in front of the lip that drives material up the
+        # floor; it rolls aside or ahead. Efficiency rises with depth, eta at d_ref.
+        depth_factor = (d / (d + depth_half)) * ((depth_ref + depth_half) / depth_ref) if d > 0.0 else 0.0
+        into = min(min(eta * depth_factor, 1.0) * dv, max(cap_push - content, 0.0))
         content += into
         rest = dv - into
         side += side_fraction * rest
         ahead += (1.0 - side_fraction) * rest
-        d = dv / (width * ds) if ds > 0.0 else 0.0
         v = cut_speed if f >= n_app else approach_speed
         f_cut = width * (0.5 * gamma * d * d * kp + 2.0 * cohesion * d * sq) * (1.0 + math.tan(delta))
         f_fill = math.tan(delta) * content * gamma
@@ -398,6 +417,8 @@ def execute_cut(
         loader.rolling_resistance,
         loader.traction_coefficient,
         loader.slip_modulus,
+        loader.fill_depth_ref_m,
+        loader.fill_depth_half_m,
     )
     loaded = min(content, retain)
     spilled = content - loaded

@@ -1,0 +1,45 @@
+"""``wam bench minslope``: end-to-end MinSlope throughput (simulate + ROI conversion + store write)."""
+
+from __future__ import annotations
+
+import argparse
+
+COMMAND = ("bench", "minslope")
+HELP = "measure MinSlope scoops/s end to end (simulate, convert, write) and print the figure"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--workers", type=int, default=2, help="simulation processes")
+    parser.add_argument("--scoops", type=int, default=2000, help="scoops to simulate (about)")
+    parser.add_argument("--roi", default="10", help="ROI of the samples: 5, 10 or 60")
+    parser.add_argument("--out", default=None, help="store directory (default: a temporary one, removed)")
+
+
+def run(args: argparse.Namespace) -> int:
+    import shutil
+    import tempfile
+    import time
+    from pathlib import Path
+
+    from wam.datagen.minslope.generate import GenerateConfig, generate
+    from wam.errors import InputError
+
+    if args.workers < 1 or args.scoops < 1:
+        raise InputError("--workers and --scoops must be at least 1")
+    per_episode = 100
+    episodes = max(args.workers, -(-args.scoops // per_episode))
+    config = GenerateConfig(episodes=episodes, seed=12345, roi=args.roi, max_scoops=per_episode)
+    # Warm the JIT caches first so compile time does not count.
+    tmp = Path(tempfile.mkdtemp(prefix="wam-bench-minslope-"))
+    try:
+        generate(tmp / "warm", GenerateConfig(episodes=1, seed=1, roi=args.roi, max_scoops=3), progress=False)
+        out = Path(args.out) if args.out else tmp / "bench"
+        t0 = time.perf_counter()
+        summary = generate(out, config, workers=args.workers, progress=False)
+        wall = time.perf_counter() - t0
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    rate = summary["scoops"] / wall
+    print(f"minslope: {summary['scoops']} scoops in {wall:.1f} s with {args.workers} workers "
+          f"(simulate + convert + write, ROI {args.roi}): {rate:.0f} scoops/s")
+    return 0

@@ -1,0 +1,208 @@
+"""``wam generate minslope``: simulate episodes with the behaviour policy and write a sample store.
+
+Episodes are planned up front from the seed: episode ``i`` gets its split from a fixed 14/3/3 pattern
+(train/val/test), a pile geometry of that split (so splits are geometry-disjoint: the split of an
+episode is its geometry's split), a material, and its own seed from ``SeedSequence([seed, i])``.
+Worker processes simulate whole episodes and convert them to samples (the shared geometry core); one
+writer process appends them in episode-id order (:class:`wam.schemas.store.EpisodeReorderBuffer`),
+so the same seed gives identical arrays whatever the number of workers, and a killed run resumes by
+skipping the committed episodes.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+import wam
+from wam.adapters.minslope import MINSLOPE_TAU_H_M, episode_samples
+from wam.datagen.minslope.behaviour import BehaviourPolicy, volume_stratum
+from wam.datagen.minslope.env import MinSlopeEnv
+from wam.datagen.minslope.materials import MATERIALS
+from wam.datagen.minslope.piles import geometries
+from wam.errors import InputError
+from wam.geometry.bucket import Bucket
+from wam.geometry.roi import roi_spec
+
+__all__ = ["EpisodeSpec", "GenerateConfig", "episode_specs", "generate", "simulate_episode"]
+
+# Split of episode i: 14 of every 20 train, 3 val, 3 test.
+_SPLIT_PATTERN = ("train",) * 14 + ("val",) * 3 + ("test",) * 3
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """What a dataset run simulates (stored in the provenance).
+
+    Attributes:
+        episodes: Number of episodes.
+        seed: Master seed.
+        roi: ROI preset or cell count (5 -> roi5, 10 -> roi10, 60 -> global60).
+        max_scoops: Scoops per episode at most (episodes also end at 10 % residual).
+        policy_mix: Fraction of uniform admissible actions in the behaviour policy.
+    """
+
+    episodes: int
+    seed: int = 0
+    roi: str = "roi10"
+    max_scoops: int = 300
+    policy_mix: float = 0.3
+
+    def __post_init__(self):
+        if self.episodes < 1:
+            raise InputError(f"--episodes must be >= 1, got {self.episodes}")
+        if self.max_scoops < 1:
+            raise InputError(f"--max-scoops must be >= 1, got {self.max_scoops}")
+        if not 0.0 <= self.policy_mix <= 1.0:
+            raise InputError(f"--policy-mix must lie in [0, 1], got {self.policy_mix}")
+        object.__setattr__(self, "roi", _roi_name(self.roi))
+
+
+def _roi_name(roi) -> str:
+    key = str(roi).strip().lower()
+    aliases = {"5": "roi5", "10": "roi10", "60": "global60"}
+    key = aliases.get(key, key)
+    roi_spec(key)  # raises InputError for unknown names
+    return key
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One planned episode: id, split, pile index in the split, material name, seed."""
+
+    episode: int
+    split: str
+    pile_index: int
+    material: str
+    seed: int
+
+
+def episode_specs(config: GenerateConfig) -> list[EpisodeSpec]:
+    """The deterministic episode plan of ``config``."""
+    counters = {"train": 0, "val": 0, "test": 0}
+    mats = list(MATERIALS)
+    out = []
+    for i in range(config.episodes):
+        split = _SPLIT_PATTERN[i % len(_SPLIT_PATTERN)]
+        k = counters[split]
+        counters[split] += 1
+        n_geo = len(geometries(split))
+        seed = int(np.random.SeedSequence([config.seed, i]).generate_state(1)[0])
+        # Materials advance once per sweep over the split's geometries: every pair gets covered.
+        out.append(EpisodeSpec(i, split, k % n_geo, mats[(k + k // n_geo) % len(mats)], seed))
+    return out
+
+
+def simulate_episode(spec: EpisodeSpec, config: GenerateConfig) -> tuple[int, dict, dict, str, int]:
+    """Run one episode and convert it: (episode id, samples, context, split, scoops)."""
+    pile = geometries(spec.split)[spec.pile_index]
+    material = MATERIALS[spec.material]
+    bucket = Bucket()
+    env = MinSlopeEnv(pile, material, seed=spec.seed, bucket=bucket, max_scoops=config.max_scoops)
+    policy = BehaviourPolicy(uniform_fraction=config.policy_mix)
+    rng = np.random.default_rng([spec.seed, 1])
+    results = []
+    while not env.done:
+        action, _ = policy(env, rng)
+        results.append(env.step(action))
+    samples = episode_samples(results, episode=spec.episode, bucket=bucket, spec=config.roi)
+    context = {
+        "pile": pile.name,
+        "family": pile.family,
+        "pile_volume_m3": float(env.initial_volume_m3),
+        "material": material.name,
+        "bulk_density_kg_m3": material.bulk_density_kg_m3,
+        "cohesion_pa": material.cohesion_pa,
+        "repose_angle_deg": material.repose_angle_deg,
+        "seed": int(spec.seed),
+        "scoops": len(results),
+        "success": bool(env.success),
+        "final_remaining_ratio": float(env.remaining_ratio),
+    }
+    return spec.episode, samples, context, spec.split, len(results)
+
+
+def _work(args):
+    spec, config = args
+    return simulate_episode(spec, config)
+
+
+def generate(
+    out: str | Path, config: GenerateConfig, *, workers: int = 1, progress: bool | None = None, batch: int = 4
+) -> dict:
+    """Simulate ``config`` into the store ``out`` (resuming it if present); returns a summary."""
+    from tqdm import tqdm
+
+    from wam.schemas.store import EpisodeReorderBuffer, SampleStore, StoreWriter
+
+    spec = roi_spec(config.roi)
+    bucket = Bucket()
+    provenance = {
+        "generator": "wam.datagen.minslope",
+        "wam_version": wam.__version__,
+        "config": asdict(config),
+        "seed": int(config.seed),
+    }
+    writer = StoreWriter(
+        out,
+        domain="minslope",
+        roi_cells=spec.cells,
+        bucket_capacity_m3=bucket.heaped_capacity_m3,
+        tau_h_m=MINSLOPE_TAU_H_M,
+        provenance=provenance,
+    )
+    specs = episode_specs(config)
+    buffer = EpisodeReorderBuffer(writer, [s.episode for s in specs], batch=batch)
+    todo = [s for s in specs if s.episode in set(buffer.pending)]
+    if progress is None:
+        progress = sys.stderr.isatty()
+    bar = tqdm(
+        total=len(todo) * config.max_scoops,
+        unit="scoop",
+        desc="minslope",
+        disable=not progress,
+        dynamic_ncols=True,
+    )
+    t0 = time.perf_counter()
+    scoops = 0
+    try:
+        for eid, samples, context, split, n in _results(todo, config, workers):
+            buffer.push(eid, samples, context=context, split=split)
+            scoops += n
+            bar.total -= config.max_scoops - n
+            bar.update(n)
+        buffer.flush()
+    finally:
+        bar.close()
+        writer.close()
+    elapsed = time.perf_counter() - t0
+    store = SampleStore.open(out)
+    volumes = store.read("volume")
+    strata = np.bincount(volume_stratum(volumes, bucket.heaped_capacity_m3), minlength=5) / max(
+        len(volumes), 1
+    )
+    return {
+        "episodes": len(specs),
+        "simulated_episodes": len(todo),
+        "scoops": scoops,
+        "samples": len(store),
+        "seconds": elapsed,
+        "scoops_per_s": scoops / elapsed if elapsed > 0 else float("nan"),
+        "strata": strata.tolist(),
+    }
+
+
+def _results(todo: list[EpisodeSpec], config: GenerateConfig, workers: int) -> Iterator[tuple]:
+    if workers <= 1 or len(todo) <= 1:
+        for s in todo:
+            yield simulate_episode(s, config)
+        return
+    ctx = mp.get_context("spawn" if sys.platform == "darwin" else "fork")
+    with ctx.Pool(processes=int(workers)) as pool:
+        yield from pool.imap_unordered(_work, [(s, config) for s in todo], chunksize=1)
