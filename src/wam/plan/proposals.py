@@ -130,7 +130,10 @@ class DiffusionProposer:
         config = config_for_env(env, self.config)
         timing = {"proposal": 0.0, "admissibility": 0.0}
         t0 = time.perf_counter()
-        cond = self.model.condition(env.terrain.z, float(env.remaining_ratio), self.target_fill)
+        heights = (
+            env.heights if hasattr(env, "heights") else env.terrain.z
+        )  # no copy where the env offers a view
+        cond = self.model.condition(heights, float(env.remaining_ratio), self.target_fill)
         timing["proposal"] += time.perf_counter() - t0
         accepted: list[np.ndarray] = []
         plans: list = []
