@@ -131,7 +131,7 @@ def train_sac(
     out.mkdir(parents=True, exist_ok=True)
     prog_path = out / PROGRESS
     record = json.loads(prog_path.read_text()) if prog_path.is_file() else {"steps": 0, "done": False}
-    if record.get("done") and (out / FINAL).is_file():
+    if record.get("done") and record.get("steps", 0) >= settings.total_steps and (out / FINAL).is_file():
         log(f"train-sac: {out / FINAL} already complete ({record['steps']} steps)")
         return record
     env = Monitor(make_gym_env(**(env_kwargs or {})))
