@@ -79,8 +79,8 @@ def test_scoops_conserve_mass_respect_repose_and_capacity(env, rng):
         assert _volume(res.pre) - _volume(res.post) - res.volume_m3 == pytest.approx(0.0, abs=1e-6 * v0)
         assert res.volume_m3 <= env.bucket.heaped_capacity_m3 + 1e-12
         assert res.post.z.min() >= 0.0
-        excess = max_slope_excess_deg(res.post.z, resolution_m=0.2, repose_angle_rad=env.material.repose_angle_rad)
-        assert excess <= 0.5
+        theta = env.material.repose_angle_rad
+        assert max_slope_excess_deg(res.post.z, resolution_m=0.2, repose_angle_rad=theta) <= 0.5
         spilled += res.diagnostics["spilled_m3"]
     assert spilled > 0.0  # the overfilled scoops really spilled at lift
     assert env.remaining_volume_m3 == pytest.approx(_volume(env.terrain), rel=1e-9)

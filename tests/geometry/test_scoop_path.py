@@ -36,8 +36,8 @@ def test_points_follow_the_definitions():
     x_thr = 40.0 - cfg.face_threshold_m / math.tan(math.radians(34.0))
     assert path.b_xy[0] == pytest.approx(x_thr, abs=0.15)
     assert path.b_xy[1] == pytest.approx(30.0, abs=1e-9)
-    assert np.allclose(path.e_xy, path.b_xy + [3.0, 0.0], atol=1e-9)
-    assert np.allclose(path.c_xy, path.b_xy - [4.0, 0.0], atol=1e-9)
+    assert np.allclose(path.e_xy, path.b_xy + np.array([3.0, 0.0]), atol=1e-9)
+    assert np.allclose(path.c_xy, path.b_xy - np.array([4.0, 0.0]), atol=1e-9)
 
 
 def test_lateral_offset_shifts_the_line_to_the_loaders_left():

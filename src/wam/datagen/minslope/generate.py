@@ -1,8 +1,9 @@
 """``wam generate minslope``: simulate episodes with the behaviour policy and write a sample store.
 
-Episodes are planned up front from the seed: episode ``i`` gets its split from a fixed 14/3/3 pattern
-(train/val/test), a pile geometry of that split (so splits are geometry-disjoint: the split of an
-episode is its geometry's split), a material, and its own seed from ``SeedSequence([seed, i])``.
+Episodes are planned up front from the seed: episode ``i`` gets its split from a fixed pattern of 20
+(14 train, 3 val, 3 test, interleaved so that small runs hold every split), a pile geometry of that
+split (so splits are geometry-disjoint: the split of an episode is its geometry's split), a
+material, and its own seed from ``SeedSequence([seed, i])``.
 Worker processes simulate whole episodes and convert them to samples (the shared geometry core); one
 writer process appends them in episode-id order (:class:`wam.schemas.store.EpisodeReorderBuffer`),
 so the same seed gives identical arrays whatever the number of workers, and a killed run resumes by
@@ -33,7 +34,9 @@ from wam.geometry.roi import roi_spec
 __all__ = ["EpisodeSpec", "GenerateConfig", "episode_specs", "generate", "simulate_episode"]
 
 # Split of episode i: 14 of every 20 train, 3 val, 3 test.
-_SPLIT_PATTERN = ("train",) * 14 + ("val",) * 3 + ("test",) * 3
+_SPLIT_PATTERN = tuple(
+    "val" if i in (1, 8, 15) else "test" if i in (3, 10, 17) else "train" for i in range(20)
+)
 
 
 @dataclass(frozen=True)
