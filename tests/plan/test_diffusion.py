@@ -131,10 +131,13 @@ def test_simulated_training_transitions(tmp_path):
 def test_transitions_from_a_global60_store_and_roi_store_refused(tmp_path):
     from wam.datagen.minslope.generate import GenerateConfig, generate
     from wam.errors import StoreError
+    from wam.schemas.store import SampleStore
 
-    generate(tmp_path / "g60", GenerateConfig(episodes=2, roi="global60", max_scoops=4), progress=False)
+    generate(tmp_path / "g60", GenerateConfig(episodes=3, roi="global60", max_scoops=4), progress=False)
     data = ProposalData.from_store(tmp_path / "g60")
-    assert len(data) == 8 and data.height_m.shape == (8, 60, 60)
+    train = SampleStore.open(tmp_path / "g60").split_indices("train")
+    assert len(train) > 0 and len(data) == len(train)  # the training split only
+    assert data.height_m.shape == (len(train), 60, 60)
     assert np.all((data.rho > 0) & (data.rho <= 1.0)) and np.all(data.fill >= 0)
     assert data.height_m.astype(np.float32).max() > 1.0  # a pile, in metres
     generate(tmp_path / "r10", GenerateConfig(episodes=1, roi="roi10", max_scoops=2), progress=False)
