@@ -31,6 +31,7 @@ Mass bookkeeping is exact: cut volume = loaded + deposited; deposits are shared 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -84,6 +85,12 @@ class LoaderSpec:
     fill_depth_half_m: float = 0.3
 
 
+@functools.lru_cache(maxsize=64)
+def _capacities(bucket: Bucket) -> tuple[float, float, float]:
+    # The bucket's capacities come from its polygon profile: compute them once per bucket.
+    return bucket.struck_capacity_m3, bucket.heap_capacity_m3, bucket.heaped_capacity_m3
+
+
 def carry_limits_m3(
     bucket: Bucket, material: Material, loader: LoaderSpec, curl_rad: float
 ) -> tuple[float, float]:
@@ -92,14 +99,12 @@ def carry_limits_m3(
     While crowding, the heap stands at the material's repose angle; after lift only the curl-retained
     part of the 2:1 heap stays, capped by the heaped capacity and the rated payload.
     """
-    struck, heap = bucket.struck_capacity_m3, bucket.heap_capacity_m3
+    struck, heap, heaped = _capacities(bucket)
     push = struck + heap * math.tan(material.repose_angle_rad) / 0.5
     span = max(loader.full_heap_curl_rad - loader.min_curl_rad, 1e-9)
     w = min(max((curl_rad - loader.min_curl_rad) / span, 0.0), 1.0)
     kept = loader.heap_retained_at_min_curl + (1.0 - loader.heap_retained_at_min_curl) * w
-    retain = min(
-        struck + heap * kept, bucket.heaped_capacity_m3, loader.rated_payload_kg / material.bulk_density_kg_m3
-    )
+    retain = min(struck + heap * kept, heaped, loader.rated_payload_kg / material.bulk_density_kg_m3)
     return push, retain
 
 

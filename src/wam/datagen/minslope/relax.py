@@ -257,7 +257,7 @@ def relax_multilevel(
     for f in factors:
         if nx % f or ny % f:
             continue
-        zc = np.ascontiguousarray(z.reshape(nx // f, f, ny // f, f).mean(axis=(1, 3)))
+        zc = _block_mean(z, f)
         before = zc.copy()
         cs = _box_seeds(
             max(i0 // f - 1, 0),
@@ -285,6 +285,16 @@ def relax_multilevel(
         tol_m=tol_m,
         stop_margin_rad=stop_margin_rad,
     )
+
+
+@nb.njit(cache=True)
+def _block_mean(z, f):  # pragma: no cover - numba
+    nxc, nyc = z.shape[0] // f, z.shape[1] // f
+    out = np.zeros((nxc, nyc))
+    for i in range(nxc * f):
+        for j in range(nyc * f):
+            out[i // f, j // f] += z[i, j]
+    return out / (f * f)
 
 
 def _box_seeds(i0: int, i1: int, j0: int, j1: int, ny: int) -> np.ndarray:
