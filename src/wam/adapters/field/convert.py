@@ -149,16 +149,27 @@ class _Clock:
         self.rpy = np.stack([np.unwrap(roll), np.unwrap(pitch), np.unwrap(yaw)], axis=1)
         self.j = streams.joints
 
+    @staticmethod
+    def _span(series: np.ndarray, t: np.ndarray) -> slice:
+        # np.interp scans its whole table: interpolate within the few samples around t only.
+        a = max(int(np.searchsorted(series, t.min(), side="right")) - 2, 0)
+        b = min(int(np.searchsorted(series, t.max(), side="left")) + 2, len(series))
+        return slice(a, b)
+
     def pose(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Positions ``(N, 3)``, rotations ``(N, 3, 3)`` and roll/pitch/yaw ``(N, 3)`` at ``t_s``."""
         t = np.atleast_1d(t_s)
-        xyz = np.stack([np.interp(t, self.t, self.xyz[:, k]) for k in range(3)], axis=1)
-        rpy = np.stack([np.interp(t, self.t, self.rpy[:, k]) for k in range(3)], axis=1)
+        w = self._span(self.t, t)
+        tt, xyz_w, rpy_w = self.t[w], self.xyz[w], self.rpy[w]
+        xyz = np.stack([np.interp(t, tt, xyz_w[:, k]) for k in range(3)], axis=1)
+        rpy = np.stack([np.interp(t, tt, rpy_w[:, k]) for k in range(3)], axis=1)
         return xyz, rotation_rpy(rpy[:, 0], rpy[:, 1], rpy[:, 2]), rpy
 
     def angles(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t = np.atleast_1d(t_s)
-        return np.interp(t, self.j.t_s, self.j.boom_rad), np.interp(t, self.j.t_s, self.j.bucket_rad)
+        w = self._span(self.j.t_s, t)
+        jt = self.j.t_s[w]
+        return np.interp(t, jt, self.j.boom_rad[w]), np.interp(t, jt, self.j.bucket_rad[w])
 
     def gap(self, t0: float, t1: float, series: np.ndarray) -> tuple[float, float]:
         """Largest gap between samples of ``series`` covering ``[t0, t1]`` and where it starts."""
@@ -209,7 +220,8 @@ def _label_phases(
     surf[inside] = pre.z[i[inside], j[inside]]
     t = traj.t_s
     dt = np.gradient(t) if len(t) > 1 else np.ones(1)
-    rate_bucket = np.gradient(bucket) / dt if len(t) > 1 else np.zeros(1)
+    # Curl rate: the bucket's turn in the world (boom + bucket), as in the segmentation.
+    rate_bucket = np.gradient(boom + bucket) / dt if len(t) > 1 else np.zeros(1)
     rate_boom = np.gradient(boom) / dt if len(t) > 1 else np.zeros(1)
     phase = np.full(len(traj), PHASE_APPROACH, dtype=np.uint8)
     cutting = np.flatnonzero(traj.lip_xyz[:, 2] < surf - CUT_DEPTH_M)
@@ -438,7 +450,9 @@ class _Converter:
                 ts = stamp * 1e-9
                 e = ext[frames[topic]]
                 xyz, rot, _ = clock.pose(np.array([ts]))
-                world = (pts @ e.rot.T + e.xyz) @ rot[0].T + xyz[0]
+                # One rotation and offset sensor -> world (contiguous: matmul's fast path).
+                r_sw = np.ascontiguousarray((rot[0] @ e.rot).T)
+                world = pts @ r_sw + (rot[0] @ e.xyz + xyz[0])
                 sp = item.spec
                 in_window = (
                     (world[:, 0] >= sp.x0_m)

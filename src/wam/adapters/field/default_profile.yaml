@@ -42,10 +42,10 @@ segmentation:
   move_speed_mps: 0.15       # |speed| above this: the vehicle is moving
   speed_window_s: 0.5        # speed is a centred difference of RTK positions over this window
   dwell_s: 0.6               # the vehicle stands still at least this long before and after a scoop
-  min_curl_deg: 20.0         # bucket curls at least this much during a scoop
+  min_curl_deg: 20.0         # the bucket turns lip-up (boom + bucket angle) at least this much in a scoop
   min_retreat_m: 2.0         # the loader backs off at least this far after a scoop
   min_lift_deg: 10.0         # boom rises at least this much after the curl
-  curl_rate_dps: 8.0         # bucket curl rate above which a frame is in the curl phase
+  curl_rate_dps: 8.0         # bucket curl rate (boom + bucket angle) above which a frame is in the curl phase
   lift_rate_dps: 4.0         # boom rate above which a frame is in the lift phase
   max_pose_gap_s: 0.5        # a longer gap between poses inside an event is a pose gap
   label_window_s: 15.0       # a label belongs to the event whose post-scoop dwell precedes it by at most this

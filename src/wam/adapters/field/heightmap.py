@@ -149,4 +149,4 @@ def align_post_to_pre(
 
 
 def apply_transform(points: np.ndarray, transform: np.ndarray) -> np.ndarray:
-    return points @ transform[:3, :3].T + transform[:3, 3]
+    return points @ np.ascontiguousarray(transform[:3, :3].T) + transform[:3, 3]

@@ -105,7 +105,10 @@ def find_events(
                 r0 -= 1
         retreat_m = float(-(v[r0:] * dt[seg][r0:]).sum()) if r0 >= 0 else 0.0
         end = r0 if r0 >= 0 else v.size
-        curl_gain = bucket[i_f:end] - bucket[i_f]
+        # Curl is the bucket turning in the world (boom + bucket angle), lip up: the relative bucket
+        # angle alone falls while the boom rises through the cut. A rise above its lowest value so far.
+        absolute = boom[i_f:end] + bucket[i_f:end]
+        curl_gain = absolute - np.minimum.accumulate(absolute) if absolute.size else absolute
         if curl_gain.size == 0 or curl_gain.max() < o.min_curl_rad:
             # Driving in with the boom low and no curl is repositioning, unless the loader then
             # backs out as after a scoop: only then is it a scoop that went wrong.
@@ -125,7 +128,8 @@ def find_events(
         after = boom[i_c:end]
         lift_gain = after - np.minimum.accumulate(after) if after.size else after
         if lift_gain.size == 0 or lift_gain.max() < o.min_lift_rad:
-            return "skip", "no lift: the boom does not rise after the curl", -1
+            # The loader often stands while it lifts: a later stop may still complete the scoop.
+            return "short", "no lift: the boom does not rise after the curl", -1
         if r0 < 0 or retreat_m < o.min_retreat_m:
             return (
                 "short",
@@ -142,8 +146,8 @@ def find_events(
         a0, a1 = stops[i]
         j = i + 1
         status, reason, r = analyse(a1, stops[j][0])
-        # A pause inside the scoop (the loader stands while it lifts) is no post-scoop stop: look
-        # past it, a few stops at most.
+        # A pause inside the scoop (the loader stands while it curls or lifts) is no post-scoop
+        # stop: look past it, a few stops at most.
         while status == "short" and j + 1 < len(stops) and j - i < 4:
             j += 1
             status, reason, r = analyse(a1, stops[j][0])
