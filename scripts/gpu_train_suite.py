@@ -157,7 +157,10 @@ def main() -> int:
     p.add_argument("--epochs", type=int, default=100)
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--gpus", type=int, default=1, help="trainings run at once, one per GPU")
+    p.add_argument("--gpus", type=int, default=1, help="GPUs to spread trainings over")
+    p.add_argument("--per-gpu", type=int, default=1,
+                   help="trainings sharing one GPU at once (small ROI-10 models leave an H100 mostly idle "
+                        "at batch 32, so several at once finish the suite sooner)")
     p.add_argument("--compile", action="store_true", help="torch.compile every model")
     p.add_argument("--only", default="", help="comma-separated job-name prefixes to run (default all)")
     a = p.parse_args()
@@ -171,7 +174,7 @@ def main() -> int:
     by_name = {j.name: j for j in jobs}
     log = sys.stdout
     running: dict[str, tuple[subprocess.Popen, int | None, float]] = {}
-    free_gpus = list(range(a.gpus))
+    free_gpus = [g for g in range(a.gpus) for _ in range(a.per_gpu)]
     cpu_busy = False
     failed: set[str] = set()
     tried: set[str] = set()  # ended unfinished in this invocation (time budget): not relaunched
