@@ -75,7 +75,7 @@ def table_fresh(md: Path, runs: list[str], split: str) -> bool:
 
 def build_jobs(a: argparse.Namespace) -> list[Job]:
     work = Path(a.work)
-    stores = {"roi10": (work / "store_roi10", 10, a.episodes), "roi5": (work / "store_roi5", 5, a.episodes),
+    stores = {"roi10": (work / "store_roi10", 10, a.episodes), "roi5": (work / "store_roi5", 5, a.roi5_episodes or a.episodes),
               "global60": (work / "store_global60", 60, a.global_episodes)}
     jobs: list[Job] = []
     bench = work / "bench.txt"
@@ -152,6 +152,7 @@ def main() -> int:
     p.add_argument("--work", default="runs/gpu_suite", help="folder for stores, runs, logs and tables")
     p.add_argument("--time-budget-s", type=float, default=540.0, help="wall-clock budget of this invocation")
     p.add_argument("--episodes", type=int, default=300, help="MinSlope episodes of the ROI-5/ROI-10 stores")
+    p.add_argument("--roi5-episodes", type=int, default=None, help="episodes of the ROI-5 store (default --episodes)")
     p.add_argument("--global-episodes", type=int, default=16, help="episodes of the Global-60 store")
     p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 2) - 1))
     p.add_argument("--epochs", type=int, default=100)
