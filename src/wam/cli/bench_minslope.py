@@ -16,6 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import os
     import shutil
     import tempfile
     import time
@@ -39,7 +40,15 @@ def run(args: argparse.Namespace) -> int:
         wall = time.perf_counter() - t0
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+    n = max(summary["scoops"], 1)
     rate = summary["scoops"] / wall
+    cpu = summary["cpu_s"]
+    # CPU time per scoop and stage (process time: workers for simulate/policy/convert, the writer
+    # process for write) tells where the time goes even on a loaded machine, where wall time lies.
+    stages = "  ".join(f"{stage} {1e3 * seconds / n:.2f}" for stage, seconds in cpu.items())
+    total = 1e3 * sum(cpu.values()) / n
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"minslope: CPU ms/scoop: {stages}  (total {total:.2f}; load average {load:.2f})")
     print(f"minslope: {summary['scoops']} scoops in {wall:.1f} s with {args.workers} workers "
-          f"(simulate + convert + write, ROI {args.roi}): {rate:.0f} scoops/s")
+          f"(simulate + policy + convert + write, ROI {args.roi}): {rate:.0f} scoops/s")
     return 0

@@ -102,8 +102,17 @@ def episode_specs(config: GenerateConfig) -> list[EpisodeSpec]:
     return out
 
 
-def simulate_episode(spec: EpisodeSpec, config: GenerateConfig) -> tuple[int, dict, dict, str, int]:
-    """Run one episode and convert it: (episode id, samples, context, split, scoops)."""
+def simulate_episode(
+    spec: EpisodeSpec, config: GenerateConfig
+) -> tuple[int, dict, dict, str, int, dict[str, float]]:
+    """Run one episode and convert it: (episode id, samples, context, split, scoops, CPU seconds).
+
+    The CPU seconds (``time.process_time`` of this process) are split by stage: ``simulate``
+    (pile build, cut and relaxation), ``policy`` (the behaviour policy's planning) and ``convert``
+    (the samples); they are measurements, not data, and never reach the store.
+    """
+    clock = time.process_time
+    t0 = clock()
     pile = geometries(spec.split)[spec.pile_index]
     material = MATERIALS[spec.material]
     bucket = Bucket()
@@ -111,10 +120,16 @@ def simulate_episode(spec: EpisodeSpec, config: GenerateConfig) -> tuple[int, di
     policy = BehaviourPolicy(uniform_fraction=config.policy_mix)
     rng = np.random.default_rng([spec.seed, 1])
     results = []
+    t_policy = 0.0
     while not env.done:
+        ta = clock()
         action, _ = policy(env, rng)
+        t_policy += clock() - ta
         results.append(env.step(action))
+    t2 = clock()
     samples = episode_samples(results, episode=spec.episode, bucket=bucket, spec=config.roi)
+    t3 = clock()
+    cpu = {"simulate": (t2 - t0) - t_policy, "policy": t_policy, "convert": t3 - t2}
     context = {
         "pile": pile.name,
         "family": pile.family,
@@ -128,7 +143,7 @@ def simulate_episode(spec: EpisodeSpec, config: GenerateConfig) -> tuple[int, di
         "success": bool(env.success),
         "final_remaining_ratio": float(env.remaining_ratio),
     }
-    return spec.episode, samples, context, spec.split, len(results)
+    return spec.episode, samples, context, spec.split, len(results), cpu
 
 
 def _work(args):
@@ -174,13 +189,20 @@ def generate(
     )
     t0 = time.perf_counter()
     scoops = 0
+    cpu = {"simulate": 0.0, "policy": 0.0, "convert": 0.0, "write": 0.0}
     try:
-        for eid, samples, context, split, n in _results(todo, config, workers):
+        for eid, samples, context, split, n, stage_cpu in _results(todo, config, workers):
+            tw = time.process_time()
             buffer.push(eid, samples, context=context, split=split)
+            cpu["write"] += time.process_time() - tw
+            for stage, seconds in stage_cpu.items():
+                cpu[stage] += seconds
             scoops += n
             bar.total -= config.max_scoops - n
             bar.update(n)
+        tw = time.process_time()
         buffer.flush()
+        cpu["write"] += time.process_time() - tw
     finally:
         bar.close()
         writer.close()
@@ -197,6 +219,7 @@ def generate(
         "samples": len(store),
         "seconds": elapsed,
         "scoops_per_s": scoops / elapsed if elapsed > 0 else float("nan"),
+        "cpu_s": cpu,
         "strata": strata.tolist(),
     }
 

@@ -60,17 +60,25 @@ def talus_heights(resolution_m: float, repose_angle_rad: float) -> tuple[float, 
 def _relax_kernel(
     z, seeds, talus_axis, talus_diag, stop_axis, stop_diag, tol, max_visits, di, dj
 ):  # pragma: no cover - numba
+    # The queue holds (i, j) pairs and wraps with a compare, not a modulo: integer division was a
+    # large share of the cost of a visit. The visit order is the same FIFO order as ever.
     nx, ny = z.shape
     n = nx * ny
     inq = np.zeros(n, dtype=np.bool_)
-    queue = np.empty(n, dtype=np.int64)  # ring buffer: each cell is in it at most once
+    qi = np.empty(n, dtype=np.int32)  # ring buffer: each cell is in it at most once
+    qj = np.empty(n, dtype=np.int32)
     head = 0
+    tail = 0
     count = 0
     for k in range(seeds.shape[0]):
         c = seeds[k]
         if c >= 0 and c < n and not inq[c]:
             inq[c] = True
-            queue[(head + count) % n] = c
+            qi[tail] = c // ny
+            qj[tail] = c - (c // ny) * ny
+            tail += 1
+            if tail == n:
+                tail = 0
             count += 1
     talus = np.empty(8)
     stop = np.empty(8)
@@ -81,22 +89,25 @@ def _relax_kernel(
     visits = 0
     moved = 0
     while count > 0 and visits < max_visits:
-        c = queue[head]
-        head = (head + 1) % n
+        i = np.int64(qi[head])
+        j = np.int64(qj[head])
+        head += 1
+        if head == n:
+            head = 0
         count -= 1
+        c = i * ny + j
         inq[c] = False
         visits += 1
-        i = c // ny
-        j = c - i * ny
         zc = z[i, j]
         unstable = False
         emax = 0.0
         esum = 0.0
+        interior = i > 0 and i < nx - 1 and j > 0 and j < ny - 1
         for k in range(8):
             ii = i + di[k]
             jj = j + dj[k]
             e = 0.0
-            if ii >= 0 and ii < nx and jj >= 0 and jj < ny:
+            if interior or (ii >= 0 and ii < nx and jj >= 0 and jj < ny):
                 drop = zc - z[ii, jj]
                 e = drop - stop[k]
                 if drop - talus[k] > tol:
@@ -124,16 +135,24 @@ def _relax_kernel(
         # The cell and all its neighbours may now violate the talus: re-check them.
         if not inq[c]:
             inq[c] = True
-            queue[(head + count) % n] = c
+            qi[tail] = i
+            qj[tail] = j
+            tail += 1
+            if tail == n:
+                tail = 0
             count += 1
         for k in range(8):
             ii = i + di[k]
             jj = j + dj[k]
-            if ii >= 0 and ii < nx and jj >= 0 and jj < ny:
+            if interior or (ii >= 0 and ii < nx and jj >= 0 and jj < ny):
                 cc = ii * ny + jj
                 if not inq[cc]:
                     inq[cc] = True
-                    queue[(head + count) % n] = cc
+                    qi[tail] = ii
+                    qj[tail] = jj
+                    tail += 1
+                    if tail == n:
+                        tail = 0
                     count += 1
     return moved, count
 
@@ -183,8 +202,10 @@ def relax_all(z: np.ndarray, *, resolution_m: float, repose_angle_rad: float, **
 def _prolong(z, dzc, f, seeds):  # pragma: no cover - numba
     """Add the coarse change ``dzc`` to the fine heights ``z``, block by block and exact in volume.
 
-    A gain is shared evenly over the block's f x f cells; a loss in proportion to the cells' heights,
-    so no cell goes below ground and slopes inside the block only flatten. Writes the fine cells of
+    A gain is shared evenly over the block's f x f cells, and so is a loss where every cell of the
+    block stays above ground (the block keeps its own slope: an undercut face retreats parallel to
+    itself, and the fine level only mends the steps between blocks); elsewhere a loss is taken in
+    proportion to the cells' heights, so no cell goes below ground. Writes the fine cells of
     changed blocks (dilated by one block) into ``seeds``; returns their count.
     """
     nxc, nyc = dzc.shape
@@ -201,10 +222,19 @@ def _prolong(z, dzc, f, seeds):  # pragma: no cover - numba
                         z[bi * f + a, bj * f + b] += d
             else:
                 total = 0.0
+                low = np.inf
                 for a in range(f):
                     for b in range(f):
-                        total += z[bi * f + a, bj * f + b]
-                if total > 0.0:
+                        h = z[bi * f + a, bj * f + b]
+                        total += h
+                        low = min(low, h)
+                if low + d >= 0.0:
+                    # A uniform loss keeps the block's own slope (a face retreats parallel to itself),
+                    # so the fine level only mends the steps between blocks.
+                    for a in range(f):
+                        for b in range(f):
+                            z[bi * f + a, bj * f + b] += d
+                elif total > 0.0:
                     scale = max(1.0 + d * f * f / total, 0.0)
                     for a in range(f):
                         for b in range(f):
@@ -289,11 +319,17 @@ def relax_multilevel(
 
 @nb.njit(cache=True)
 def _block_mean(z, f):  # pragma: no cover - numba
+    # Row by row, block by block: the same summation order per block as a flat i, j sweep, without
+    # an integer division per cell.
     nxc, nyc = z.shape[0] // f, z.shape[1] // f
     out = np.zeros((nxc, nyc))
     for i in range(nxc * f):
-        for j in range(nyc * f):
-            out[i // f, j // f] += z[i, j]
+        bi = i // f
+        for bj in range(nyc):
+            acc = out[bi, bj]
+            for b in range(f):
+                acc += z[i, bj * f + b]
+            out[bi, bj] = acc
     return out / (f * f)
 
 
