@@ -110,8 +110,11 @@ def _fill_value(dtype: np.dtype):
 
 def _compressor(dtype: np.dtype) -> BloscCodec:
     # Byte-shuffle groups the exponent bytes of floats; bit-shuffle packs 0/1 masks eight to a byte.
+    # zstd level 1: on MinSlope ROI-10 samples it compresses 5x faster than level 5 (0.21 vs 1.09 ms
+    # of CPU per sample) for a 6 % larger store (ratio 2.20 vs 2.34): the write is on the
+    # generators' critical path, the disk is not.
     shuffle = "bitshuffle" if dtype.itemsize == 1 else "shuffle"
-    return BloscCodec(cname="zstd", clevel=5, shuffle=shuffle)
+    return BloscCodec(cname="zstd", clevel=1, shuffle=shuffle)
 
 
 def _jsonable(obj: Any) -> Any:
