@@ -76,23 +76,23 @@ class BehaviourPolicy:
         a[half:, 3:5] = rng.uniform(-1.0, 1.0, size=(self.candidates - half, 2))
         plans = env.plan_batch(a)
         ok = admissible_mask(plans, env)
-        phys = to_physical(a)
-        pred = np.empty(len(plans))
-        for q, p in enumerate(plans):
-            # Depth-scaled efficiency at the cut's mean layer depth (about 0.8 d_max with the ramps).
-            d = 0.8 * float(phys[q, 4])
-            lo = env.loader
-            depth = (
-                (d / (d + lo.fill_depth_half_m))
-                * (lo.fill_depth_ref_m + lo.fill_depth_half_m)
-                / lo.fill_depth_ref_m
-            )
-            eta = min(env.material.fill_efficiency(float(phys[q, 5])) * depth, 1.0)
-            _, keep = carry_limits_m3(env.bucket, env.material, env.loader, float(phys[q, 6]))
-            pred[q] = min(eta * p.swept_volume_m3, keep)
+        pred = self._predicted_loads(env, to_physical(a), np.array([p.swept_volume_m3 for p in plans]))
         score = np.abs(pred - target)
         if ok.any():
             score = np.where(ok, score, np.inf)
         else:
             score = -np.array([p.swept_volume_m3 for p in plans])
         return a[int(np.argmin(score))]
+
+    @staticmethod
+    def _predicted_loads(env: MinSlopeEnv, phys: np.ndarray, swept_m3: np.ndarray) -> np.ndarray:
+        """Predicted loaded volume [m^3] of candidates (physical actions ``(N, 7)``), all at once:
+        fill efficiency x swept volume, capped by what the bucket keeps after lift."""
+        lo = env.loader
+        # Depth-scaled efficiency at the cut's mean layer depth (about 0.8 d_max with the ramps).
+        d = 0.8 * phys[:, 4]
+        gain = (lo.fill_depth_ref_m + lo.fill_depth_half_m) / lo.fill_depth_ref_m
+        depth = (d / (d + lo.fill_depth_half_m)) * gain
+        eta = np.minimum(env.material.fill_efficiency(phys[:, 5]) * depth, 1.0)
+        _, keep = carry_limits_m3(env.bucket, env.material, lo, phys[:, 6])
+        return np.minimum(eta * swept_m3, keep)

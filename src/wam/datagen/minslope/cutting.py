@@ -91,21 +91,22 @@ def _capacities(bucket: Bucket) -> tuple[float, float, float]:
     return bucket.struck_capacity_m3, bucket.heap_capacity_m3, bucket.heaped_capacity_m3
 
 
-def carry_limits_m3(
-    bucket: Bucket, material: Material, loader: LoaderSpec, curl_rad: float
-) -> tuple[float, float]:
+def carry_limits_m3(bucket: Bucket, material: Material, loader: LoaderSpec, curl_rad):
     """(most the bucket carries while crowding, most it keeps after lift) [m^3].
 
     While crowding, the heap stands at the material's repose angle; after lift only the curl-retained
-    part of the 2:1 heap stays, capped by the heaped capacity and the rated payload.
+    part of the 2:1 heap stays, capped by the heaped capacity and the rated payload. ``curl_rad`` may
+    be a float (floats back) or an array of candidates (the kept volume comes back as an array).
     """
     struck, heap, heaped = _capacities(bucket)
     push = struck + heap * math.tan(material.repose_angle_rad) / 0.5
     span = max(loader.full_heap_curl_rad - loader.min_curl_rad, 1e-9)
-    w = min(max((curl_rad - loader.min_curl_rad) / span, 0.0), 1.0)
+    curl = np.asarray(curl_rad, dtype=np.float64)
+    w = np.minimum(np.maximum((curl - loader.min_curl_rad) / span, 0.0), 1.0)
     kept = loader.heap_retained_at_min_curl + (1.0 - loader.heap_retained_at_min_curl) * w
-    retain = min(struck + heap * kept, heaped, loader.rated_payload_kg / material.bulk_density_kg_m3)
-    return push, retain
+    cap = min(heaped, loader.rated_payload_kg / material.bulk_density_kg_m3)
+    retain = np.minimum(struck + heap * kept, cap)
+    return push, (float(retain) if retain.ndim == 0 else retain)
 
 
 @nb.njit(cache=True)

@@ -384,13 +384,19 @@ def admissible_mask(plans: list[ScoopPlan], env: MinSlopeEnv) -> np.ndarray:
     :mod:`wam.plan.admissibility`): finite in-range action, e/b/c in Omega, h_cor <= 0.25 m,
     min(G, C) >= 0.05 m^3, entry displacement <= 9 m unless first scoop or after the relocation streak."""
     free_move = env.prev_entry_xy is None or env.low_volume_streak >= RELOCATION_STREAK
-    out = np.empty(len(plans), dtype=bool)
-    for k, p in enumerate(plans):
-        out[k] = (
-            bool(np.all(np.abs(p.action) <= 1.0))
-            and p.in_workspace
-            and p.corridor_height_m <= 0.25
-            and p.capacity_limited_volume_m3 >= 0.05
-            and (free_move or p.entry_displacement_m <= 9.0)
-        )
-    return out
+    if not plans:
+        return np.zeros(0, dtype=bool)
+    # Column-wise over the plans (one numpy pass per rule, not one Python expression per plan).
+    action = np.array([p.action for p in plans])
+    rows = np.array(
+        [(p.in_workspace, p.corridor_height_m, p.capacity_limited_volume_m3, p.entry_displacement_m)
+         for p in plans],
+        dtype=np.float64,
+    )
+    return (
+        np.all(np.abs(action) <= 1.0, axis=1)
+        & (rows[:, 0] > 0)
+        & (rows[:, 1] <= 0.25)
+        & (rows[:, 2] >= 0.05)
+        & (free_move | (rows[:, 3] <= 9.0))
+    )

@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 import wam
-from wam.adapters.minslope import MINSLOPE_TAU_H_M, episode_samples
+from wam.adapters.core import stack_samples
+from wam.adapters.minslope import MINSLOPE_TAU_H_M, scoop_sample
 from wam.datagen.minslope.behaviour import BehaviourPolicy, volume_stratum
 from wam.datagen.minslope.env import MinSlopeEnv
 from wam.datagen.minslope.materials import MATERIALS
@@ -119,17 +120,25 @@ def simulate_episode(
     env = MinSlopeEnv(pile, material, seed=spec.seed, bucket=bucket, max_scoops=config.max_scoops)
     policy = BehaviourPolicy(uniform_fraction=config.policy_mix)
     rng = np.random.default_rng([spec.seed, 1])
-    results = []
-    t_policy = 0.0
+    # Each scoop is converted as soon as it is executed and its two 300 x 300 terrains dropped: an
+    # episode of 300 scoops would otherwise hold 430 MB of grids until its end.
+    rows = []
+    t_policy = t_convert = 0.0
     while not env.done:
         ta = clock()
         action, _ = policy(env, rng)
-        t_policy += clock() - ta
-        results.append(env.step(action))
-    t2 = clock()
-    samples = episode_samples(results, episode=spec.episode, bucket=bucket, spec=config.roi)
-    t3 = clock()
-    cpu = {"simulate": (t2 - t0) - t_policy, "policy": t_policy, "convert": t3 - t2}
+        tb = clock()
+        result = env.step(action)
+        tc = clock()
+        rows.append(
+            scoop_sample(result, episode=spec.episode, step=len(rows), bucket=bucket, spec=config.roi)
+        )
+        t_policy += tb - ta
+        t_convert += clock() - tc
+    ta = clock()
+    samples = stack_samples(rows)
+    t_convert += clock() - ta
+    cpu = {"simulate": (clock() - t0) - t_policy - t_convert, "policy": t_policy, "convert": t_convert}
     context = {
         "pile": pile.name,
         "family": pile.family,
@@ -139,11 +148,11 @@ def simulate_episode(
         "cohesion_pa": material.cohesion_pa,
         "repose_angle_deg": material.repose_angle_deg,
         "seed": int(spec.seed),
-        "scoops": len(results),
+        "scoops": len(rows),
         "success": bool(env.success),
         "final_remaining_ratio": float(env.remaining_ratio),
     }
-    return spec.episode, samples, context, spec.split, len(results), cpu
+    return spec.episode, samples, context, spec.split, len(rows), cpu
 
 
 def _work(args):

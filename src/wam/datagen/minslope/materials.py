@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 __all__ = ["MATERIALS", "Material", "material"]
 
 
@@ -58,15 +60,17 @@ class Material:
         """gamma = rho g [N/m^3]."""
         return self.bulk_density_kg_m3 * 9.81
 
-    def fill_efficiency(self, speed_scale: float) -> float:
+    def fill_efficiency(self, speed_scale):
         """Fraction of the cut volume that enters a not-yet-full bucket at ``speed_scale`` [-].
 
         Higher wall friction resists the flow of material up the bucket floor; faster travel pushes
         more of the failure wedge ahead of the lip instead of into the bucket (velocity drag).
+        ``speed_scale`` may be a float (gives a float) or an array (gives an array).
         """
         wall = 0.6 * (math.tan(self.wall_friction_rad) - math.tan(math.radians(25.0)))
-        speed = self.velocity_drag * (speed_scale - 1.0)
-        return min(1.0, max(0.3, self.base_fill_efficiency - wall - speed))
+        speed = self.velocity_drag * (np.asarray(speed_scale, dtype=np.float64) - 1.0)
+        eta = np.minimum(1.0, np.maximum(0.3, self.base_fill_efficiency - wall - speed))
+        return float(eta) if eta.ndim == 0 else eta
 
     def with_(self, **changes) -> Material:
         """A copy with some fields changed (for sensitivity studies)."""
