@@ -173,6 +173,7 @@ class MinSlopeEnv:
             seeds = np.flatnonzero(np.pad(on_pile, 1)[:-2, 1:-1] | on_pile | np.pad(on_pile, 1)[2:, 1:-1])
             relax(z, seeds, resolution_m=self._res, repose_angle_rad=self.material.repose_angle_rad)
         self._z = z
+        self._planned = None
         self.initial_volume_m3 = self._volume()
         self.scoop_index = 0
         self.prev_entry_xy: tuple[float, float] | None = None
@@ -225,6 +226,7 @@ class MinSlopeEnv:
 
     def restore(self, snap: dict[str, Any]) -> None:
         self._z = snap["z"].copy()
+        self._planned = None
         self.anchor_xy = snap["anchor_xy"].copy()
         self.scoop_index = snap["scoop_index"]
         self.prev_entry_xy = snap["prev_entry_xy"]
@@ -263,7 +265,7 @@ class MinSlopeEnv:
             disp = np.zeros(len(a))
         else:
             disp = np.hypot(prof.e_xy[:, 0] - self.prev_entry_xy[0], prof.e_xy[:, 1] - self.prev_entry_xy[1])
-        return [
+        plans = [
             ScoopPlan(
                 action=a[k].copy(),
                 e_xy=prof.e_xy[k].copy(),
@@ -281,6 +283,25 @@ class MinSlopeEnv:
             )
             for k in range(len(a))
         ]
+        # Remembered for step(): the behaviour policy plans its candidates, then executes one of
+        # them, which need not be planned twice. Invisible otherwise (no state changes).
+        self._planned = (self._plan_key(), a.copy(), plans)
+        return plans
+
+    def _plan_key(self) -> tuple:
+        """Everything a plan depends on besides the terrain (which only step/reset/restore change)."""
+        return (id(self._z), self.scoop_index, tuple(np.asarray(self.anchor_xy, dtype=np.float64).tolist()),
+                self.prev_entry_xy, id(self.path_config), id(self.bucket))
+
+    def _remembered_plan(self, action: np.ndarray) -> ScoopPlan | None:
+        if self._planned is None:
+            return None
+        key, actions, plans = self._planned
+        if key != self._plan_key():
+            return None
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        hits = np.flatnonzero(np.all(actions == a, axis=1)) if a.shape == (ACTION_DIM,) else []
+        return plans[int(hits[0])] if len(hits) else None
 
     def plan(self, action: np.ndarray) -> ScoopPlan:
         """The plan of one normalized action (no side effects)."""
@@ -291,7 +312,7 @@ class MinSlopeEnv:
         """Execute one scoop; returns the loaded volume, pre/post terrain and diagnostics."""
         if self.done:
             raise RuntimeError("the episode is over; call reset()")
-        plan = self.plan(action)
+        plan = self._remembered_plan(action) or self.plan(action)
         path = plan.path
         rho_before = self.remaining_ratio
         pre = workspace_grid(self._z.copy())
@@ -319,6 +340,7 @@ class MinSlopeEnv:
         elif plan.face_found:
             self.anchor_xy = plan.b_xy.copy()
         self.scoop_index += 1
+        self._planned = None
         self.success = rho <= self.residual_threshold
         self.done = self.success or self.scoop_index >= self.max_scoops
         diagnostics = {
