@@ -15,7 +15,7 @@ dynamic talus (with proportional sharing every other receiver ends at or below i
 
 A cut into a face at repose makes the face above retreat parallel to itself up to the crest (as real
 stockpile faces do when undercut). With cell-to-neighbour moves that transport costs O(L^2) moves per
-column of L cells, so :func:`relax_multilevel` first relaxes block-averaged heights on 4x and 2x
+column of L cells, so :func:`relax_multilevel` first relaxes block-averaged heights on 6x and 3x
 coarser grids (talus scaled with the spacing), adds each level's block-constant change back to the
 fine heights (exact in volume), and finishes on the fine grid, where only local fixes remain.
 
