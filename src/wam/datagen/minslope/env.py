@@ -29,6 +29,14 @@ from wam.datagen.minslope.materials import Material
 from wam.datagen.minslope.piles import PileSpec
 from wam.datagen.minslope.relax import relax, relax_multilevel
 from wam.geometry.action import ACTION_DIM
+from wam.geometry.admissibility import (
+    AdmissibilityConfig,
+    DecisionState,
+    PlanQuantities,
+    check,
+    entry_displacement_m,
+    inside_workspace,
+)
 from wam.geometry.bucket import Bucket
 from wam.geometry.grid import HeightGrid, workspace_grid
 from wam.geometry.scoop_path import (
@@ -43,8 +51,10 @@ from wam.geometry.trajectory import BucketTrajectory
 
 __all__ = ["LOW_VOLUME_M3", "MinSlopeEnv", "ScoopPlan", "ScoopResult"]
 
-LOW_VOLUME_M3 = 0.25
-RELOCATION_STREAK = 2
+_ADMISSIBILITY = AdmissibilityConfig()
+# The relocation dynamics follow the admissibility rule that lifts the entry-displacement limit.
+LOW_VOLUME_M3 = _ADMISSIBILITY.low_volume_m3
+RELOCATION_STREAK = _ADMISSIBILITY.relocation_streak
 _WORKSPACE = workspace_grid()
 
 
@@ -259,12 +269,8 @@ class MinSlopeEnv:
         prof = scoop_profiles(grid, a, self.anchor_xy, config=self.path_config)
         g = swept_volumes(grid, prof, bucket=self.bucket)
         pts = np.stack([prof.e_xy, prof.b_xy, prof.c_xy], axis=1)
-        lo, hi = 0.0, 60.0
-        inside = np.all((pts >= lo) & (pts <= hi), axis=(1, 2))
-        if self.prev_entry_xy is None:
-            disp = np.zeros(len(a))
-        else:
-            disp = np.hypot(prof.e_xy[:, 0] - self.prev_entry_xy[0], prof.e_xy[:, 1] - self.prev_entry_xy[1])
+        inside = inside_workspace(pts)
+        disp = entry_displacement_m(prof.e_xy, DecisionState.from_env(self))
         plans = [
             ScoopPlan(
                 action=a[k].copy(),
@@ -402,23 +408,11 @@ def sample_near_anchor(rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 def admissible_mask(plans: list[ScoopPlan], env: MinSlopeEnv) -> np.ndarray:
-    """The paper's geometric admissibility rules over plans (the thresholds of
-    :mod:`wam.plan.admissibility`): finite in-range action, e/b/c in Omega, h_cor <= 0.25 m,
-    min(G, C) >= 0.05 m^3, entry displacement <= 9 m unless first scoop or after the relocation streak."""
-    free_move = env.prev_entry_xy is None or env.low_volume_streak >= RELOCATION_STREAK
+    """Which plans pass the paper's geometric admissibility rules (:mod:`wam.geometry.admissibility`,
+    the same filter every planner policy uses) in the environment's current state, ``(N,)`` bool."""
     if not plans:
         return np.zeros(0, dtype=bool)
-    # Column-wise over the plans (one numpy pass per rule, not one Python expression per plan).
-    action = np.array([p.action for p in plans])
-    rows = np.array(
-        [(p.in_workspace, p.corridor_height_m, p.capacity_limited_volume_m3, p.entry_displacement_m)
-         for p in plans],
-        dtype=np.float64,
-    )
-    return (
-        np.all(np.abs(action) <= 1.0, axis=1)
-        & (rows[:, 0] > 0)
-        & (rows[:, 1] <= 0.25)
-        & (rows[:, 2] >= 0.05)
-        & (free_move | (rows[:, 3] <= 9.0))
-    )
+    actions = np.array([p.action for p in plans], dtype=np.float64)
+    config = _ADMISSIBILITY.with_capacity(env.capacity_m3)
+    report = check(actions, PlanQuantities.from_plans(plans), DecisionState.from_env(env), config=config)
+    return report.admissible
