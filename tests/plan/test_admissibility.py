@@ -118,7 +118,8 @@ def test_distinctness_in_generation_order():
 
 
 def test_agrees_with_the_environment_planner(small_env_factory, rng):
-    """On real plans, the filter agrees with the environment's own copy of the rules."""
+    """On real plans, the policies' filter and the environment's mask (the same rules of
+    wam.geometry.admissibility) agree: same state, same capacity, same verdicts."""
     from wam.datagen.minslope import admissible_mask
 
     env, _ = small_env_factory()
