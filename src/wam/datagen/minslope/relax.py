@@ -35,6 +35,7 @@ import numpy as np
 
 __all__ = [
     "STOP_MARGIN_RAD",
+    "BlockLevels",
     "max_slope_excess_deg",
     "relax",
     "relax_all",
@@ -58,10 +59,19 @@ def talus_heights(resolution_m: float, repose_angle_rad: float) -> tuple[float, 
 
 @nb.njit(cache=True)
 def _relax_kernel(
-    z, seeds, talus_axis, talus_diag, stop_axis, stop_diag, tol, max_visits, di, dj
+    z, seeds, talus_axis, talus_diag, stop_axis, stop_diag, tol, max_visits, di, dj, changed
 ):  # pragma: no cover - numba
     # The queue holds (i, j) pairs and wraps with a compare, not a modulo: integer division was a
-    # large share of the cost of a visit. The visit order is the same FIFO order as ever.
+    # large share of the cost of a visit.
+    #
+    # Invariant: a cell not in the queue is stable towards all eight neighbours. A shed keeps it
+    # true with few re-checks: the shedding cell itself ends stable (its steepest receiver sits at
+    # the stopping talus, every other drop is smaller, and stop < talus), a receiver got higher and
+    # must be re-checked, and a non-receiving neighbour can only have become unstable towards the
+    # shedding cell (its other neighbours did not sink), which is tested on the spot. Re-queueing
+    # all nine cells after every shed, as before, cost about three times the visits.
+    #
+    # ``changed`` (i_min, i_max, j_min, j_max) is widened to every cell whose height changed.
     nx, ny = z.shape
     n = nx * ny
     inq = np.zeros(n, dtype=np.bool_)
@@ -85,9 +95,11 @@ def _relax_kernel(
     for k in range(8):
         talus[k] = talus_axis if k < 4 else talus_diag
         stop[k] = stop_axis if k < 4 else stop_diag
+    drop = np.empty(8)
     excess = np.empty(8)
     visits = 0
     moved = 0
+    i_min, i_max, j_min, j_max = changed[0], changed[1], changed[2], changed[3]
     while count > 0 and visits < max_visits:
         i = np.int64(qi[head])
         j = np.int64(qj[head])
@@ -95,23 +107,26 @@ def _relax_kernel(
         if head == n:
             head = 0
         count -= 1
-        c = i * ny + j
-        inq[c] = False
+        inq[i * ny + j] = False
         visits += 1
         zc = z[i, j]
         unstable = False
-        emax = 0.0
-        esum = 0.0
         interior = i > 0 and i < nx - 1 and j > 0 and j < ny - 1
         for k in range(8):
             ii = i + di[k]
             jj = j + dj[k]
-            e = 0.0
+            d = -np.inf
             if interior or (ii >= 0 and ii < nx and jj >= 0 and jj < ny):
-                drop = zc - z[ii, jj]
-                e = drop - stop[k]
-                if drop - talus[k] > tol:
+                d = zc - z[ii, jj]
+                if d - talus[k] > tol:
                     unstable = True
+            drop[k] = d
+        if not unstable:
+            continue
+        emax = 0.0
+        esum = 0.0
+        for k in range(8):
+            e = drop[k] - stop[k]
             if e > 0.0:
                 excess[k] = e
                 esum += e
@@ -119,8 +134,6 @@ def _relax_kernel(
                     emax = e
             else:
                 excess[k] = 0.0
-        if not unstable:
-            continue
         # Shed just enough that the steepest downhill neighbour ends at the stopping talus; with the
         # proportional sharing every other neighbour then ends at or below it (one receiver: emax / 2).
         shed = emax / (1.0 + emax / esum)
@@ -130,21 +143,25 @@ def _relax_kernel(
                 part = shed * (excess[k] / esum)
                 z[i + di[k], j + dj[k]] += part
                 given += part
-        z[i, j] = zc - given
+        znew = zc - given
+        z[i, j] = znew
         moved += 1
-        # The cell and all its neighbours may now violate the talus: re-check them.
-        if not inq[c]:
-            inq[c] = True
-            qi[tail] = i
-            qj[tail] = j
-            tail += 1
-            if tail == n:
-                tail = 0
-            count += 1
+        if i - 1 < i_min:
+            i_min = i - 1
+        if i + 1 > i_max:
+            i_max = i + 1
+        if j - 1 < j_min:
+            j_min = j - 1
+        if j + 1 > j_max:
+            j_max = j + 1
         for k in range(8):
             ii = i + di[k]
             jj = j + dj[k]
-            if interior or (ii >= 0 and ii < nx and jj >= 0 and jj < ny):
+            if drop[k] == -np.inf:
+                continue
+            # Receivers always; others only if now too steep towards the lowered cell (the
+            # opposite direction has the same talus as k).
+            if excess[k] > 0.0 or z[ii, jj] - znew - talus[k] > tol:
                 cc = ii * ny + jj
                 if not inq[cc]:
                     inq[cc] = True
@@ -154,7 +171,16 @@ def _relax_kernel(
                     if tail == n:
                         tail = 0
                     count += 1
+    changed[0] = max(i_min, 0)
+    changed[1] = min(i_max, nx - 1)
+    changed[2] = max(j_min, 0)
+    changed[3] = min(j_max, ny - 1)
     return moved, count
+
+
+def _empty_box() -> np.ndarray:
+    # (i_min, i_max, j_min, j_max), inclusive; empty until widened.
+    return np.array([2**62, -1, 2**62, -1], dtype=np.int64)
 
 
 def relax(
@@ -166,6 +192,7 @@ def relax(
     tol_m: float = 2.5e-4,
     stop_margin_rad: float = STOP_MARGIN_RAD,
     max_visits: int = 50_000_000,
+    changed: np.ndarray | None = None,
 ) -> int:
     """Relax ``z`` (float64, C-contiguous, modified in place) from the flat cell indices ``seeds``.
 
@@ -177,6 +204,8 @@ def relax(
         tol_m: Allowed talus excess [m]; 2.5e-4 m at 0.2 m cells is under 0.1 degree of slope.
         stop_margin_rad: Avalanches stop this far below the repose angle [rad].
         max_visits: Safety bound on cell visits (never reached in practice).
+        changed: Optional int64 ``(i_min, i_max, j_min, j_max)`` (inclusive), widened in place to
+            cover every cell whose height changed.
 
     Returns:
         The number of cells that shed material.
@@ -186,7 +215,8 @@ def relax(
     ta, td = talus_heights(resolution_m, repose_angle_rad)
     sa, sd = talus_heights(resolution_m, max(repose_angle_rad - stop_margin_rad, 0.0))
     seeds = np.ascontiguousarray(seeds, dtype=np.int64).reshape(-1)
-    moved, left = _relax_kernel(z, seeds, ta, td, sa, sd, float(tol_m), int(max_visits), _DI, _DJ)
+    box = _empty_box() if changed is None else changed
+    moved, left = _relax_kernel(z, seeds, ta, td, sa, sd, float(tol_m), int(max_visits), _DI, _DJ, box)
     if left:
         raise RuntimeError(f"relaxation did not converge within {max_visits} cell visits")
     return int(moved)
@@ -199,14 +229,15 @@ def relax_all(z: np.ndarray, *, resolution_m: float, repose_angle_rad: float, **
 
 
 @nb.njit(cache=True)
-def _prolong(z, dzc, f, seeds):  # pragma: no cover - numba
+def _prolong(z, dzc, f, seeds, changed):  # pragma: no cover - numba
     """Add the coarse change ``dzc`` to the fine heights ``z``, block by block and exact in volume.
 
     A gain is shared evenly over the block's f x f cells, and so is a loss where every cell of the
     block stays above ground (the block keeps its own slope: an undercut face retreats parallel to
     itself, and the fine level only mends the steps between blocks); elsewhere a loss is taken in
     proportion to the cells' heights, so no cell goes below ground. Writes the fine cells of
-    changed blocks (dilated by one block) into ``seeds``; returns their count.
+    changed blocks (dilated by one block) into ``seeds``; returns their count. Widens ``changed``
+    (fine cells, inclusive) to the blocks it changed.
     """
     nxc, nyc = dzc.shape
     ny = z.shape[1]
@@ -216,6 +247,10 @@ def _prolong(z, dzc, f, seeds):  # pragma: no cover - numba
             d = dzc[bi, bj]
             if d == 0.0:
                 continue
+            changed[0] = min(changed[0], bi * f)
+            changed[1] = max(changed[1], bi * f + f - 1)
+            changed[2] = min(changed[2], bj * f)
+            changed[3] = max(changed[3], bj * f + f - 1)
             if d > 0.0:
                 for a in range(f):
                     for b in range(f):
@@ -256,6 +291,51 @@ def _prolong(z, dzc, f, seeds):  # pragma: no cover - numba
     return count
 
 
+class BlockLevels:
+    """Block means of a height grid at the coarse factors of :func:`relax_multilevel`, kept in step
+    with the grid incrementally.
+
+    Averaging the whole 300 x 300 grid at every level and every scoop cost more than the coarse
+    relaxations themselves, while a scoop changes a few thousand cells. Each level keeps its means
+    and a box of fine cells changed since they were computed; :meth:`means` recomputes the blocks
+    under that box only, with the same arithmetic as a full average, so the means are bit for bit
+    those of the full grid (a restored or fresh :class:`BlockLevels` continues identically).
+
+    Args:
+        z: The heights [m] the levels follow, shape ``(nx, ny)``.
+        factors: Block factors; those that do not divide the grid are skipped.
+    """
+
+    def __init__(self, z: np.ndarray, factors: tuple[int, ...] = (6, 3)):
+        nx, ny = z.shape
+        self.shape = (nx, ny)
+        self.factors = self.usable(factors, nx, ny)
+        self._means = {f: _block_mean(z, f) for f in self.factors}
+        self._dirty = {f: _empty_box() for f in self.factors}
+
+    @staticmethod
+    def usable(factors: tuple[int, ...], nx: int, ny: int) -> tuple[int, ...]:
+        """The factors that divide an ``nx x ny`` grid."""
+        return tuple(int(f) for f in factors if nx % f == 0 and ny % f == 0)
+
+    def mark(self, box: tuple[int, int, int, int] | np.ndarray) -> None:
+        """Record that fine cells in ``(i0, i1, j0, j1)`` (inclusive) changed."""
+        i0, i1, j0, j1 = (int(v) for v in box)
+        if i1 < i0 or j1 < j0:
+            return
+        for d in self._dirty.values():
+            d[0], d[1] = min(d[0], i0), max(d[1], i1)
+            d[2], d[3] = min(d[2], j0), max(d[3], j1)
+
+    def means(self, z: np.ndarray, f: int) -> np.ndarray:
+        """The block means of ``z`` at factor ``f``, brought up to date (the cached array itself)."""
+        d = self._dirty[f]
+        if d[1] >= d[0] and d[3] >= d[2]:
+            _block_mean_into(z, f, self._means[f], d[0] // f, d[1] // f + 1, d[2] // f, d[3] // f + 1)
+            d[:] = _empty_box()
+        return self._means[f]
+
+
 def relax_multilevel(
     z: np.ndarray,
     box: tuple[int, int, int, int],
@@ -266,28 +346,39 @@ def relax_multilevel(
     presmooth: float = 0.0,
     tol_m: float = 2.5e-4,
     stop_margin_rad: float = STOP_MARGIN_RAD,
+    levels: BlockLevels | None = None,
 ) -> int:
     """Relax ``z`` in place after a change inside the cell box ``(i0, i1, j0, j1)`` (inclusive).
 
     Coarse levels (block factors ``factors``, skipped where the grid does not divide) carry the long
     transport; the fine level guarantees the talus everywhere. ``presmooth`` > 0 first runs a bounded
-    fine pass (that many visits per box cell). Returns the fine-level shed count.
+    fine pass (that many visits per box cell). ``levels`` (a :class:`BlockLevels` of ``z`` with the
+    same factors, up to date before the change in ``box``) supplies the block means without
+    averaging the whole grid and is kept up to date. Returns the fine-level shed count.
     """
     i0, i1, j0, j1 = (int(v) for v in box)
     nx, ny = z.shape
+    if levels is None:
+        levels = BlockLevels(z, factors)
+    elif levels.shape != (nx, ny) or levels.factors != BlockLevels.usable(factors, nx, ny):
+        raise ValueError("levels do not match the grid or the factors")
+    else:
+        levels.mark((i0, i1, j0, j1))
     fine_seeds = [_box_seeds(i0, i1, j0, j1, ny)]
     if presmooth > 0:
         # Pre-smoothing: a bounded fine pass that knocks down the cut's own walls, so the coarse
         # levels see the slide, not the slot.
         ta, td = talus_heights(resolution_m, repose_angle_rad)
         sa, sd = talus_heights(resolution_m, max(repose_angle_rad - stop_margin_rad, 0.0))
+        changed = _empty_box()
         _relax_kernel(
-            z, fine_seeds[0], ta, td, sa, sd, float(tol_m), int(presmooth * fine_seeds[0].size), _DI, _DJ
+            z, fine_seeds[0], ta, td, sa, sd, float(tol_m), int(presmooth * fine_seeds[0].size), _DI, _DJ,
+            changed,
         )
-    for f in factors:
-        if nx % f or ny % f:
-            continue
-        zc = _block_mean(z, f)
+        levels.mark(changed)
+    seeds = np.empty(nx * ny, dtype=np.int64)
+    for f in levels.factors:
+        zc = levels.means(z, f)
         before = zc.copy()
         cs = _box_seeds(
             max(i0 // f - 1, 0),
@@ -304,33 +395,45 @@ def relax_multilevel(
             tol_m=tol_m * f,
             stop_margin_rad=stop_margin_rad,
         )
-        seeds = np.empty(nx * ny, dtype=np.int64)
-        count = _prolong(z, zc - before, f, seeds)
-        fine_seeds.append(seeds[:count])
-    return relax(
+        changed = _empty_box()
+        count = _prolong(z, zc - before, f, seeds, changed)
+        # The relaxed means are no longer the block means of z: every level recomputes the blocks.
+        levels.mark(changed)
+        fine_seeds.append(seeds[:count].copy())
+    changed = _empty_box()
+    moved = relax(
         z,
         np.concatenate(fine_seeds),
         resolution_m=resolution_m,
         repose_angle_rad=repose_angle_rad,
         tol_m=tol_m,
         stop_margin_rad=stop_margin_rad,
+        changed=changed,
     )
+    levels.mark(changed)
+    return moved
 
 
 @nb.njit(cache=True)
-def _block_mean(z, f):  # pragma: no cover - numba
-    # Row by row, block by block: the same summation order per block as a flat i, j sweep, without
-    # an integer division per cell.
-    nxc, nyc = z.shape[0] // f, z.shape[1] // f
-    out = np.zeros((nxc, nyc))
-    for i in range(nxc * f):
-        bi = i // f
-        for bj in range(nyc):
-            acc = out[bi, bj]
-            for b in range(f):
-                acc += z[i, bj * f + b]
-            out[bi, bj] = acc
-    return out / (f * f)
+def _block_mean_into(z, f, out, bi0, bi1, bj0, bj1):  # pragma: no cover - numba
+    # Blocks [bi0, bi1) x [bj0, bj1) of ``out``. Row by row, block by block: the same summation
+    # order per block as a flat i, j sweep, without an integer division per cell.
+    bi1 = min(bi1, out.shape[0])
+    bj1 = min(bj1, out.shape[1])
+    inv = f * f
+    for bi in range(bi0, bi1):
+        for bj in range(bj0, bj1):
+            acc = 0.0
+            for a in range(f):
+                for b in range(f):
+                    acc += z[bi * f + a, bj * f + b]
+            out[bi, bj] = acc / inv
+
+
+def _block_mean(z: np.ndarray, f: int) -> np.ndarray:
+    out = np.empty((z.shape[0] // f, z.shape[1] // f))
+    _block_mean_into(z, f, out, 0, out.shape[0], 0, out.shape[1])
+    return out
 
 
 def _box_seeds(i0: int, i1: int, j0: int, j1: int, ny: int) -> np.ndarray:
