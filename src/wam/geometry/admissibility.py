@@ -22,6 +22,7 @@ own verdict (:class:`AdmissibilityReport`), so a log can say which rule rejected
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
@@ -81,7 +82,13 @@ class AdmissibilityConfig:
         """These thresholds for a bucket of capacity ``capacity_m3`` [m^3] (unchanged when None or equal)."""
         if capacity_m3 is None or float(capacity_m3) == self.capacity_m3:
             return self
-        return replace(self, capacity_m3=float(capacity_m3))
+        return _with_capacity(self, float(capacity_m3))
+
+
+@functools.lru_cache(maxsize=64)
+def _with_capacity(config: AdmissibilityConfig, capacity_m3: float) -> AdmissibilityConfig:
+    # Cached: environments ask once per decision with the same (config, C), and replace() is slow.
+    return replace(config, capacity_m3=capacity_m3)
 
 
 DEFAULT_CONFIG = AdmissibilityConfig()
@@ -150,10 +157,15 @@ class PlanQuantities:
         if len(plans) == 0:
             empty = np.zeros((0, 2))
             return cls(empty, empty, empty, np.zeros(0), np.zeros(0))
-        # One array per field in one pass over the plans (this runs once per decision).
-        pts = np.array([(p.e_xy, p.b_xy, p.c_xy) for p in plans], dtype=np.float64).reshape(-1, 3, 2)
+        # One concatenation for the points and one array for the scalars: this runs once per decision
+        # in the behaviour policy, and building N small arrays per field costs several times more.
+        n = len(plans)
+        pts = np.concatenate([xy for p in plans for xy in (p.e_xy, p.b_xy, p.c_xy)]).astype(np.float64)
+        if pts.shape != (6 * n,):
+            raise ValueError(f"e_xy, b_xy, c_xy must be (x, y) pairs ({pts.size} values for {n} plans)")
+        pts = pts.reshape(n, 3, 2)
         scalars = np.array([(p.corridor_height_m, p.swept_volume_m3) for p in plans], dtype=np.float64)
-        return cls(pts[:, 0], pts[:, 1], pts[:, 2], scalars[:, 0].copy(), scalars[:, 1].copy())
+        return cls(pts[:, 0], pts[:, 1], pts[:, 2], scalars[:, 0], scalars[:, 1])
 
     def capacity_limited_volume(self, capacity_m3: float) -> np.ndarray:
         """``min(G, C)`` [m^3]; a NaN G stays NaN (and fails the volume rule)."""
@@ -192,18 +204,17 @@ class AdmissibilityReport:
 def finite_in_range(actions: np.ndarray) -> np.ndarray:
     """Rule 1: every normalized component finite and in ``[-1, 1]``; ``(N, 7)`` -> ``(N,)``."""
     a = np.asarray(actions, dtype=np.float64).reshape(-1, ACTION_DIM)
-    # NaN compares False, so |a| <= 1 alone already rejects NaN and +-inf.
-    return np.all(np.abs(a) <= 1.0, axis=1)
+    # max propagates NaN and NaN compares False, so |a| <= 1 alone already rejects NaN and +-inf.
+    return np.abs(a).max(axis=1) <= 1.0
 
 
 def inside_workspace(points_xy: np.ndarray, *, config: AdmissibilityConfig = DEFAULT_CONFIG) -> np.ndarray:
-    """Rule 2: all points of each candidate inside Omega (closed square); ``(N, K, 2)`` [m] -> ``(N,)``.
-    A NaN point (no plan) is outside."""
+    """Rule 2: all points of each candidate inside Omega (closed square); ``(N, K, 2)`` or ``(N, 2)``
+    [m] -> ``(N,)``. A NaN point (no plan) is outside."""
     pts = np.asarray(points_xy, dtype=np.float64)
-    if pts.ndim == 2:
-        pts = pts[:, None, :]
-    inside = (pts >= config.workspace_min_m) & (pts <= config.workspace_max_m)
-    return np.all(inside, axis=(1, 2))
+    flat = pts.reshape(len(pts), -1)
+    # min/max propagate NaN, and a NaN compares False: a NaN point fails.
+    return (flat.min(axis=1) >= config.workspace_min_m) & (flat.max(axis=1) <= config.workspace_max_m)
 
 
 def corridor_clear(
@@ -257,17 +268,19 @@ def check(
     if len(a) != len(quantities):
         raise ValueError(f"{len(a)} actions but {len(quantities)} plan quantities")
     d_e = entry_displacement_m(quantities.e_xy, state)
-    with np.errstate(invalid="ignore"):
-        rules = {
-            "finite_in_range": finite_in_range(a),
-            "in_workspace": inside_workspace(
-                np.stack([quantities.e_xy, quantities.b_xy, quantities.c_xy], axis=1), config=config
-            ),
-            "corridor": corridor_clear(quantities.corridor_height_m, config=config),
-            "swept_volume": enough_swept_volume(quantities.swept_volume_m3, config=config),
-            "entry_displacement": entry_within_reach(d_e, state, config=config),
-        }
-    admissible = np.logical_and.reduce([rules[r] for r in RULES])
+    # Comparisons with NaN are False without a warning, so a NaN quantity simply fails its rule.
+    rules = {
+        "finite_in_range": finite_in_range(a),
+        "in_workspace": inside_workspace(
+            np.concatenate([quantities.e_xy, quantities.b_xy, quantities.c_xy], axis=1), config=config
+        ),
+        "corridor": corridor_clear(quantities.corridor_height_m, config=config),
+        "swept_volume": enough_swept_volume(quantities.swept_volume_m3, config=config),
+        "entry_displacement": entry_within_reach(d_e, state, config=config),
+    }
+    admissible = rules[RULES[0]].copy()
+    for name in RULES[1:]:
+        admissible &= rules[name]
     return AdmissibilityReport(rules, admissible, d_e)
 
 
