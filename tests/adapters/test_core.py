@@ -7,7 +7,14 @@ import time
 import numpy as np
 import pytest
 
-from wam.adapters.core import SAMPLE_KEYS, make_inputs, make_inputs_batch, make_sample, stack_samples
+from wam.adapters.core import (
+    SAMPLE_KEYS,
+    make_inputs,
+    make_inputs_batch,
+    make_sample,
+    make_samples_batch,
+    stack_samples,
+)
 from wam.errors import InputError
 from wam.geometry.bucket import Bucket
 from wam.geometry.grid import workspace_grid
@@ -126,3 +133,47 @@ def test_cost_per_scoop_is_about_a_millisecond():
     per_scoop = (time.process_time() - t0) / n
     # ~0.6 ms of CPU on the 2-core CI box; the bound leaves room for a loaded machine.
     assert per_scoop < 10e-3
+
+
+def test_samples_batch_equals_make_sample_bit_for_bit():
+    # Scoops with their own pre/post grids of different extents (windows), headings and NaN holes.
+    full = _pile()
+    pres, posts, trs = [], [], []
+    for k in range(9):
+        tr = _scoop(x_start=40.0 + 0.3 * k, y=27.0 + 0.7 * k)
+        tr.heading_rad = tr.heading_rad + 0.04 * (k - 4)
+        i0, j0 = 165 + k, 100 + 4 * k  # the local ROIs reach past the windows' low-x edge
+        pre = workspace_grid(full.z.copy())
+        pre = type(pre)(pre.z[i0:i0 + 80 + k, j0:j0 + 70 + 2 * k].copy(), i0 * 0.2, j0 * 0.2, 0.2)
+        post = pre.copy()
+        post.z[20:30, 20:40] -= 0.1 * (k + 1)
+        if k % 3 == 0:
+            post.z[10:14, 30:34] = np.nan
+        pres.append(pre)
+        posts.append(post)
+        trs.append(tr)
+    volumes = [0.5 * k for k in range(9)]
+    actions = [np.full(7, 0.1 * k) if k % 2 else None for k in range(9)]
+    ratios = [1.0 - 0.05 * k for k in range(9)]
+    for roi in ("roi5", "roi10"):
+        batch = make_samples_batch(pres, posts, trs, spec=roi, volumes_m3=volumes, actions=actions,
+                                   episodes=3, steps=range(9), remaining_ratios=ratios)
+        for k in range(9):
+            one = make_sample(pres[k], posts[k], trs[k], spec=roi, volume_m3=volumes[k], action=actions[k],
+                              episode=3, step=k, remaining_ratio=ratios[k])
+            assert set(one) == set(batch)
+            for key, arr in one.items():
+                assert batch[key].dtype == arr.dtype, key
+                np.testing.assert_array_equal(batch[key][k], arr, err_msg=key)
+        assert batch["sweep"].sum() > 0 and (batch["valid"] == 0).any() and batch["valid"].any()
+        assert np.isnan(batch["action"][0]).all() and batch["action"][1, 0] == pytest.approx(0.1)
+
+
+def test_samples_batch_rejects_bad_input_clearly():
+    pre, tr = _pile(), _scoop()
+    with pytest.raises(InputError, match="posts has 1 entries for 2"):
+        make_samples_batch([pre, pre], [pre], [tr, tr], volumes_m3=[1.0, 1.0], episodes=0, steps=[0, 1])
+    with pytest.raises(InputError, match="loaded volume"):
+        make_samples_batch([pre, pre], [pre, pre], [tr, tr], volumes_m3=[1.0, -1.0], episodes=0, steps=[0, 1])
+    with pytest.raises(InputError, match="no scoops"):
+        make_samples_batch([], [], [], volumes_m3=[], episodes=0, steps=[])

@@ -198,3 +198,52 @@ def test_heuristic_depletes_a_test_pile_well_under_1600_scoops():
         env.step(env.heuristic_action(rng))
     assert env.success
     assert env.scoop_index < 1200
+
+
+def test_incremental_block_levels_match_full_averages_and_relaxation_is_unchanged(rng):
+    from wam.datagen.minslope.relax import BlockLevels, _block_mean, relax_multilevel
+
+    env = MinSlopeEnv(geometries("train")[2], MATERIALS["gravel"], seed=5, max_scoops=8)
+    while not env.done:
+        env.step(env.heuristic_action(rng))
+        # The coarse means kept from scoop to scoop are exactly those of the current terrain.
+        for f in env._levels.factors:
+            assert np.array_equal(env._levels.means(env.heights, f), _block_mean(env.heights, f))
+    # With or without kept levels, a relaxation gives the same terrain bit for bit.
+    z = np.array(env.heights)
+    z[150:160, 140:160] = 0.0  # a slot into the pile
+    a, b = z.copy(), z.copy()
+    theta = env.material.repose_angle_rad
+    relax_multilevel(a, (150, 159, 140, 159), resolution_m=0.2, repose_angle_rad=theta)
+    relax_multilevel(b, (150, 159, 140, 159), resolution_m=0.2, repose_angle_rad=theta, levels=BlockLevels(z))
+    assert np.array_equal(a, b)
+    assert a.sum() == pytest.approx(z.sum(), rel=1e-12) and a.min() >= 0.0
+    assert max_slope_excess_deg(a, resolution_m=0.2, repose_angle_rad=theta) <= 0.5
+
+
+def test_episode_conversion_in_one_batch_equals_scoop_by_scoop(rng):
+    from wam.adapters.minslope import episode_samples, record_samples, scoop_record, scoop_sample
+
+    env = MinSlopeEnv(geometries("val")[1], MATERIALS["moist_sand"], seed=2, max_scoops=6)
+    results = []
+    while not env.done:
+        results.append(env.step(env.heuristic_action(rng)))
+    for roi in ("roi5", "roi10", "global60"):
+        batch = episode_samples(results, episode=7, spec=roi)
+        assert batch["height"].shape == (6, *[{"roi5": 25, "roi10": 50, "global60": 300}[roi]] * 2)
+        for k, res in enumerate(results):
+            one = scoop_sample(res, episode=7, step=k, spec=roi)
+            for key, arr in one.items():
+                np.testing.assert_array_equal(batch[key][k], arr, err_msg=f"{roi} {key}")
+        assert np.array_equal(batch["step"], np.arange(6)) and (batch["episode"] == 7).all()
+        assert batch["volume"] == pytest.approx([r.volume_m3 for r in results])
+    # A record keeps only the ROI's window of each terrain, and converts like the full grids.
+    rec = scoop_record(results[0], spec="roi10")
+    assert rec.pre.z.size < 0.1 * results[0].pre.z.size
+    windowed = record_samples([rec], episode=7, spec="roi10")
+    from wam.adapters.core import make_sample
+
+    full = make_sample(results[0].pre, results[0].post, results[0].plan.trajectory, spec="roi10",
+                       volume_m3=results[0].volume_m3, episode=7, step=0)
+    assert np.nanmax(np.abs(windowed["height"][0] - full["height"])) < 1e-5
+    assert np.array_equal(windowed["sweep"][0], full["sweep"])

@@ -8,13 +8,15 @@ heading. Global-60 is world-fixed over the MinSlope workspace Omega = [0, 60]^2.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
 from wam.errors import InputError
-from wam.geometry.bucket import Bucket
+from wam.geometry.bucket import Bucket, BucketPose
 from wam.geometry.grid import HeightGrid
 from wam.geometry.trajectory import BucketTrajectory
 
@@ -23,9 +25,11 @@ __all__ = [
     "WORLD_FRAME",
     "RoiFrame",
     "RoiSpec",
+    "resample_batch",
     "resample_many",
     "resample_to_roi",
     "roi_frame_for",
+    "roi_frames_for",
     "roi_spec",
 ]
 
@@ -151,65 +155,102 @@ def roi_frame_for(trajectory: BucketTrajectory, bucket: Bucket, spec: RoiSpec) -
 
     World-fixed specs (Global-60) use the world frame.
     """
+    return roi_frames_for([trajectory], bucket, spec)[0]
+
+
+def roi_frames_for(trajectories: Sequence[BucketTrajectory], bucket: Bucket, spec: RoiSpec) -> list[RoiFrame]:
+    """:func:`roi_frame_for` of B trajectories, with one keypoint transform for all first frames."""
     if spec.world_fixed:
-        return WORLD_FRAME
-    if len(trajectory) == 0:
-        raise InputError(f"{trajectory.source}: empty trajectory has no ROI frame")
-    first = trajectory.poses()[0]
-    mid = bucket.edge_keypoints(first).mean(axis=0)
-    return RoiFrame(float(mid[0]), float(mid[1]), float(trajectory.heading_rad[0]))
+        return [WORLD_FRAME] * len(trajectories)
+    for tr in trajectories:
+        if len(tr) == 0:
+            raise InputError(f"{tr.source}: empty trajectory has no ROI frame")
+    if not trajectories:
+        return []
+    first = BucketPose(np.array([tr.lip_xyz[0] for tr in trajectories], dtype=np.float64),
+                       np.array([tr.heading_rad[0] for tr in trajectories], dtype=np.float64),
+                       np.array([tr.pitch_rad[0] for tr in trajectories], dtype=np.float64),
+                       np.array([tr.roll_rad[0] for tr in trajectories], dtype=np.float64))
+    mid = bucket.edge_keypoints(first).mean(axis=1)
+    return [RoiFrame(float(m[0]), float(m[1]), float(tr.heading_rad[0]))
+            for m, tr in zip(mid.tolist(), trajectories, strict=True)]
+
+
+@njit(cache=True)
+def _bilinear_frame(z, x0, y0, res, c, s, ox, oy, xs, ys, out_h, out_v):
+    """Bilinear samples ``(R, R)`` of ``z`` at the rotated ROI cell centres of one frame (numba kernel).
+
+    The frame maps local (x, y) to world ``(ox + c x - s y, oy + s x + c y)``. A point is valid if it
+    lies inside the grid's extent and every neighbour with a non-zero weight is finite; within the
+    outer half cell the index is clamped to the border centres. Every resampling path calls this one
+    kernel, so a sample does not depend on how it was batched.
+    """
+    nx, ny = z.shape
+    eps = 1e-9
+    for i in range(xs.shape[0]):
+        for j in range(ys.shape[0]):
+            wx = ox + c * xs[i] - s * ys[j]
+            wy = oy + s * xs[i] + c * ys[j]
+            fi = (wx - x0) / res - 0.5
+            fj = (wy - y0) / res - 0.5
+            if fi < -0.5 - eps or fi > nx - 0.5 + eps or fj < -0.5 - eps or fj > ny - 0.5 + eps:
+                out_h[i, j] = np.nan
+                out_v[i, j] = 0
+                continue
+            fi = min(max(fi, 0.0), nx - 1.0)
+            fj = min(max(fj, 0.0), ny - 1.0)
+            i0 = min(int(np.floor(fi)), nx - 1)
+            j0 = min(int(np.floor(fj)), ny - 1)
+            ax = fi - i0
+            ay = fj - j0
+            i1 = min(i0 + 1, nx - 1)
+            j1 = min(j0 + 1, ny - 1)
+            acc = 0.0
+            ok = True
+            for di in range(2):
+                wi = 1.0 - ax if di == 0 else ax
+                if wi <= eps:
+                    continue
+                ii = i0 if di == 0 else i1
+                for dj in range(2):
+                    wj = 1.0 - ay if dj == 0 else ay
+                    if wj <= eps:
+                        continue
+                    v = z[ii, j0 if dj == 0 else j1]
+                    if not np.isfinite(v):
+                        ok = False
+                    acc += wi * wj * v
+            if ok:
+                out_h[i, j] = acc
+                out_v[i, j] = 1
+            else:
+                out_h[i, j] = np.nan
+                out_v[i, j] = 0
 
 
 @njit(cache=True)
 def _bilinear_many(z, x0, y0, res, c, s, ox, oy, xs, ys, out_h, out_v):
-    """Bilinear samples of ``z`` at the rotated ROI cell centres of B frames (numba kernel).
-
-    Frame b maps local (x, y) to world ``(ox[b] + c[b] x - s[b] y, oy[b] + s[b] x + c[b] y)``.
-    A point is valid if it lies inside the grid's extent and every neighbour with a non-zero weight
-    is finite; within the outer half cell the index is clamped to the border centres.
-    """
-    nx, ny = z.shape
-    eps = 1e-9
+    """:func:`_bilinear_frame` for B frames on one grid."""
     for b in range(ox.shape[0]):
-        for i in range(xs.shape[0]):
-            for j in range(ys.shape[0]):
-                wx = ox[b] + c[b] * xs[i] - s[b] * ys[j]
-                wy = oy[b] + s[b] * xs[i] + c[b] * ys[j]
-                fi = (wx - x0) / res - 0.5
-                fj = (wy - y0) / res - 0.5
-                if fi < -0.5 - eps or fi > nx - 0.5 + eps or fj < -0.5 - eps or fj > ny - 0.5 + eps:
-                    out_h[b, i, j] = np.nan
-                    out_v[b, i, j] = 0
-                    continue
-                fi = min(max(fi, 0.0), nx - 1.0)
-                fj = min(max(fj, 0.0), ny - 1.0)
-                i0 = min(int(np.floor(fi)), nx - 1)
-                j0 = min(int(np.floor(fj)), ny - 1)
-                ax = fi - i0
-                ay = fj - j0
-                i1 = min(i0 + 1, nx - 1)
-                j1 = min(j0 + 1, ny - 1)
-                acc = 0.0
-                ok = True
-                for di in range(2):
-                    wi = 1.0 - ax if di == 0 else ax
-                    if wi <= eps:
-                        continue
-                    ii = i0 if di == 0 else i1
-                    for dj in range(2):
-                        wj = 1.0 - ay if dj == 0 else ay
-                        if wj <= eps:
-                            continue
-                        v = z[ii, j0 if dj == 0 else j1]
-                        if not np.isfinite(v):
-                            ok = False
-                        acc += wi * wj * v
-                if ok:
-                    out_h[b, i, j] = acc
-                    out_v[b, i, j] = 1
-                else:
-                    out_h[b, i, j] = np.nan
-                    out_v[b, i, j] = 0
+        _bilinear_frame(z, x0, y0, res, c[b], s[b], ox[b], oy[b], xs, ys, out_h[b], out_v[b])
+
+
+@njit(cache=True)
+def _bilinear_packed(zflat, offsets, nxs, nys, x0s, y0s, res, c, s, ox, oy, xs, ys, out_h, out_v):
+    """:func:`_bilinear_frame` for B frames, frame b on its own grid ``zflat[offsets[b]:...]``."""
+    for b in range(ox.shape[0]):
+        z = zflat[offsets[b]:offsets[b] + nxs[b] * nys[b]].reshape((nxs[b], nys[b]))
+        _bilinear_frame(z, x0s[b], y0s[b], res[b], c[b], s[b], ox[b], oy[b], xs, ys, out_h[b], out_v[b])
+
+
+def _frame_table(frames: Sequence[RoiFrame]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    # Scalar math.cos per frame: the same value whatever the batch (a vectorised cos may take
+    # another code path for another array length).
+    ox = np.array([f.x_m for f in frames], dtype=np.float64)
+    oy = np.array([f.y_m for f in frames], dtype=np.float64)
+    c = np.array([math.cos(f.heading_rad) for f in frames], dtype=np.float64)
+    s = np.array([math.sin(f.heading_rad) for f in frames], dtype=np.float64)
+    return c, s, ox, oy
 
 
 def _check_grid(grid: HeightGrid) -> np.ndarray:
@@ -224,13 +265,41 @@ def _check_grid(grid: HeightGrid) -> np.ndarray:
 def resample_many(grid: HeightGrid, frames: list[RoiFrame], spec: RoiSpec) -> tuple[np.ndarray, np.ndarray]:
     """:func:`resample_to_roi` for B frames at once: heights ``(B, R, R)`` float32, valid uint8."""
     z = _check_grid(grid)
-    pose = np.array([f.as_array() for f in frames], dtype=np.float64).reshape(-1, 3)
+    c, s, ox, oy = _frame_table(frames)
     xs, ys = spec.cell_centers_local()
-    n = pose.shape[0]
+    n = ox.shape[0]
     out_h = np.empty((n, spec.cells, spec.cells), dtype=np.float32)
     out_v = np.empty((n, spec.cells, spec.cells), dtype=np.uint8)
-    _bilinear_many(z, float(grid.x0_m), float(grid.y0_m), float(grid.resolution_m), np.cos(pose[:, 2]),
-                   np.sin(pose[:, 2]), pose[:, 0].copy(), pose[:, 1].copy(), xs, ys, out_h, out_v)
+    _bilinear_many(z, float(grid.x0_m), float(grid.y0_m), float(grid.resolution_m), c, s, ox, oy, xs, ys,
+                   out_h, out_v)
+    return out_h, out_v
+
+
+def resample_batch(grids: Sequence[HeightGrid], frames: Sequence[RoiFrame],
+                   spec: RoiSpec) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`resample_to_roi` of grid b in frame b, for B pairs in one kernel call.
+
+    Returns heights ``(B, R, R)`` float32 (NaN where invalid) and valid ``(B, R, R)`` uint8, equal
+    bit for bit to B calls of :func:`resample_to_roi`. The grids may differ in extent.
+    """
+    if len(grids) != len(frames):
+        raise InputError(f"resample_batch: {len(grids)} grids but {len(frames)} frames")
+    zs = [_check_grid(g) for g in grids]
+    n = len(zs)
+    shapes = np.array([z.shape for z in zs], dtype=np.int64).reshape(n, 2)
+    sizes = shapes[:, 0] * shapes[:, 1]
+    offsets = np.zeros(n, dtype=np.int64)
+    np.cumsum(sizes[:-1], out=offsets[1:])
+    zflat = np.concatenate([z.ravel() for z in zs]) if n else np.zeros(0)
+    x0s = np.array([g.x0_m for g in grids], dtype=np.float64)
+    y0s = np.array([g.y0_m for g in grids], dtype=np.float64)
+    res = np.array([g.resolution_m for g in grids], dtype=np.float64)
+    c, s, ox, oy = _frame_table(frames)
+    xs, ys = spec.cell_centers_local()
+    out_h = np.empty((n, spec.cells, spec.cells), dtype=np.float32)
+    out_v = np.empty((n, spec.cells, spec.cells), dtype=np.uint8)
+    _bilinear_packed(zflat, offsets, shapes[:, 0].copy(), shapes[:, 1].copy(), x0s, y0s, res, c, s, ox, oy,
+                     xs, ys, out_h, out_v)
     return out_h, out_v
 
 

@@ -22,8 +22,7 @@ from pathlib import Path
 import numpy as np
 
 import wam
-from wam.adapters.core import stack_samples
-from wam.adapters.minslope import MINSLOPE_TAU_H_M, scoop_sample
+from wam.adapters.minslope import MINSLOPE_TAU_H_M, record_samples, scoop_record
 from wam.datagen.minslope.behaviour import BehaviourPolicy, volume_stratum
 from wam.datagen.minslope.env import MinSlopeEnv
 from wam.datagen.minslope.materials import MATERIALS
@@ -120,9 +119,9 @@ def simulate_episode(
     env = MinSlopeEnv(pile, material, seed=spec.seed, bucket=bucket, max_scoops=config.max_scoops)
     policy = BehaviourPolicy(uniform_fraction=config.policy_mix)
     rng = np.random.default_rng([spec.seed, 1])
-    # Each scoop is converted as soon as it is executed and its two 300 x 300 terrains dropped: an
-    # episode of 300 scoops would otherwise hold 430 MB of grids until its end.
-    rows = []
+    # Each scoop keeps only the windows of its two 300 x 300 terrains under the ROI (an episode of
+    # 300 scoops would otherwise hold 430 MB of grids), and the episode converts in one batch.
+    records = []
     t_policy = t_convert = 0.0
     while not env.done:
         ta = clock()
@@ -130,13 +129,11 @@ def simulate_episode(
         tb = clock()
         result = env.step(action)
         tc = clock()
-        rows.append(
-            scoop_sample(result, episode=spec.episode, step=len(rows), bucket=bucket, spec=config.roi)
-        )
+        records.append(scoop_record(result, spec=config.roi))
         t_policy += tb - ta
         t_convert += clock() - tc
     ta = clock()
-    samples = stack_samples(rows)
+    samples = record_samples(records, episode=spec.episode, bucket=bucket, spec=config.roi)
     t_convert += clock() - ta
     cpu = {"simulate": (clock() - t0) - t_policy - t_convert, "policy": t_policy, "convert": t_convert}
     context = {
@@ -148,11 +145,11 @@ def simulate_episode(
         "cohesion_pa": material.cohesion_pa,
         "repose_angle_deg": material.repose_angle_deg,
         "seed": int(spec.seed),
-        "scoops": len(rows),
+        "scoops": len(records),
         "success": bool(env.success),
         "final_remaining_ratio": float(env.remaining_ratio),
     }
-    return spec.episode, samples, context, spec.split, len(rows), cpu
+    return spec.episode, samples, context, spec.split, len(records), cpu
 
 
 def _work(args):
