@@ -87,11 +87,12 @@ def test_sigkill_mid_episode_then_resume_equals_uninterrupted_run(tmp_path):
     write_synthetic_store(ref, **CFG)
     path = tmp_path / "killed.zarr"
     rng = np.random.default_rng(0)
-    # Deterministic kills: while creating the store, in the first episode (context columns being
-    # created), half-way through a later episode's arrays, and on the commit write itself (an episode
-    # is ~35 writes: a resize and a chunk per array and table column, then the commit).
+    # Deterministic kills: while creating the store, early in the second episode, half-way through a
+    # later episode's arrays, and on the commit write itself (past the first episode, whose resizes and
+    # context columns add writes, an episode is 21 writes: a chunk per array and table column, then
+    # the commit).
     seen = []
-    for kill in ((0, 3), (1, 3), (1, 35)):
+    for kill in ((0, 3), (1, 3), (2, 10), (2, 21)):
         proc = _child(path, kill)
         proc.wait(timeout=60)
         assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()

@@ -15,14 +15,21 @@ method), ``norm`` (see :mod:`wam.datasets.normalization`), ``norm_accumulator`` 
 (``n_samples``, ``n_episodes``, ``last_episode``).
 
 Crash safety. Every file is written atomically (:class:`~wam.schemas.atomic_store.AtomicLocalStore`).
-An append grows the arrays, writes the episode's samples and its table row, and only then rewrites
-the root ``zarr.json`` in one atomic replace carrying the new ``committed`` marker, the updated norm
-and the consolidated metadata (so ``xarray.open_zarr`` and any zarr reader also see exactly the
-committed samples). Readers and the validator look at ``[0:committed]`` only, so a half-written
-episode is never visible; a resumed writer truncates the arrays back to the marker (resetting the tail
-of the last partial chunk, so the chunks match those of an uninterrupted run byte for byte). A store
-being created is built in a hidden sibling directory and renamed into place, so it either does not
-exist or is a valid empty store.
+A commit (of one episode, or of a batch of them: ``commit_every``) writes the episodes' samples and
+table rows, and only then rewrites the root ``zarr.json`` in one atomic replace carrying the new
+``committed`` marker, the updated norm and the consolidated metadata (so ``xarray.open_zarr`` and any
+zarr reader also see exactly the committed samples). Readers and the validator look at
+``[0:committed]`` only, so a half-written episode is never visible; a resumed writer truncates the
+arrays back to the marker (resetting the tail of the last partial chunk, so the chunks match those of
+an uninterrupted run byte for byte). A store being created is built in a hidden sibling directory
+and renamed into place, so it either does not exist or is a valid empty store.
+
+Append cost. An append costs the same at any store size: the writer keeps the committed rows of each
+array's last, partial chunk in memory and writes that chunk whole (no read and decode of the old
+chunk), arrays grow a chunk at a time (each array's own ``zarr.json``, whose shape may run ahead of
+the marker, is rewritten once per chunk and trimmed at :meth:`StoreWriter.close`), and the root
+``zarr.json`` is dumped by the C JSON encoder. What is left per commit is re-encoding the partial
+chunks and ~20 small file writes; ``commit_every`` spreads that over several episodes.
 
 Concurrency. zarr is only safe when writers touch distinct chunks; appends share the last chunk, so
 one writer holds an exclusive lock and a second one fails with :class:`~wam.errors.StoreError`.
@@ -47,6 +54,7 @@ import json
 import math
 import os
 import shutil
+import time
 import uuid
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -55,8 +63,6 @@ from typing import Any
 import numpy as np
 import zarr
 from zarr.codecs import BloscCodec
-from zarr.core.buffer import default_buffer_prototype
-from zarr.core.group import ConsolidatedMetadata, GroupMetadata
 
 from wam.datasets.normalization import NormAccumulator, compute_norm
 from wam.datasets.splits import assign_group_splits, check_fractions, split_code, split_of_group
@@ -147,13 +153,38 @@ def _context_kind(value: Any) -> str | None:
     return None
 
 
-def _write_root(root: Path, attrs: Mapping, members: Mapping[str, Any], *, durable: bool) -> None:
-    """Write the root ``zarr.json``: attributes and consolidated metadata, in one atomic replace."""
-    flat = dict(members)
-    ConsolidatedMetadata._flat_to_nested(flat)
-    meta = GroupMetadata(attributes=dict(attrs), consolidated_metadata=ConsolidatedMetadata(metadata=flat))
-    buf = meta.to_buffer_dict(default_buffer_prototype())["zarr.json"]
-    atomic_write_bytes(Path(root) / "zarr.json", buf.as_buffer_like(), durable=durable)
+def _write_root(root: Path, attrs: Mapping, members: Mapping[str, dict], *, durable: bool) -> None:
+    """Write the root ``zarr.json``: attributes and consolidated metadata, in one atomic replace.
+
+    ``members`` maps each member's path (``height``, ``episodes/id`` ...) to its metadata document (the
+    array's own ``zarr.json`` contents, with the committed shape). The document is dumped with the C
+    JSON encoder (no indent): zarr's own serialisation goes through ``dataclasses.asdict`` and the
+    pure-Python indenting encoder, ~30 ms per commit at R = 50, paid on every append.
+    """
+    doc = {
+        "attributes": dict(attrs),
+        "zarr_format": 3,
+        "consolidated_metadata": {"kind": "inline", "must_understand": False, "metadata": dict(members)},
+        "node_type": "group",
+    }
+    data = json.dumps(doc, allow_nan=True).encode()
+    atomic_write_bytes(Path(root) / "zarr.json", data, durable=durable)
+
+
+def _member_doc(arr: zarr.Array, *, rows: int | None = None) -> dict:
+    """An array's metadata document for the consolidated metadata, with ``rows`` along axis 0."""
+    doc = arr.metadata.to_dict()
+    if rows is not None:
+        doc["shape"] = [int(rows), *doc["shape"][1:]]
+    return doc
+
+
+_EMPTY_GROUP_DOC = {
+    "attributes": {"description": "one row per committed episode"},
+    "zarr_format": 3,
+    "consolidated_metadata": {"kind": "inline", "must_understand": False, "metadata": {}},
+    "node_type": "group",
+}
 
 
 def _open_group(path: Path, *, mode: str, durable: bool = False, consolidated: bool = False) -> zarr.Group:
@@ -180,6 +211,17 @@ class StoreWriter:
         split_fractions: Train, val, test fractions of the hash split.
         chunk_samples: Samples per chunk; default :func:`sample_chunk_length` (~1 MB height chunks).
         durable: fsync every file (power-loss safety; not needed against a killed process).
+        commit_every: Commit once this many appended episodes are waiting (1: every append is
+            committed before it returns). Larger values buffer small episodes (a field event is one
+            sample) in memory and commit them together, which rewrites the shared last chunk of every
+            array and the root ``zarr.json`` once per batch instead of once per episode.
+        commit_interval_s: Also commit when the oldest waiting episode has waited this long [s]
+            (checked at each append); None: no time limit.
+
+    With ``commit_every > 1`` an episode becomes visible at the commit that includes it (at the latest
+    at :meth:`flush` or :meth:`close`); a writer killed before then loses only the waiting episodes,
+    never the store's validity, and a resumed run writes them again (the bytes do not depend on the
+    batching).
 
     Resuming an existing store checks that ``domain``, ``roi_cells``, ``resolution_m``, ``roi_size_m``,
     ``bucket_capacity_m3`` and ``tau_h_m`` agree with it, and that ``provenance``'s ``generator``,
@@ -201,6 +243,8 @@ class StoreWriter:
         split_fractions: Sequence[float] = (0.6, 0.2, 0.2),
         chunk_samples: int | None = None,
         durable: bool = False,
+        commit_every: int = 1,
+        commit_interval_s: float | None = None,
     ) -> None:
         roi_cells = int(roi_cells)
         if roi_cells <= 0:
@@ -229,20 +273,56 @@ class StoreWriter:
             "split": {"seed": int(split_seed), "fractions": list(fractions), "method": "hash"},
             "provenance": provenance,
         }
-        self._setup(Path(path), params=params, durable=durable)
+        self._setup(
+            Path(path),
+            params=params,
+            durable=durable,
+            commit_every=commit_every,
+            commit_interval_s=commit_interval_s,
+        )
 
     @classmethod
-    def resume(cls, path: str | os.PathLike, *, durable: bool = False) -> StoreWriter:
+    def resume(
+        cls,
+        path: str | os.PathLike,
+        *,
+        durable: bool = False,
+        commit_every: int = 1,
+        commit_interval_s: float | None = None,
+    ) -> StoreWriter:
         """Reopen an existing store for appending with its stored parameters."""
         self = cls.__new__(cls)
-        self._setup(Path(path), params=None, durable=durable)
+        self._setup(
+            Path(path),
+            params=None,
+            durable=durable,
+            commit_every=commit_every,
+            commit_interval_s=commit_interval_s,
+        )
         return self
 
     # ------------------------------------------------------------------ setup
 
-    def _setup(self, path: Path, *, params: dict | None, durable: bool) -> None:
+    def _setup(
+        self,
+        path: Path,
+        *,
+        params: dict | None,
+        durable: bool,
+        commit_every: int,
+        commit_interval_s: float | None,
+    ) -> None:
+        if int(commit_every) < 1:
+            raise InputError(f"{path}: commit_every must be >= 1, got {commit_every}")
+        if commit_interval_s is not None and not commit_interval_s >= 0:
+            raise InputError(f"{path}: commit_interval_s must be >= 0 or None, got {commit_interval_s}")
         self.path = path
         self.durable = durable
+        self.commit_every = int(commit_every)
+        self.commit_interval_s = commit_interval_s
+        # Validated episodes waiting for the next commit, and when the oldest arrived (monotonic s).
+        self._pending: list[tuple[int, dict, int, dict]] = []
+        self._pending_since = 0.0
         if params is not None and not _store_exists(path):
             _create_store(path, params, durable=durable)
         if not _store_exists(path):
@@ -308,6 +388,22 @@ class StoreWriter:
         self._truncate()
         ids = self._table["id"][: self._n_episodes] if self._n_episodes else np.zeros(0, np.int32)
         self._episode_ids: set[int] = set(np.asarray(ids).tolist())
+        self._fields: dict[str, str] = dict(attrs.get("context_fields", {}))
+        # The committed rows of every array's last, partial chunk, kept in memory: an append then
+        # writes whole chunks (from the chunk's start), which zarr encodes without first reading and
+        # decoding the chunk it replaces.
+        self._tails: dict[str, np.ndarray] = {}
+        for key, arr, n in self._all_arrays():
+            start = (n // arr.chunks[0]) * arr.chunks[0]
+            self._tails[key] = np.asarray(arr[start:n]) if n > start else _empty_rows(arr)
+        self._docs: dict[str, dict] = {}  # metadata documents of the members, shape left as stored
+
+    def _all_arrays(self):
+        """(consolidated key, array, committed rows) of every array of the store."""
+        for name, arr in self._arrays.items():
+            yield name, arr, self._n
+        for name, arr in {**self._table, **self._context}.items():
+            yield f"{EPISODE_GROUP}/{name}", arr, self._n_episodes
 
     def _truncate(self) -> None:
         """Cut every array back to the committed marker (drops a half-written episode)."""
@@ -342,6 +438,11 @@ class StoreWriter:
         return set(self._episode_ids)
 
     @property
+    def pending_episodes(self) -> list[int]:
+        """Ids of the appended episodes waiting for the next commit (``commit_every > 1``), in order."""
+        return [eid for eid, _, _, _ in self._pending]
+
+    @property
     def attrs(self) -> dict:
         return dict(self._attrs)
 
@@ -359,7 +460,10 @@ class StoreWriter:
         context: Mapping[str, Any] | None = None,
         split: int | str | None = None,
     ) -> None:
-        """Append one episode atomically: it is fully visible after this returns, invisible before.
+        """Append one episode atomically: fully visible once committed, invisible before.
+
+        With ``commit_every = 1`` (the default) it is committed before this returns; otherwise at the
+        commit of its batch (see the class docstring).
 
         Args:
             episode_id: The grouping unit (int32); must not be committed yet.
@@ -390,7 +494,8 @@ class StoreWriter:
         """Append several episodes in one commit (all visible or none): fewer rewrites of shared chunks.
 
         The store's bytes equal those of appending the same episodes one at a time. Arguments as in
-        :meth:`append_episode`, one entry per episode; every episode is checked before anything is written.
+        :meth:`append_episode`, one entry per episode; every episode is checked before anything is
+        written. With ``commit_every > 1`` they join the waiting episodes and are committed with them.
         """
         m = len(episode_ids)
         contexts = list(contexts) if contexts is not None else [None] * m
@@ -400,8 +505,9 @@ class StoreWriter:
                 f"{self.path}: append_episodes needs as many samples, contexts and splits as ids"
             )
         prepared = []
-        seen = set(self._episode_ids)
-        fields: dict[str, str] = dict(self._attrs.get("context_fields", {}))
+        waiting = {eid for eid, _, _, _ in self._pending}
+        seen = self._episode_ids | waiting
+        fields = self._fields
         for eid, episode, context, split in zip(episode_ids, samples, contexts, splits, strict=True):
             eid = int(eid)
             where = f"{self.path}: episode {eid}"
@@ -411,6 +517,8 @@ class StoreWriter:
                 raise StoreError(
                     f"{where} is already committed"
                     if eid in self._episode_ids
+                    else f"{where} is already waiting to be committed"
+                    if eid in waiting
                     else f"{where} appears twice in one append"
                 )
             seen.add(eid)
@@ -429,18 +537,33 @@ class StoreWriter:
                 except ValueError as err:
                     raise InputError(f"{where}: {err}") from None
             data["split"] = np.full(data["height"].shape[0], code, dtype=np.uint8)
-            row, fields = self._context_row(
-                context, where, fields, first=self._n_episodes + len(prepared) == 0
-            )
+            first = self._n_episodes + len(self._pending) + len(prepared) == 0
+            row, fields = self._context_row(context, where, fields, first=first)
             prepared.append((eid, data, code, row))
+        if not self._pending:
+            self._pending_since = time.monotonic()
+        self._pending.extend(prepared)
+        self._fields = fields
+        due = len(self._pending) >= self.commit_every or (
+            self.commit_interval_s is not None
+            and time.monotonic() - self._pending_since >= self.commit_interval_s
+        )
+        if due:
+            self.flush()
 
+    def flush(self) -> int:
+        """Commit the waiting episodes now (in append order); returns their number."""
+        if not self._pending:
+            return 0
+        prepared = self._pending
+        m = len(prepared)
+        fields = self._fields
         n0, e0 = self._n, self._n_episodes
-        k = sum(d["height"].shape[0] for _, d, _, _ in prepared)
-        for name, arr in self._arrays.items():
-            arr.resize((n0 + k, *arr.shape[1:]))
-            block = prepared[0][1][name] if m == 1 else np.concatenate([d[name] for _, d, _, _ in prepared])
-            arr[n0 : n0 + k] = block
         counts = [d["height"].shape[0] for _, d, _, _ in prepared]
+        k = int(sum(counts))
+        for name, arr in self._arrays.items():
+            block = prepared[0][1][name] if m == 1 else np.concatenate([d[name] for _, d, _, _ in prepared])
+            self._write_rows(name, arr, n0, block)
         table = {
             "id": [eid for eid, _, _, _ in prepared],
             "first_sample": (n0 + np.concatenate([[0], np.cumsum(counts)[:-1]])).tolist(),
@@ -448,13 +571,12 @@ class StoreWriter:
             "split": [code for _, _, code, _ in prepared],
         }
         for name, arr in self._table.items():
-            arr.resize((e0 + m,))
-            arr[e0 : e0 + m] = np.asarray(table[name], dtype=arr.dtype)
+            self._write_rows(f"{EPISODE_GROUP}/{name}", arr, e0, np.asarray(table[name], dtype=arr.dtype))
         self._ensure_context_columns(fields)
         for name, arr in self._context.items():
-            arr.resize((e0 + m,))
             values = [row[name] for _, _, _, row in prepared]
-            arr[e0 : e0 + m] = np.array(values, dtype=str if fields[name] == "str" else arr.dtype)
+            block = np.array(values, dtype=str if fields[name] == "str" else arr.dtype)
+            self._write_rows(f"{EPISODE_GROUP}/{name}", arr, e0, block)
 
         acc = NormAccumulator.from_dict(self._acc.to_dict())
         for _, data, code, _ in prepared:  # one episode at a time: the same floats as single appends
@@ -463,17 +585,46 @@ class StoreWriter:
         attrs = dict(self._attrs)
         attrs["norm_accumulator"] = acc.to_dict()
         attrs["norm"] = acc.norm(bucket_capacity_m3=attrs["bucket_capacity_m3"], tau_h_m=attrs["tau_h_m"])
-        attrs["context_fields"] = fields
+        attrs["context_fields"] = dict(fields)
         attrs["committed"] = {"n_samples": n0 + k, "n_episodes": e0 + m, "last_episode": prepared[-1][0]}
-        self._commit(attrs)
+        self._commit(attrs, n_samples=n0 + k, n_episodes=e0 + m)
         self._acc = acc
         self._n, self._n_episodes = n0 + k, e0 + m
         self._episode_ids.update(eid for eid, _, _, _ in prepared)
+        self._pending = []
+        return m
+
+    def _write_rows(self, key: str, arr: zarr.Array, n0: int, block: np.ndarray) -> None:
+        """Write ``block`` as rows ``[n0, n0 + len(block))`` of ``arr`` (uncommitted until the commit).
+
+        The rows are written from the start of the chunk holding row ``n0``, prefixed by the cached
+        committed rows of that chunk, so every chunk is written whole: no read and decode of the old
+        chunk. The array grows a whole chunk at a time (its own ``zarr.json`` is rewritten once per
+        chunk, not once per append); the consolidated metadata gives the committed rows, and
+        :meth:`close` trims the arrays to them.
+        """
+        chunk = arr.chunks[0]
+        end = n0 + len(block)
+        if -(-end // chunk) * chunk > arr.shape[0]:
+            arr.resize((-(-end // chunk) * chunk, *arr.shape[1:]))
+        tail = self._tails[key]
+        start = n0 - len(tail)
+        keep = end - (end // chunk) * chunk  # committed rows of the new last, partial chunk
+        parts = [tail, block]
+        if keep:
+            # Pad to the chunk's end with the fill value (what an exactly sized array's edge chunk holds):
+            # zarr skips reading a chunk only when the selection covers all of it.
+            parts.append(_fill_rows(arr, chunk - keep))
+        region = np.concatenate([p for p in parts if len(p)])
+        arr[start : start + len(region)] = region
+        self._tails[key] = region[end - keep - start : end - start].copy() if keep else _empty_rows(arr)
 
     def _ensure_context_columns(self, fields: Mapping[str, str]) -> None:
         for name in [n for n in self._context if n not in fields]:  # left by a failed first append
             shutil.rmtree(self.path / EPISODE_GROUP / name, ignore_errors=True)
             del self._context[name]
+            self._tails.pop(f"{EPISODE_GROUP}/{name}", None)
+            self._docs.pop(f"{EPISODE_GROUP}/{name}", None)
         for name, kind in fields.items():
             if name in self._context:
                 continue
@@ -491,6 +642,8 @@ class StoreWriter:
                 fill_value=_fill_value(np.dtype(dtype)),
                 compressors=_compressor(np.dtype("float64")),
             )
+            self._tails[f"{EPISODE_GROUP}/{name}"] = _empty_rows(self._context[name])
+            self._docs.pop(f"{EPISODE_GROUP}/{name}", None)
 
     def _context_row(
         self, context: Mapping[str, Any] | None, where: str, fields: dict[str, str], *, first: bool
@@ -526,22 +679,36 @@ class StoreWriter:
                 raise InputError(f"{where}: context field {name!r} must be {kind}, got {value!r}")
         return flat, fields
 
-    def _members(self) -> dict[str, Any]:
-        members: dict[str, Any] = {name: arr.metadata for name, arr in self._arrays.items()}
-        members[EPISODE_GROUP] = GroupMetadata(consolidated_metadata=ConsolidatedMetadata(metadata={}))
-        for name, arr in {**self._table, **self._context}.items():
-            members[f"{EPISODE_GROUP}/{name}"] = arr.metadata
-        return members
+    def _members(self, n_samples: int, n_episodes: int) -> dict[str, dict]:
+        """Consolidated metadata documents of every member, with the committed rows as shape."""
+        members: dict[str, dict] = {}
+        for key, arr, _ in self._all_arrays():
+            if key not in self._docs:
+                self._docs[key] = _member_doc(arr)
+            rows = n_episodes if key.startswith(f"{EPISODE_GROUP}/") else n_samples
+            members[key] = {**self._docs[key], "shape": [rows, *self._docs[key]["shape"][1:]]}
+        members[EPISODE_GROUP] = _EMPTY_GROUP_DOC
+        return dict(sorted(members.items(), key=lambda kv: ("/" in kv[0], kv[0])))
 
-    def _commit(self, attrs: dict) -> None:
-        _write_root(self.path, attrs, self._members(), durable=self.durable)
+    def _commit(self, attrs: dict, *, n_samples: int | None = None, n_episodes: int | None = None) -> None:
+        n_samples = self._n if n_samples is None else n_samples
+        n_episodes = self._n_episodes if n_episodes is None else n_episodes
+        _write_root(self.path, attrs, self._members(n_samples, n_episodes), durable=self.durable)
         self._attrs = attrs
 
     # ------------------------------------------------------------------ lifetime
 
     def close(self) -> None:
-        """Release the writer lock (every appended episode is already committed)."""
-        self._lock.release()
+        """Commit the waiting episodes, trim the arrays to the committed rows, release the writer lock."""
+        try:
+            self.flush()
+            # Arrays grow a chunk at a time; trimmed, their own zarr.json gives the committed shape
+            # too (for readers that skip the consolidated metadata), the same after any resume.
+            for _, arr, n in self._all_arrays():
+                if arr.shape[0] != n:
+                    arr.resize((n, *arr.shape[1:]))
+        finally:
+            self._lock.release()
 
     def __enter__(self) -> StoreWriter:
         return self
@@ -637,7 +804,7 @@ def _create_store(path: Path, params: dict, *, durable: bool) -> None:
     try:
         group = zarr.open_group(store=AtomicLocalStore(tmp, durable=durable), mode="w")
         roi_cells, chunk = params["roi_cells"], params["chunk_samples"]
-        members: dict[str, Any] = {}
+        members: dict[str, dict] = {}
         for name, spec in ARRAYS.items():
             shape = array_shape(spec, 0, roi_cells)
             arr = group.create_array(
@@ -650,9 +817,9 @@ def _create_store(path: Path, params: dict, *, durable: bool) -> None:
                 compressors=_compressor(spec.dtype),
                 attributes={"units": spec.units, "description": spec.description},
             )
-            members[name] = arr.metadata
+            members[name] = _member_doc(arr)
         table = group.create_group(EPISODE_GROUP, attributes={"description": "one row per committed episode"})
-        members[EPISODE_GROUP] = GroupMetadata(consolidated_metadata=ConsolidatedMetadata(metadata={}))
+        members[EPISODE_GROUP] = _EMPTY_GROUP_DOC
         for name, dtype in EPISODE_COLUMNS.items():
             arr = table.create_array(
                 name,
@@ -663,7 +830,7 @@ def _create_store(path: Path, params: dict, *, durable: bool) -> None:
                 fill_value=_fill_value(np.dtype(dtype)),
                 compressors=_compressor(np.dtype(dtype)),
             )
-            members[f"{EPISODE_GROUP}/{name}"] = arr.metadata
+            members[f"{EPISODE_GROUP}/{name}"] = _member_doc(arr)
         acc = NormAccumulator()
         attrs = {
             **params,
@@ -672,6 +839,7 @@ def _create_store(path: Path, params: dict, *, durable: bool) -> None:
             "context_fields": {},
             "committed": {"n_samples": 0, "n_episodes": 0, "last_episode": None},
         }
+        members = dict(sorted(members.items(), key=lambda kv: ("/" in kv[0], kv[0])))
         _write_root(tmp, attrs, members, durable=durable)
         if path.is_dir() and not any(path.iterdir()):
             path.rmdir()
@@ -684,6 +852,19 @@ def _create_store(path: Path, params: dict, *, durable: bool) -> None:
                 ) from None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _row_dtype(arr: zarr.Array):
+    return arr.dtype if arr.dtype.kind != "T" else str
+
+
+def _fill_rows(arr: zarr.Array, n: int) -> np.ndarray:
+    """``n`` rows of ``arr`` holding its fill value."""
+    return np.full((int(n), *arr.shape[1:]), arr.fill_value, dtype=_row_dtype(arr))
+
+
+def _empty_rows(arr: zarr.Array) -> np.ndarray:
+    return _fill_rows(arr, 0)
 
 
 def _truncate_array(arr: zarr.Array, n: int, *, where: str) -> None:
