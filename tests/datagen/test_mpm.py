@@ -146,3 +146,41 @@ def test_settled_pile_slope_within_3_degrees_of_preset(name):
     mat = MPM_PRESETS[name]
     m = measure_repose_angle(mat)
     assert abs(m.angle_deg - mat.repose_angle_deg) <= 3.0, m
+
+
+def _bench_slab(height_m=3.0, width_m=4.4, res=0.2, back_m=2.0, repose_deg=34.0):
+    """A slab of a tall bench with a repose-angle face towards +x, walls on its cut sides."""
+    face_x = back_m + height_m / math.tan(math.radians(repose_deg))
+    nx, ny = round((face_x + 0.4) / res), round(width_m / res)
+    xs = (np.arange(nx) + 0.5) * res
+    z = np.clip(math.tan(math.radians(repose_deg)) * (face_x - xs), 0.0, height_m)[:, None] * np.ones((1, ny))
+    return HeightGrid(z, 0.0, 0.0, res), np.array([face_x - 0.5, 0.5 * width_m])
+
+
+@pytest.mark.slow
+def test_full_face_cut_loads_a_plausible_fraction_of_capacity():
+    """The longest, deepest cut into a 3 m face sweeps more than the rated capacity: the bucket must
+    come out with a loader-like fill factor (physics.md: 0.60 for poor loading of blasted rock, the
+    lowest figure quoted, up to 1.2 for the best; easy stockpile loading is 1.0-1.1)."""
+    from wam.datagen.minslope.cutting import swept_volumes
+    from wam.datagen.mpm.generate import trim_approach
+    from wam.datagen.mpm.scene import MpmScene
+    from wam.datagen.mpm.scoop import run_scoops
+    from wam.datagen.mpm.settings import COARSE
+    from wam.geometry.bucket import Bucket
+    from wam.geometry.scoop_path import scoop_path, scoop_profiles
+
+    terrain, anchor = _bench_slab()
+    a = np.zeros(7)
+    a[3], a[4] = 1.0, 1.0  # 4.5 m cut, 0.55 m deep
+    bucket = Bucket()
+    swept = float(swept_volumes(terrain, scoop_profiles(terrain, a[None], anchor), bucket=bucket)[0])
+    assert swept > bucket.heaped_capacity_m3  # a full face: the cut alone could fill the bucket
+    path = scoop_path(terrain, a, anchor_xy=anchor)
+    scene = MpmScene([terrain], material=MPM_PRESETS["dry_sand"], settings=COARSE, bucket=bucket, seed=3,
+                     walls=True)
+    scene.settle(max_time_s=0.5, min_time_s=0.5)
+    (out,) = run_scoops(scene, [trim_approach(path.trajectory)], [terrain], settle_s=0.3)
+    fill = out.loaded_volume_m3 / bucket.heaped_capacity_m3
+    print(f"swept {swept:.2f} m^3, loaded {out.loaded_volume_m3:.2f} m^3, fill factor {fill:.2f}")
+    assert 0.60 <= fill <= 1.2

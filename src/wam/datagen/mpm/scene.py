@@ -33,7 +33,7 @@ from .materials import MpmMaterial
 from .settings import COARSE, SolverSettings
 from .warp_env import init_warp
 
-__all__ = ["PARK_HEIGHT_M", "MpmScene", "particles_from_heights"]
+__all__ = ["PARK_HEIGHT_M", "MpmScene", "collider_bucket_mesh", "particles_from_heights"]
 
 # Where an idle bucket waits: far above any pile, so it never meets a particle.
 PARK_HEIGHT_M = 40.0
@@ -72,6 +72,30 @@ def particles_from_heights(
         pts += rng.uniform(-0.5, 0.5, pts.shape) * jitter * spacing_m
         pts[:, 2] = np.maximum(pts[:, 2], 0.25 * spacing_m)
     return pts
+
+
+def collider_bucket_mesh(bucket: Bucket, *, margin_m: float, keep_cavity: bool = True):
+    """The triangle mesh of the bucket's MPM collider, to be thickened by a shape margin ``margin_m`` [m].
+
+    Newton's collider distance is ``d - margin``: every plate grows by ``margin_m`` on both sides. A
+    bare 3 cm plate is far thinner than a grid voxel and the cut material leaks through it or piles
+    up ahead of it (docs/mpm.md); thickened, the grid resolves it. With ``keep_cavity`` the mesh is
+    that of a bucket ``2 margin`` wider, ``margin`` taller, with a heel radius ``margin`` larger,
+    moved ``margin`` back, so that after thickening the lip's front, the side, back and top plates'
+    inner faces and the heel arc lie where ``bucket``'s do; only the floor cannot keep both faces:
+    its upper face rises by ``margin_m`` and its lower face sinks by ``margin_m`` below the lip path.
+    Returns a ``trimesh.Trimesh`` in the bucket frame.
+    """
+    from dataclasses import replace
+
+    if margin_m <= 0 or not keep_cavity:
+        return bucket.mesh()
+    grown = replace(bucket, width_m=bucket.width_m + 2.0 * margin_m,
+                    back_height_m=bucket.back_height_m + margin_m,
+                    corner_radius_m=bucket.corner_radius_m + margin_m)
+    mesh = grown.mesh()
+    mesh.apply_translation([-margin_m, 0.0, 0.0])
+    return mesh
 
 
 def _quat_xyzw(rot: np.ndarray) -> np.ndarray:
@@ -154,7 +178,8 @@ class MpmScene:
         self.envs: list[_Env] = []
         mesh = None
         if bucket is not None:
-            tm = bucket.mesh()
+            tm = collider_bucket_mesh(bucket, margin_m=settings.collider_margin_m,
+                                      keep_cavity=settings.collider_keep_cavity)
             mesh = newton.Mesh(np.asarray(tm.vertices, np.float32), np.asarray(tm.faces, np.int32).ravel())
         for e, (pts, (lo, _), mat) in enumerate(zip(particles, extents, materials, strict=True)):
             mass = mat.bulk_density_kg_m3 * s**3
@@ -174,7 +199,8 @@ class MpmScene:
                 body = builder.add_body(is_kinematic=True, label=f"bucket_{e}")
                 builder.add_shape_mesh(
                     body, mesh=mesh,
-                    cfg=newton.ModelBuilder.ShapeConfig(mu=mat.bucket_friction, density=0.0),
+                    cfg=newton.ModelBuilder.ShapeConfig(mu=mat.bucket_friction, density=0.0,
+                                                        margin=settings.collider_margin_m),
                 )
             self.envs.append(_Env(first, len(pts), offset, body))
             if walls:

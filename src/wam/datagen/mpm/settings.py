@@ -26,6 +26,14 @@ class SolverSettings:
         solver: Newton rheology solver name.
         air_drag: Newton's numerical background-air drag.
         collider_velocity_mode: ``"forward"``: the bucket velocity is written with its pose.
+        collider_margin_voxels: Newton shape margin of the bucket collider, in voxels: the 3 cm plates
+            are thickened by this much on every side so that the grid resolves them (docs/mpm.md: with
+            bare 3 cm plates against 0.4 m voxels a scoop loads 0.5 m^3 of 4.4 m^3 swept, with a
+            quarter voxel 2.8 m^3). The collider mesh is offset so the thickened inner faces stay
+            where the bucket's are (:func:`wam.datagen.mpm.scene.collider_bucket_mesh`).
+        collider_keep_cavity: Offset the collider mesh so that, thickened by the margin, the side,
+            back and top plates' inner faces lie where the bucket's do (else the margin eats into
+            the cavity: about 1 m^3 of the 6 m^3 at a 0.1 m margin).
         settle_speed_m_s: A pile counts as settled when its fastest particle is slower than this.
         max_settle_s: Settling stops after this long even when not at rest [s].
     """
@@ -42,12 +50,19 @@ class SolverSettings:
     solver: str = "gs"
     air_drag: float = 1.0
     collider_velocity_mode: str = "forward"
+    collider_margin_voxels: float = 0.25
+    collider_keep_cavity: bool = True
     settle_speed_m_s: float = 0.03
     max_settle_s: float = 4.0
 
     @property
     def voxel_size_m(self) -> float:
         return self.spacing_m * self.voxel_factor
+
+    @property
+    def collider_margin_m(self) -> float:
+        """Thickening of the bucket collider's plates on every side [m]."""
+        return self.collider_margin_voxels * self.voxel_size_m
 
     def newton_config(self):
         """Newton's ``SolverImplicitMPM.Config`` for these settings."""
