@@ -47,7 +47,7 @@ from wam.geometry.grid import GridSpec
 from wam.geometry.roi import roi_spec
 from wam.geometry.trajectory import PHASE_APPROACH, PHASE_CURL, PHASE_CUT, PHASE_LIFT, BucketTrajectory
 from wam.schemas.invariants import VOLUME_CAPACITY_FACTOR
-from wam.schemas.store import StoreWriter
+from wam.schemas.store import StoreWriter, sample_chunk_length
 
 __all__ = ["ConversionReport", "EventRecord", "convert_field_logs", "event_heightmaps"]
 
@@ -57,6 +57,8 @@ WINDOW_AHEAD_M = 4.0
 # Lip below the pre-scoop surface by this much: the bucket is cutting [m].
 CUT_DEPTH_M = 0.05
 MIN_RANGE_M = 0.5
+# Longest time a converted event waits in the writer's buffer before it is committed [s].
+COMMIT_INTERVAL_S = 30.0
 
 
 @dataclass
@@ -325,6 +327,12 @@ class _Converter:
                     "config": self.profile.raw,
                     "seed": None,
                 },
+                # An event is one one-sample episode: committing each alone would re-encode the
+                # shared last chunk of every array per event. Commit a chunk's worth of events at a
+                # time (and at least every COMMIT_INTERVAL_S); a run that fails removes its store,
+                # so waiting events are never needed after a crash.
+                commit_every=sample_chunk_length(self.spec.cells),
+                commit_interval_s=COMMIT_INTERVAL_S,
             )
         return self.writer
 
