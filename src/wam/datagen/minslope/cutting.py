@@ -142,7 +142,28 @@ def _strip_cut(
         bin_vol[g] = 0.0
     for i in range(i0, i1 + 1):
         cx = x0 + (i + 0.5) * res - bx
-        for j in range(j0, j1 + 1):
+        # The strip's cells of this row form one run of j: bound it analytically (a cell of margin
+        # against rounding) instead of testing the whole bounding box; the exact tests below decide.
+        cy_lo = -np.inf
+        cy_hi = np.inf
+        if abs(uy) > 1e-12:
+            a = (s0 - cx * ux) / uy
+            b = (s1 - cx * ux) / uy
+            cy_lo = max(cy_lo, min(a, b))
+            cy_hi = min(cy_hi, max(a, b))
+        if abs(ux) > 1e-12:
+            a = (-half_w + cx * uy) / ux
+            b = (half_w + cx * uy) / ux
+            cy_lo = max(cy_lo, min(a, b))
+            cy_hi = min(cy_hi, max(a, b))
+        ja = j0
+        jb = j1
+        if cy_lo > -np.inf:
+            ja = max(j0, math.floor((cy_lo + by - y0) / res - 0.5) - 1)
+        if cy_hi < np.inf:
+            jb = min(j1, math.ceil((cy_hi + by - y0) / res - 0.5) + 1)
+        lo = -1
+        for j in range(ja, jb + 1):
             cy = y0 + (j + 0.5) * res - by
             s = cx * ux + cy * uy
             if s < s0 or s > s1:
@@ -150,14 +171,23 @@ def _strip_cut(
             l = -cx * uy + cy * ux
             if l < -half_w or l > half_w:
                 continue
-            lo = 0
-            hi = nf - 1
-            while hi - lo > 1:
-                mid = (lo + hi) // 2
-                if s_prof[mid] <= s:
-                    lo = mid
-                else:
-                    hi = mid
+            # lo = min(last frame with s_prof <= s, nf - 2), as a bisection finds it; along a row s
+            # moves by less than a frame per cell, so a short walk from the previous cell's lo does.
+            if lo < 0 or nf < 3:
+                lo = 0
+                hi = nf - 1
+                while hi - lo > 1:
+                    mid = (lo + hi) // 2
+                    if s_prof[mid] <= s:
+                        lo = mid
+                    else:
+                        hi = mid
+            else:
+                while lo > 0 and s_prof[lo] > s:
+                    lo -= 1
+                while lo < nf - 2 and s_prof[lo + 1] <= s:
+                    lo += 1
+                hi = lo + 1
             ds = s_prof[hi] - s_prof[lo]
             w = (s - s_prof[lo]) / ds if ds > 0.0 else 0.0
             ze = (1.0 - w) * edge_prof[lo] + w * edge_prof[hi]

@@ -108,7 +108,7 @@ class ScoopResult:
 
     Attributes:
         volume_m3: Loaded volume V_t, removed from the workspace [m^3].
-        pre, post: Terrain before and after (relaxed) the scoop.
+        pre, post: Terrain before and after (relaxed) the scoop (read-only arrays; copy to edit).
         plan: The plan that was executed.
         diagnostics: drive_energy_J, max_pitch_deg, max_roll_deg, max_slip, swept_volume_m3,
             corridor_height_m, entry_displacement_m, cut/pushed/spilled volumes, fill efficiency, ...
@@ -323,7 +323,10 @@ class MinSlopeEnv:
         plan = self._remembered_plan(action) or self.plan(action)
         path = plan.path
         rho_before = self.remaining_ratio
-        pre = workspace_grid(self._z.copy())
+        # One terrain copy per scoop: the scoop works on a fresh copy, and the arrays before and
+        # after are handed out read-only (this scoop's post is the next scoop's pre), never changed.
+        pre = workspace_grid(_read_only(self._z))
+        self._z = self._z.copy()
         cut = execute_cut(
             self._z,
             path,
@@ -339,7 +342,7 @@ class MinSlopeEnv:
             self._z, cut.touched_box, resolution_m=self._res, repose_angle_rad=self.material.repose_angle_rad,
             levels=self._levels,
         )
-        post = workspace_grid(self._z.copy())
+        post = workspace_grid(_read_only(self._z))
         volume = cut.loaded_m3
         self.loaded_total_m3 += volume
         rho = self.remaining_ratio
@@ -398,6 +401,12 @@ class MinSlopeEnv:
         else:
             score = -g  # nothing admissible: take the largest swept volume
         return a[int(np.argmin(score))]
+
+
+def _read_only(z: np.ndarray) -> np.ndarray:
+    v = z.view()
+    v.flags.writeable = False
+    return v
 
 
 def sample_near_anchor(rng: np.random.Generator, n: int) -> np.ndarray:
