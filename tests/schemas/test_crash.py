@@ -48,10 +48,10 @@ write_synthetic_store(sys.argv[1], **eval(sys.argv[2]))
 """
 
 
-def _child(path: Path, kill: tuple[int, int] = (-1, 0)) -> subprocess.Popen:
+def _child(path: Path, kill: tuple[int, int] = (-1, 0), cfg: dict = CFG) -> subprocess.Popen:
     env = {**os.environ, "WAM_KILL": f"{kill[0]},{kill[1]}"}
     return subprocess.Popen(
-        [sys.executable, "-c", CHILD, str(path), repr(CFG)], env=env, stderr=subprocess.PIPE
+        [sys.executable, "-c", CHILD, str(path), repr(cfg)], env=env, stderr=subprocess.PIPE
     )
 
 
@@ -142,3 +142,24 @@ def test_killed_mid_episode_hides_the_partial_episode(tmp_path):
     write_synthetic_store(path, **CFG)  # resume in-process
     assert not any(p.name.endswith(".tmp") for p in path.rglob("*"))
     assert SampleStore.open(path).n == CFG["n"] * CFG["n_episodes"]
+
+
+def test_sigkill_of_a_batching_writer_loses_only_waiting_episodes(tmp_path):
+    """commit_every = 4: a kill mid-batch leaves the last whole batch; resuming gives the unbatched bytes."""
+    cfg = {**CFG, "commit_every": 4}
+    ref = tmp_path / "ref.zarr"
+    write_synthetic_store(ref, **CFG)
+    path = tmp_path / "killed.zarr"
+    # After the first commit (4 episodes): mid-way through the next batch's chunk writes, then on the
+    # commit of the batch after (a batch is 20 chunk writes and the commit).
+    for kill, committed in (((1, 10), 4), ((1, 21), 8)):
+        proc = _child(path, kill, cfg)
+        proc.wait(timeout=60)
+        assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()
+        assert _check_killed_store(path) == committed
+    proc = _child(path, cfg=cfg)
+    assert proc.wait(timeout=60) == 0, proc.stderr.read().decode()
+    assert validate_store(path) == []
+    got, want = _files(path), _files(ref)
+    assert sorted(got) == sorted(want)
+    assert [k for k in want if got[k] != want[k]] == []

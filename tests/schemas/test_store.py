@@ -258,3 +258,83 @@ def test_reorder_buffer_appends_in_episode_order_whatever_the_arrival_order(tmp_
     for name in ARRAYS:
         np.testing.assert_array_equal(a.read(name), b.read(name), err_msg=name)
     assert a.norm == b.norm
+
+
+def _files(p):
+    return {
+        str(f.relative_to(p)): f.read_bytes()
+        for f in p.rglob("*")
+        if f.is_file() and not f.name.startswith(".")
+    }
+
+
+def _writer_kw(**extra):
+    return dict(
+        domain="synthetic",
+        roi_cells=R,
+        bucket_capacity_m3=6.0,
+        tau_h_m=0.02,
+        provenance={"generator": "wam.schemas.synthetic", "seed": 7},
+        **extra,
+    )
+
+
+def test_commit_every_buffers_episodes_until_the_batch_is_full(tmp_path):
+    path = tmp_path / "buffered.zarr"
+    with StoreWriter(path, **_writer_kw(commit_every=3)) as w:
+        for eid in range(2):
+            w.append_episode(eid, episode(eid), context=synthetic_context(eid))
+        assert w.pending_episodes == [0, 1] and w.n_episodes == 0
+        assert SampleStore.open(path).n == 0  # waiting episodes are not visible
+        with pytest.raises(StoreError, match="waiting"):
+            w.append_episode(1, episode(1), context=synthetic_context(1))
+        w.append_episode(2, episode(2), context=synthetic_context(2))  # the third: commits the batch
+        assert w.pending_episodes == [] and SampleStore.open(path).n_episodes == 3
+        for eid in range(3, 5):
+            w.append_episode(eid, episode(eid), context=synthetic_context(eid))
+        assert SampleStore.open(path).n_episodes == 3
+    assert SampleStore.open(path).n_episodes == 5  # close commits the rest
+    reference = tmp_path / "single.zarr"
+    write_store(reference, n_episodes=5)
+    assert _files(path) == _files(reference)  # batching does not change a byte
+
+
+def test_commit_interval_commits_an_episode_that_waited_long_enough(tmp_path):
+    path = tmp_path / "timed.zarr"
+    with StoreWriter(path, **_writer_kw(commit_every=100, commit_interval_s=0.0)) as w:
+        w.append_episode(0, episode(0), context=synthetic_context(0))
+        assert SampleStore.open(path).n_episodes == 1
+
+
+def test_bad_commit_options_are_refused(tmp_path):
+    with pytest.raises(InputError, match="commit_every"):
+        StoreWriter(tmp_path / "a.zarr", **_writer_kw(commit_every=0))
+
+
+def test_append_never_reads_a_chunk_back(tmp_path, monkeypatch):
+    """The partial last chunk is rewritten from the writer's memory: appending reads no chunk, at any size."""
+    from wam.schemas.atomic_store import AtomicLocalStore
+
+    reads: list[str] = []
+    real_get = AtomicLocalStore.get
+
+    async def counting_get(self, key, *args, **kwargs):
+        reads.append(key)
+        return await real_get(self, key, *args, **kwargs)
+
+    path = tmp_path / "s.zarr"
+    # 8-sample chunks and 3-sample episodes: appends land mid-chunk and across chunk boundaries.
+    with StoreWriter(path, **_writer_kw(chunk_samples=8)) as w:
+        w.append_episode(0, episode(0, n=3), context=synthetic_context(0))
+        monkeypatch.setattr(AtomicLocalStore, "get", counting_get)
+        for eid in range(1, 9):
+            w.append_episode(eid, episode(eid, n=3), context=synthetic_context(eid))
+        monkeypatch.undo()
+        raw = json.loads((path / "height" / "zarr.json").read_text())["shape"][0]
+        assert raw == 32 and SampleStore.open(path).n == 27  # grown a chunk at a time, 27 committed
+    assert [k for k in reads if "/c/" in k] == []
+    assert json.loads((path / "height" / "zarr.json").read_text())["shape"][0] == 27  # trimmed at close
+    s = SampleStore.open(path)
+    want = np.concatenate([episode(e, n=3)["height"] for e in range(9)])
+    np.testing.assert_array_equal(s.read("height"), want)
+    np.testing.assert_array_equal(s.episodes_table()["first_sample"], np.arange(9) * 3)
