@@ -136,11 +136,12 @@ def _relax_kernel(
                 excess[k] = 0.0
         # Shed just enough that the steepest downhill neighbour ends at the stopping talus; with the
         # proportional sharing every other neighbour then ends at or below it (one receiver: emax / 2).
-        shed = emax / (1.0 + emax / esum)
+        # shed = emax / (1 + emax / esum), receiver k gets shed * excess[k] / esum: one division.
+        share = emax / (esum + emax)
         given = 0.0
         for k in range(8):
             if excess[k] > 0.0:
-                part = shed * (excess[k] / esum)
+                part = share * excess[k]
                 z[i + di[k], j + dj[k]] += part
                 given += part
         znew = zc - given
