@@ -41,6 +41,7 @@ class DemoSize:
     proposal_scoops: int
     coverage_steps: int
     finetune_steps: int
+    proposal_batch: int
     plan_episodes: int
     plan_scoops: int
 
@@ -48,10 +49,11 @@ class DemoSize:
 DEMO_SIZES = {
     # About 3-5 minutes on two CPU cores.
     "default": DemoSize(episodes=10, max_scoops=60, model="dignet-s", epochs=6, proposal_scoops=25,
-                        coverage_steps=1500, finetune_steps=300, plan_episodes=2, plan_scoops=30),
+                        coverage_steps=500, finetune_steps=100, proposal_batch=64, plan_episodes=2,
+                        plan_scoops=30),
     # A smoke run of the same pipeline (tests, CI).
     "tiny": DemoSize(episodes=4, max_scoops=20, model="unet", epochs=2, proposal_scoops=8,
-                     coverage_steps=150, finetune_steps=50, plan_episodes=1, plan_scoops=6),
+                     coverage_steps=40, finetune_steps=10, proposal_batch=32, plan_episodes=1, plan_scoops=6),
 }
 
 
@@ -84,7 +86,8 @@ def demo_steps(out: Path, *, size: DemoSize, workers: int, device: str, seed: in
         ("train a diffusion proposal model",
          ["plan", "train-proposal", "--data", "simulate", "--out", proposal, "--max-scoops",
           size.proposal_scoops, "--coverage-steps", size.coverage_steps, "--finetune-steps",
-          size.finetune_steps, "--workers", w, "--device", device, "--seed", seed]),
+          size.finetune_steps, "--batch-size", size.proposal_batch, "--workers", w, "--device", device,
+          "--seed", seed]),
         ("closed loops on test piles",
          ["plan", "evaluate", "--policies", "wam,diffusion-direct,geometric-heuristic", "--episodes",
           size.plan_episodes, "--max-scoops", size.plan_scoops, "--proposal", proposal, "--world-model",
