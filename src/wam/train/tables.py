@@ -75,7 +75,7 @@ PAPER_CROSS_DOMAIN: dict[str, tuple[str, int, int, float, float, float]] = {
     "chrono": ("Chrono", 506, 127, 0.048, 0.695, 0.218),
     "isaac": ("Isaac Sim", 1672, 188, 0.004, 0.692, 0.066),
     "mpm": ("Newton MPM", 662, 142, 0.001, 0.641, 0.003),
-    "field": ("Real loader", 1015, 130, 0.054, 0.640, 0.148),
+    "field": ("Field logs (paper: real loader)", 1015, 130, 0.054, 0.640, 0.148),
 }
 _DOMAIN_ALIASES = {"minslope": "minslope", "chrono": "chrono", "isaac": "isaac", "isaacsim": "isaac",
                    "mpm": "mpm", "newton": "mpm", "newton-mpm": "mpm", "field": "field", "real": "field",
