@@ -14,9 +14,11 @@ Files are written to a temporary name and renamed, so a run killed mid-save keep
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import inspect
 import json
+import logging
 import os
 from pathlib import Path
 from typing import Any
@@ -30,6 +32,7 @@ from wam.errors import InputError
 from wam.train.config import TrainConfig
 
 __all__ = [
+    "GraphedForward",
     "WorldModel",
     "build_run_model",
     "load_checkpoint",
@@ -48,6 +51,8 @@ CONFIG = "config.json"
 NORM = "norm.json"
 HISTORY = "history.csv"
 STATE = "optimizer.pt"
+
+_log = logging.getLogger(__name__)
 
 
 def unwrap_model(model: torch.nn.Module) -> torch.nn.Module:
@@ -168,11 +173,110 @@ def load_checkpoint(run_dir: str | os.PathLike, *, device: str | torch.device = 
     return model, config, norm
 
 
+class GraphedForward:
+    """A model's forward captured into one CUDA graph per input shape, replayed with static buffers.
+
+    An eager dignet-l forward launches ~300 small kernels and on an H200 is bound by the CPU that
+    launches them (~9 ms of wall time for ~1.9 ms of GPU work). The planner always ranks the same
+    number of candidates, so the shapes repeat: one capture per batch size turns a forward into one
+    input copy and one ``graph.replay()``.
+
+    Each new ``(shape, dtype, layout)`` is warmed up on a side stream (cuDNN autotuning and lazy
+    initialisation must not happen during capture), captured under ``torch.inference_mode`` (and bf16
+    autocast without its weight cache, which would otherwise hold tensors created during capture), and
+    replayed. All graphs share one memory pool. If a capture fails (an op that syncs with the host, an
+    unsupported kernel) the reason is logged once, kept in :attr:`failure`, and every later call runs
+    eagerly.
+
+    The returned tensors are the graph's static outputs: the next call overwrites them, so read or copy
+    them first.
+
+    Args:
+        model: The network in eval mode; its weights must not be replaced (in-place updates are seen).
+        autocast: bf16 autocast on CUDA.
+        warmup: Eager forwards on the side stream before each capture.
+    """
+
+    def __init__(self, model: torch.nn.Module, *, autocast: bool = False, warmup: int = 3):
+        self.model = model
+        self.autocast = bool(autocast)
+        self.warmup = int(warmup)
+        self.failure: str | None = None
+        self._graphs: dict[tuple, tuple[Any, torch.Tensor, torch.Tensor, torch.Tensor]] = {}
+        self._pool: Any = None
+
+    @property
+    def captured_shapes(self) -> list[tuple[int, ...]]:
+        """Input shapes that have a captured graph."""
+        return [key[0] for key in self._graphs]
+
+    def _context(self, device_type: str, *, cache: bool = True) -> contextlib.ExitStack:
+        stack = contextlib.ExitStack()
+        stack.enter_context(torch.inference_mode())
+        stack.enter_context(torch.autocast(device_type, dtype=torch.bfloat16,
+                                           enabled=self.autocast and device_type == "cuda",
+                                           cache_enabled=cache))
+        return stack
+
+    def eager(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The plain forward ``(delta_h_n [B,R,R], volume_n [B])`` in the same precision settings."""
+        with self._context(x.device.type):
+            dh, vol = self.model(x)
+        return dh.float(), vol.float().reshape(-1)
+
+    def _capture(self, x: torch.Tensor) -> tuple[Any, torch.Tensor, torch.Tensor, torch.Tensor]:
+        dev = x.device
+        static_x = torch.empty_like(x)  # keeps x's memory format
+        static_x.copy_(x)
+        side = torch.cuda.Stream(dev)
+        side.wait_stream(torch.cuda.current_stream(dev))
+        with torch.cuda.stream(side), self._context("cuda", cache=False):
+            for _ in range(self.warmup):
+                self.model(static_x)
+        torch.cuda.current_stream(dev).wait_stream(side)
+        if self._pool is None:
+            self._pool = torch.cuda.graph_pool_handle()
+        graph = torch.cuda.CUDAGraph()
+        with self._context("cuda", cache=False), torch.cuda.graph(graph, pool=self._pool):
+            dh, vol = self.model(static_x)
+            # The float casts belong in the graph too, so replay leaves fp32 outputs in place.
+            dh, vol = dh.float(), vol.float().reshape(-1)
+        return graph, static_x, dh, vol
+
+    def __call__(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(delta_h_n [B,R,R], volume_n [B])`` fp32: a graph replay, or eager where no graph can be."""
+        if x.device.type != "cuda":
+            if self.failure is None:
+                self.failure = f"CUDA graphs need a CUDA device, the input is on {x.device}"
+            return self.eager(x)
+        key = (tuple(x.shape), x.dtype, x.device, x.is_contiguous())
+        entry = self._graphs.get(key)
+        if entry is None:
+            if self.failure is not None:
+                return self.eager(x)
+            try:
+                entry = self._capture(x)
+            except Exception as err:  # any capture failure (op, driver, memory) falls back to eager
+                self.failure = f"{type(err).__name__}: {err}"
+                _log.warning("CUDA graph capture of the %s forward at %s failed, running eagerly: %s",
+                             type(self.model).__name__, tuple(x.shape), self.failure)
+                torch.cuda.synchronize(x.device)
+                return self.eager(x)
+            self._graphs[key] = entry
+        graph, static_x, dh, vol = entry
+        static_x.copy_(x)
+        graph.replay()
+        return dh, vol
+
+
 class WorldModel:
     """A trained world model for the planner: numpy maps in, physical predictions out.
 
     Batches are normalized exactly as in training, moved into a reused (pinned, on CUDA) buffer, and
-    run under ``torch.inference_mode`` in fp32 (optionally bf16 autocast on CUDA).
+    run under ``torch.inference_mode`` in fp32 (optionally bf16 autocast on CUDA). On CUDA the forward
+    of each batch size is captured once into a CUDA graph (see :class:`GraphedForward`) and replayed;
+    on the CPU, or where capture fails, it runs eagerly. Both give the same predictions (to fp32
+    rounding: cuDNN may pick other algorithms).
 
     Args:
         model: The network (eval mode).
@@ -180,27 +284,43 @@ class WorldModel:
         norm: Its normalization.
         device: Where it runs.
         autocast: bf16 autocast on CUDA.
+        cuda_graphs: Replay captured CUDA graphs on CUDA (ignored on the CPU).
+        channels_last: NHWC inputs on CUDA (off: measured slower, GroupNorm copies NHWC back).
     """
 
     def __init__(self, model: torch.nn.Module, config: TrainConfig, norm: Normalization, *,
-                 device: str | torch.device = "cpu", autocast: bool = False):
+                 device: str | torch.device = "cpu", autocast: bool = False, cuda_graphs: bool = True,
+                 channels_last: bool = False):
         self.device = torch.device(device)
         self.model = model.to(self.device).eval()
         self.config = config
         self.norm = norm
         self.channels = channel_indices(config.inputs)
-        self.autocast = bool(autocast) and self.device.type == "cuda"
+        cuda = self.device.type == "cuda"
+        self.autocast = bool(autocast) and cuda
+        self.channels_last = bool(channels_last) and cuda
+        self._graphed = GraphedForward(self.model, autocast=self.autocast) if cuda_graphs and cuda else None
         self._host: dict[tuple[int, int], np.ndarray] = {}
         self._pinned: dict[tuple[int, int], torch.Tensor] = {}
         self._dev: dict[tuple[int, int], torch.Tensor] = {}
 
     @classmethod
     def load(cls, run_dir: str | os.PathLike, device: str | torch.device = "cpu", *,
-             autocast: bool = False) -> WorldModel:
+             autocast: bool = False, cuda_graphs: bool = True) -> WorldModel:
         """Load a run folder (see :func:`load_checkpoint`)."""
         device = resolve_device(device)
         model, config, norm = load_checkpoint(run_dir, device=device)
-        return cls(model, config, norm, device=device, autocast=autocast)
+        return cls(model, config, norm, device=device, autocast=autocast, cuda_graphs=cuda_graphs)
+
+    @property
+    def graph_status(self) -> str:
+        """How forwards run: ``"graph"`` (replays), ``"eager"`` (not asked or not CUDA) or
+        ``"eager: <why capture failed>"``."""
+        if self._graphed is None:
+            return "eager"
+        if self._graphed.failure is not None:
+            return f"eager: {self._graphed.failure}"
+        return "graph"
 
     def _buffers(self, b: int, r: int) -> tuple[np.ndarray, torch.Tensor]:
         key = (b, r)
@@ -210,18 +330,29 @@ class WorldModel:
                 pinned = torch.empty((b, c, r, r), dtype=torch.float32).pin_memory()
                 self._pinned[key] = pinned
                 self._host[key] = pinned.numpy()
-                self._dev[key] = torch.empty((b, c, r, r), dtype=torch.float32, device=self.device)
+                fmt = torch.channels_last if self.channels_last else torch.contiguous_format
+                self._dev[key] = torch.empty((b, c, r, r), dtype=torch.float32, device=self.device,
+                                             memory_format=fmt)
             else:
                 t = torch.empty((b, c, r, r), dtype=torch.float32)
                 self._host[key] = t.numpy()
                 self._dev[key] = t
         return self._host[key], self._dev[key]
 
-    def predict_normalized(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Network outputs ``(delta_h / s_H [B,R,R], V / s_V [B])`` for a normalized input tensor."""
+    def _forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        # Graph outputs are static buffers, overwritten by the next call: callers copy them at once.
+        if self._graphed is not None:
+            return self._graphed(x)
         with torch.inference_mode(), torch.autocast("cuda", dtype=torch.bfloat16, enabled=self.autocast):
             dh, vol = self.model(x)
         return dh.float(), vol.float().reshape(-1)
+
+    def predict_normalized(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Network outputs ``(delta_h / s_H [B,R,R], V / s_V [B])`` for a normalized input tensor."""
+        dh, vol = self._forward(x)
+        if self._graphed is not None:
+            dh, vol = dh.clone(), vol.clone()
+        return dh, vol
 
     def predict(self, inputs: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """Predict a batch of candidates.
@@ -246,8 +377,8 @@ class WorldModel:
                          source="world model inputs", out=host)
         if self.device.type == "cuda":
             dev.copy_(self._pinned[(b, r)], non_blocking=True)
-        x = dev.contiguous(memory_format=torch.channels_last) if self.device.type == "cuda" else dev
-        dh_n, vol_n = self.predict_normalized(x)
+        dh_n, vol_n = self._forward(dev)
+        # .cpu() copies (and synchronises) before the next call can overwrite a graph's outputs.
         dh = dh_n.cpu().numpy() * np.float32(self.norm.s_h_m)
         vol = vol_n.cpu().numpy() * np.float32(self.norm.s_v_m3)
         dh[~valid.astype(bool)] = np.nan

@@ -34,7 +34,11 @@ class TrainConfig:
         seed: Seeds torch, numpy and the epoch orders.
         device: ``"auto"`` (CUDA when available), ``"cpu"``, ``"cuda"``, ``"cuda:1"``.
         amp: bf16 autocast on CUDA (ignored on the CPU, which trains in fp32).
-        channels_last: NHWC memory format on CUDA.
+        channels_last: NHWC memory format on CUDA (off by default: measured slower, because
+            GroupNorm copies NHWC tensors back to contiguous; see docs/training.md).
+        cuda_graphs: Capture the whole training step (forward, loss, backward, AdamW, a model's
+            after-step hook) in one CUDA graph and replay it; used on one CUDA device when every
+            batch of an epoch has the same size (drop_last), without ``compile``; ignored on the CPU.
         compile: Wrap the model in ``torch.compile``.
         compile_mode: ``torch.compile`` mode (``"default"``, ``"max-autotune-no-cudagraphs"``...).
         balanced: Group-balanced epoch sampling (each episode equally likely).
@@ -59,7 +63,8 @@ class TrainConfig:
     seed: int = 0
     device: str = "auto"
     amp: bool = True
-    channels_last: bool = True
+    channels_last: bool = False
+    cuda_graphs: bool = True
     compile: bool = False
     compile_mode: str = "default"
     balanced: bool = True
@@ -70,8 +75,9 @@ class TrainConfig:
     extra: dict[str, Any] = field(default_factory=dict)
 
     # Fields that may change when a run is resumed without invalidating it.
+    # Memory format and graph capture change the kernels, not the math.
     RESUMABLE_CHANGES = ("epochs", "time_budget_s", "device", "compile", "compile_mode", "data", "data_mode",
-                         "early_stop_patience")
+                         "early_stop_patience", "channels_last", "cuda_graphs")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -2,8 +2,9 @@
 
 AdamW (batch 32, lr 1e-3), up to 100 epochs over group-balanced epochs, ReduceLROnPlateau and early
 stopping on the validation loss (the paper's loss, pooled over the whole validation split), seeded.
-On CUDA: bf16 autocast, channels-last, the split resident on the GPU, optional ``torch.compile``; on the
-CPU: fp32. Every epoch saves the run folder (see :mod:`wam.train.checkpoint`), so a killed or
+On CUDA: bf16 autocast, the split resident on the GPU, the whole step captured in a CUDA graph
+(:class:`CapturedStep`), optional channels-last and ``torch.compile``; on the CPU: fp32, eager.
+Every epoch saves the run folder (see :mod:`wam.train.checkpoint`), so a killed or
 time-boxed run resumes from its last finished epoch with the same result as an uninterrupted one.
 
 Launched by ``torchrun`` (``WORLD_SIZE > 1``) it trains with DistributedDataParallel: every rank
@@ -12,6 +13,7 @@ draws the same balanced epoch order and takes a strided share of it (Distributed
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import sys
@@ -44,7 +46,7 @@ from wam.train.config import TrainConfig
 from wam.train.loss import pixel_weights, world_model_loss
 from wam.train.metrics import MetricAccumulator
 
-__all__ = ["TrainResult", "evaluate_split", "train", "training_throughput"]
+__all__ = ["CapturedStep", "TrainResult", "evaluate_split", "train", "training_throughput"]
 
 
 @dataclass
@@ -103,6 +105,165 @@ def _open_store(path: str):
 def _forward(model: torch.nn.Module, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     dh, vol = model(x)
     return dh, vol.reshape(-1)
+
+
+class CapturedStep:
+    """A whole training step captured into one CUDA graph and replayed (PyTorch's "whole network
+    capture" recipe).
+
+    ``step(*tensors)`` is one optimizer step on a batch (forward, loss, backward, optimizer step and
+    any after-step hook) returning a tensor of loss terms. It may read only its arguments and the
+    model's and optimizer's tensors, and must not synchronise with the host; the optimizer must be
+    ``capturable`` with a tensor learning rate, so a scheduler's in-place ``fill_`` reaches the graph.
+
+    The first ``warmup`` calls run ``step`` eagerly on a side stream, as the recipe asks (cuDNN
+    autotuning, the optimizer's lazy state and autograd's allocations happen outside the capture);
+    they are real training steps, so the trajectory is the eager one. The next call copies its batch
+    into static tensors, runs ``before_capture`` (``opt.zero_grad(set_to_none=True)``: gradients are
+    then allocated in the graph's pool), captures ``step`` on them and replays it; every later call
+    copies its batch into the static tensors and replays. A batch of another shape or dtype runs
+    eagerly (e.g. a short last batch); a capture that fails is logged once with its reason
+    (:attr:`failure`) and every later step runs eagerly.
+
+    The returned tensor is the graph's static output: the next call overwrites it.
+
+    Args:
+        step: The step function.
+        warmup: Eager steps before the capture (the recipe's 3; DDP would need 11).
+        before_capture: Called right before the capture.
+        log: Receives the one line that says why a capture failed (None: the logging module).
+    """
+
+    def __init__(self, step: Callable[..., torch.Tensor], *, warmup: int = 3,
+                 before_capture: Callable[[], None] | None = None,
+                 log: Callable[[str], None] | None = None):
+        self.step = step
+        self.warmup = int(warmup)
+        self.before_capture = before_capture
+        self.log = log
+        self.failure: str | None = None
+        self.eager_steps = 0
+        self.replays = 0
+        self._graph: Any = None
+        self._static_in: list[torch.Tensor] | None = None
+        self._static_out: torch.Tensor | None = None
+
+    @property
+    def captured(self) -> bool:
+        """Whether the step has been captured (later steps replay it)."""
+        return self._graph is not None
+
+    def _fits(self, tensors: tuple[torch.Tensor, ...]) -> bool:
+        static = self._static_in
+        return static is not None and len(static) == len(tensors) and all(
+            a.shape == b.shape and a.dtype == b.dtype and a.device == b.device
+            for a, b in zip(static, tensors, strict=True))
+
+    def _eager(self, tensors: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        self.eager_steps += 1
+        return self.step(*tensors)
+
+    def _warm(self, tensors: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        self.eager_steps += 1
+        dev = tensors[0].device
+        if dev.type != "cuda":
+            return self.step(*tensors)
+        side = torch.cuda.Stream(dev)
+        side.wait_stream(torch.cuda.current_stream(dev))
+        with torch.cuda.stream(side):
+            out = self.step(*tensors)
+        torch.cuda.current_stream(dev).wait_stream(side)
+        return out
+
+    def _capture(self, tensors: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        self._static_in = [torch.empty_like(t) for t in tensors]
+        for static, t in zip(self._static_in, tensors, strict=True):
+            static.copy_(t)
+        if self.before_capture is not None:
+            self.before_capture()
+        graph = torch.cuda.CUDAGraph()
+        with torch.cuda.graph(graph):
+            out = self.step(*self._static_in)
+        self._graph, self._static_out = graph, out
+        # Capture records without computing: replay once for this batch.
+        graph.replay()
+        self.replays += 1
+        return out
+
+    def __call__(self, *tensors: torch.Tensor) -> torch.Tensor:
+        if self._graph is not None:
+            if not self._fits(tensors):
+                return self._eager(tensors)
+            for static, t in zip(self._static_in, tensors, strict=True):
+                static.copy_(t)
+            self._graph.replay()
+            self.replays += 1
+            return self._static_out
+        if self.failure is not None or self.eager_steps < self.warmup:
+            return self._warm(tensors) if self.failure is None else self._eager(tensors)
+        try:
+            return self._capture(tensors)
+        except Exception as err:  # any capture failure (op, driver, memory) falls back to eager
+            self.failure = f"{type(err).__name__}: {err}"
+            self._graph, self._static_in, self._static_out = None, None, None
+            message = f"CUDA graph capture of the training step failed, training eagerly: {self.failure}"
+            (self.log or logging.getLogger(__name__).warning)(message)
+            if tensors[0].device.type == "cuda":
+                torch.cuda.synchronize(tensors[0].device)
+            return self._eager(tensors)
+
+
+def _make_step(net: torch.nn.Module, model: torch.nn.Module, opt: torch.optim.Optimizer, *,
+               amp: bool, channels_last: bool, tau_n: float, lambda_v: float,
+               autocast_cache: bool = True) -> Callable[..., torch.Tensor]:
+    """One optimizer step on ``(x, delta_h, valid, volume, volume_valid)``, returning the loss terms
+    ``[total, terrain, volume, auxiliary]`` (detached): the eager step and the one a graph captures.
+
+    ``autocast_cache=False`` in a graph: autocast's cache of bf16 weight copies would otherwise keep
+    tensors made during capture instead of re-casting the updated weights on each replay.
+    """
+    device_type = next(model.parameters()).device.type
+    has_aux = callable(getattr(model, "auxiliary_loss", None))
+    after_step = getattr(model, "after_optimizer_step", None)
+
+    def step(x: torch.Tensor, delta_h: torch.Tensor, valid: torch.Tensor, volume: torch.Tensor,
+             volume_valid: torch.Tensor) -> torch.Tensor:
+        if channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        with torch.autocast(device_type, dtype=torch.bfloat16, enabled=amp, cache_enabled=autocast_cache):
+            dh, vol = _forward(net, x)
+            aux = model.auxiliary_loss(x, delta_h, valid) if has_aux else None
+        parts = world_model_loss(dh.float(), vol.float(), delta_h, volume, valid, volume_valid,
+                                 tau_n=tau_n, lambda_v=lambda_v, auxiliary=aux)
+        opt.zero_grad(set_to_none=True)
+        parts.total.backward()
+        opt.step()
+        if after_step is not None:
+            after_step()  # Terrain-JEPA's EMA: in the graph too (a foreach lerp, no host sync)
+        return torch.stack([parts.total.detach(), parts.terrain.detach(), parts.volume.detach(),
+                            parts.auxiliary.detach()])
+
+    return step
+
+
+def _optimizer_mode(opt: torch.optim.Optimizer, *, device: torch.device, capturable: bool) -> None:
+    """Put AdamW (fresh or just loaded from a state of either mode) in graph or eager mode.
+
+    A graph bakes a float learning rate into its kernels, so capturable mode holds it as a device
+    tensor that ReduceLROnPlateau updates in place; the step counters move to the device with it.
+    A loaded state replaces the groups' flags, so they are set again here.
+    """
+    cuda = device.type == "cuda"
+    for group in opt.param_groups:
+        lr = float(group["lr"])
+        group["lr"] = torch.tensor(lr, dtype=torch.float32, device=device) if capturable else lr
+        group["capturable"] = capturable
+        group["fused"] = True if cuda else None
+    on_device = capturable or cuda
+    for state in opt.state.values():
+        if "step" in state:
+            state["step"] = torch.tensor(float(state["step"]), dtype=torch.float32,
+                                         device=device if on_device else "cpu")
 
 
 def evaluate_split(model: torch.nn.Module, split, *, norm: Normalization, batch_size: int = 256,
@@ -212,6 +373,12 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
         torch.backends.cudnn.allow_tf32 = True
     amp = config.amp and cuda
     channels_last = config.channels_last and cuda
+    graphs = config.cuda_graphs and cuda
+    if graphs and (dist.world_size > 1 or config.compile):
+        # DDP's bucketed all-reduce needs its own capture recipe; torch.compile's "reduce-overhead"
+        # mode has its own graphs.
+        say(f"CUDA graphs off: not combined with {'DDP' if dist.world_size > 1 else 'torch.compile'}")
+        graphs = False
 
     train_split = open_split(store, "train", inputs=config.inputs, device=device, norm=norm,
                              mode=config.data_mode)
@@ -226,7 +393,7 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
         model = model.to(memory_format=torch.channels_last)
     # The fused CUDA kernel updates every parameter in a few launches instead of several per tensor.
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay,
-                            fused=True if device.type == "cuda" else None)
+                            fused=True if device.type == "cuda" else None, capturable=graphs)
     sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, mode="min", factor=config.plateau_factor,
                                                        patience=config.plateau_patience, min_lr=config.min_lr)
     start_epoch, best, best_epoch, bad = 0, math.inf, 0, 0
@@ -241,6 +408,9 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
                                               int(state["best_epoch"]), int(state["bad_epochs"]))
         history = read_history(run)[:start_epoch]
         say(f"{run}: resuming after epoch {start_epoch} (best {best:.5f} at epoch {best_epoch})")
+    if cuda or state is not None:
+        # A loaded state brings its own flags and learning-rate type (it may come from the other mode).
+        _optimizer_mode(opt, device=device, capturable=graphs)
     if dist.main:
         save_json(norm.to_dict(), run / NORM)
 
@@ -251,7 +421,11 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
             model, device_ids=[device.index] if cuda else None, find_unused_parameters=has_aux)
     if config.compile:
         net = torch.compile(net, mode=None if config.compile_mode == "default" else config.compile_mode)
-    after_step = getattr(model, "after_optimizer_step", None)
+    step_fn = _make_step(net, model, opt, amp=amp, channels_last=channels_last, tau_n=norm.tau_n,
+                         lambda_v=config.lambda_v, autocast_cache=not graphs)
+    graphed = (CapturedStep(step_fn, before_capture=lambda: opt.zero_grad(set_to_none=True), log=say)
+               if graphs else None)
+    announced = False
     n_params = sum(p.numel() for p in model.parameters())
     say(f"train {config.model} inputs={config.inputs} roi={config.roi_cells} on {device}: "
         f"{len(train_split)} train / {len(val_split)} val samples "
@@ -283,20 +457,12 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
         aborted = False
         for step, batch in enumerate(train_split.batches(order, batch_size=config.batch_size,
                                                          drop_last=drop_last, rng=rng)):
-            x = batch.x.contiguous(memory_format=torch.channels_last) if channels_last else batch.x
-            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
-                dh, vol = _forward(net, x)
-                aux = model.auxiliary_loss(x, batch.delta_h, batch.valid) if has_aux else None
-            parts = world_model_loss(dh.float(), vol.float(), batch.delta_h, batch.volume, batch.valid,
-                                     batch.volume_valid, tau_n=norm.tau_n, lambda_v=config.lambda_v,
-                                     auxiliary=aux)
-            opt.zero_grad(set_to_none=True)
-            parts.total.backward()
-            opt.step()
-            if after_step is not None:
-                after_step()
-            sums += torch.stack([parts.total.detach(), parts.terrain.detach(), parts.volume.detach(),
-                                 parts.auxiliary.detach()])
+            tensors = (batch.x, batch.delta_h, batch.valid, batch.volume, batch.volume_valid)
+            # A graph needs the same shapes every step: epochs without drop_last run eagerly.
+            sums += graphed(*tensors) if graphed is not None and drop_last else step_fn(*tensors)
+            if graphed is not None and graphed.captured and not announced:
+                say(f"CUDA graph: training step captured after {graphed.warmup} eager steps")
+                announced = True
             seen += len(batch.index)
             bar.update(1)
             if show and step % 50 == 0:
@@ -325,7 +491,7 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
             bad += 1
         epoch_s = time.perf_counter() - t_epoch
         epoch_estimate = epoch_s
-        row = {"epoch": epoch + 1, "lr": opt.param_groups[0]["lr"], "train_loss": tr[0],
+        row = {"epoch": epoch + 1, "lr": float(opt.param_groups[0]["lr"]), "train_loss": tr[0],
                "train_terrain_loss": tr[1], "train_volume_loss": tr[2], "train_aux_loss": tr[3],
                "val_loss": val["loss"], "val_terrain_loss": val["terrain_loss"],
                "val_volume_loss": val["volume_loss"], "val_terrain_mae_m": val["terrain_mae_m"],
@@ -371,14 +537,21 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
 
 def training_throughput(model_name: str = "dignet-l", *, device: str = "auto", batch_size: int = 32,
                         roi_cells: int = 50, in_channels: int = 6, steps: int = 200, warmup: int = 30,
-                        n_samples: int = 8192, amp: bool = True, channels_last: bool = True,
-                        compile: bool = False, compile_mode: str = "default", seed: int = 0,
-                        ) -> dict[str, float]:
+                        n_samples: int = 8192, amp: bool = True, channels_last: bool = False,
+                        cuda_graphs: bool = False, compile: bool = False, compile_mode: str = "default",
+                        seed: int = 0) -> dict[str, Any]:
     """Training samples/s of a full step (gather, forward, loss, backward, AdamW) on resident data.
 
     The data are ``n_samples`` random normalized samples held on the device, gathered by random index
     exactly as :class:`~wam.datasets.torch_dataset.ResidentSplit` does, so the figure is the model's
-    and the optimizer's, not the input pipeline's.
+    and the optimizer's, not the input pipeline's. The step is the trainer's own (:func:`_make_step`);
+    with ``cuda_graphs`` on CUDA it is captured as the trainer captures it (:class:`CapturedStep`),
+    the gather staying outside the graph as in training. ``cuda_graphs`` is ignored on the CPU.
+
+    Returns:
+        ``samples_per_s``, ``step_ms``, ``warmup_s``, ``batch_size``, ``roi_cells``, ``steps``,
+        ``cuda_graphs`` (whether the timed steps replayed a graph) and ``graph_failure`` (why not,
+        or None).
     """
     from wam.train.models import build_model
 
@@ -386,6 +559,7 @@ def training_throughput(model_name: str = "dignet-l", *, device: str = "auto", b
     cuda = dev.type == "cuda"
     if cuda:
         torch.backends.cudnn.benchmark = True
+    graphs = bool(cuda_graphs) and cuda and not compile
     gen = torch.Generator().manual_seed(seed)
     dtype = torch.bfloat16 if cuda else torch.float32
     x_all = torch.randn((n_samples, in_channels, roi_cells, roi_cells), generator=gen).to(dev, dtype)
@@ -397,30 +571,22 @@ def training_throughput(model_name: str = "dignet-l", *, device: str = "auto", b
     if channels_last and cuda:
         model = model.to(memory_format=torch.channels_last)
     net = torch.compile(model, mode=None if compile_mode == "default" else compile_mode) if compile else model
-    opt = torch.optim.AdamW(model.parameters(), lr=1e-3, fused=True if cuda else None)
-    has_aux = callable(getattr(model, "auxiliary_loss", None))
-    after_step = getattr(model, "after_optimizer_step", None)
-    use_amp = amp and cuda
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3, fused=True if cuda else None, capturable=graphs)
+    if cuda:
+        _optimizer_mode(opt, device=dev, capturable=graphs)
     model.train()
+    step_fn = _make_step(net, model, opt, amp=amp and cuda, channels_last=channels_last and cuda,
+                         tau_n=0.1, lambda_v=1.0, autocast_cache=not graphs)
+    graphed = (CapturedStep(step_fn, before_capture=lambda: opt.zero_grad(set_to_none=True),
+                            log=lambda _s: None) if graphs else None)
+    runner = graphed if graphed is not None else step_fn
 
     def step() -> None:
         idx = torch.randint(0, n_samples, (batch_size,), device=dev)
-        x = x_all[idx].float()
-        if channels_last and cuda:
-            x = x.contiguous(memory_format=torch.channels_last)
-        with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=use_amp):
-            dh, vol = _forward(net, x)
-            aux = model.auxiliary_loss(x, dh_all[idx], valid_all[idx]) if has_aux else None
-        parts = world_model_loss(dh.float(), vol.float(), dh_all[idx], vol_all[idx], valid_all[idx],
-                                 vv_all[idx], tau_n=0.1, auxiliary=aux)
-        opt.zero_grad(set_to_none=True)
-        parts.total.backward()
-        opt.step()
-        if after_step is not None:
-            after_step()
+        runner(x_all[idx].float(), dh_all[idx], valid_all[idx], vol_all[idx], vv_all[idx])
 
     t0 = time.perf_counter()
-    for _ in range(warmup):
+    for _ in range(max(warmup, graphed.warmup + 1 if graphed is not None else 0)):
         step()
     if cuda:
         torch.cuda.synchronize(dev)
@@ -431,5 +597,11 @@ def training_throughput(model_name: str = "dignet-l", *, device: str = "auto", b
     if cuda:
         torch.cuda.synchronize(dev)
     dt = time.perf_counter() - t0
+    failure = None
+    if cuda_graphs and not graphs:
+        failure = "torch.compile" if cuda and compile else "CUDA graphs need a CUDA device"
+    elif graphed is not None:
+        failure = graphed.failure
     return {"samples_per_s": steps * batch_size / dt, "step_ms": 1e3 * dt / steps, "warmup_s": warm_s,
-            "batch_size": batch_size, "roi_cells": roi_cells, "steps": steps}
+            "batch_size": batch_size, "roi_cells": roi_cells, "steps": steps,
+            "cuda_graphs": bool(graphed is not None and graphed.captured), "graph_failure": failure}
