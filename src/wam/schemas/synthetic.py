@@ -14,14 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["synthetic_context", "synthetic_episode", "unit_normals", "write_synthetic_store"]
+from wam.geometry.normals import surface_normals
 
-
-def unit_normals(height: np.ndarray, resolution_m: float) -> np.ndarray:
-    """Unit normals ``[3, R, R]`` of a height map ``[R, R]`` (axis 0 x, axis 1 y) by central differences."""
-    dzdx, dzdy = np.gradient(height.astype(np.float64), resolution_m)
-    n = np.stack([-dzdx, -dzdy, np.ones_like(dzdx)])
-    return n / np.linalg.norm(n, axis=0, keepdims=True)
+__all__ = ["synthetic_context", "synthetic_episode", "write_synthetic_store"]
 
 
 def synthetic_episode(
@@ -88,7 +83,7 @@ def synthetic_episode(
         z_cut = max(0.0, float(h[sweep == 1].max()) - rng.uniform(0.2, 0.55)) if sweep.any() else 0.0
         dig = np.where(sweep == 1, np.maximum(h - z_cut, 0.0), 0.0)
         removed = float(dig.sum() * cell_area)
-        normals = unit_normals(h, resolution_m)
+        normals = surface_normals(h, resolution_m)
         out["height"].append(np.where(on, h, np.nan))
         out["normals"].append(np.where(on[None], normals, np.nan))
         out["sweep"].append(sweep)
