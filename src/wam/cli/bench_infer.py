@@ -1,4 +1,4 @@
-"""``wam bench infer``: median batch-1 and batch-5 forward latency of a world model."""
+"""``wam bench infer``: median batch-1 and batch-5 forward latency of a world model, eager and graphed."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import argparse
 __all__ = ["COMMAND", "HELP", "add_arguments", "run"]
 
 COMMAND = ("bench", "infer")
-HELP = "median batch-1 / batch-5 forward latency (ms) of a model or a trained run"
+HELP = "median batch-1 / batch-5 forward latency (ms) of a model or a trained run, eager and CUDA graph"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -19,10 +19,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bf16", action="store_true", help="bf16 autocast (the paper's figures are FP32)")
 
 
+def _fmt(lat) -> str:
+    if isinstance(lat, str):
+        return lat
+    return ", ".join(f"batch-{b} {ms:.3f} ms" for b, ms in lat.items())
+
+
 def run(args: argparse.Namespace) -> int:
     from wam.datasets.torch_dataset import channel_indices
     from wam.train.checkpoint import load_checkpoint, resolve_device
-    from wam.train.latency import device_name, measure_latency
+    from wam.train.latency import device_name, measure_latency_modes
 
     dev = resolve_device(args.device)
     if args.run:
@@ -32,8 +38,10 @@ def run(args: argparse.Namespace) -> int:
         from wam.train.models import build_model
 
         model, name, channels, roi = build_model(args.model), args.model, 6, args.roi
-    lat = measure_latency(model, in_channels=channels, roi_cells=roi, device=dev, repeats=args.repeats,
-                          autocast=args.bf16)
-    print(f"{name} infer on {device_name(dev)} ({'bf16' if args.bf16 else 'fp32'}, ROI {roi}): "
-          f"batch-1 {lat[1]:.3f} ms, batch-5 {lat[5]:.3f} ms (median of {args.repeats})")
+    lat = measure_latency_modes(model, in_channels=channels, roi_cells=roi, device=dev, repeats=args.repeats,
+                                autocast=args.bf16)
+    print(f"{name} infer on {device_name(dev)} ({'bf16' if args.bf16 else 'fp32'}, ROI {roi}, "
+          f"median of {args.repeats}):")
+    print(f"  eager: {_fmt(lat['eager'])}")
+    print(f"  graph: {_fmt(lat['graph'])}")
     return 0

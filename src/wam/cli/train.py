@@ -33,6 +33,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data-mode", default="auto", choices=("auto", "resident", "stream"),
                         help="hold the split on the device, or stream it by chunks")
     parser.add_argument("--no-balance", action="store_true", help="plain shuffling instead of group balance")
+    parser.add_argument("--cuda-graphs", action=argparse.BooleanOptionalAction, default=True,
+                        help="capture the whole training step in a CUDA graph (CUDA only; default on)")
+    parser.add_argument("--channels-last", action=argparse.BooleanOptionalAction, default=False,
+                        help="NHWC memory format on CUDA (default off: measured slower)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -43,7 +47,8 @@ def run(args: argparse.Namespace) -> int:
                          batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device,
                          compile=args.compile, compile_mode=args.compile_mode,
                          early_stop_patience=args.patience, data_mode=args.data_mode,
-                         balanced=not args.no_balance, time_budget_s=args.time_budget_s)
+                         balanced=not args.no_balance, time_budget_s=args.time_budget_s,
+                         cuda_graphs=args.cuda_graphs, channels_last=args.channels_last)
     result = train(config, out=args.out)
     print(f"{result.run_dir}: {result.status}, {result.epochs_completed} epochs, best val loss "
           f"{result.best_val_loss:.5f} (epoch {result.best_epoch})")
