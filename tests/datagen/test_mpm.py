@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 
 from wam.datagen.minslope.materials import MATERIALS
-from wam.datagen.mpm.materials import MPM_PRESETS, REPOSE_CALIBRATION, friction_for_repose, mpm_material
+from wam.datagen.mpm.materials import (
+    MPM_PRESETS,
+    REPOSE_CALIBRATION,
+    REPOSE_CALIBRATION_BY_COHESION,
+    friction_for_repose,
+    mpm_material,
+    repose_for_friction,
+)
 from wam.datagen.mpm.scene import particles_from_heights
 from wam.errors import InputError
 from wam.geometry.grid import HeightGrid
@@ -36,8 +43,25 @@ def test_particles_fill_the_terrain_volume():
 
 
 def test_material_map_and_calibration_table():
-    angles = [a for _, a in REPOSE_CALIBRATION]
-    assert np.all(np.diff(angles) > 0)
+    for table in REPOSE_CALIBRATION_BY_COHESION.values():
+        mu, angles = np.array(table).T
+        assert np.all(np.diff(mu) > 0) and np.all(np.diff(angles) > 0)
+    assert REPOSE_CALIBRATION_BY_COHESION[0.0] is REPOSE_CALIBRATION
+    # Every preset uses the table of its own cohesion: the table maps its friction back to its angle.
+    for name, mat in MPM_PRESETS.items():
+        assert mat.cohesion_pa == MATERIALS[name].cohesion_pa
+        assert mat.cohesion_pa in REPOSE_CALIBRATION_BY_COHESION
+        assert repose_for_friction(mat.friction, cohesion_pa=mat.cohesion_pa) == pytest.approx(
+            mat.repose_angle_deg, abs=1e-6)
+    # Cohesion holds a pile steeper: the same angle needs less friction the more cohesive the material.
+    assert friction_for_repose(38.0, cohesion_pa=3000.0) < friction_for_repose(38.0, cohesion_pa=500.0) \
+        < friction_for_repose(38.0)
+    # Between calibrated cohesions the frictions are interpolated; beyond them it is an error.
+    mid = friction_for_repose(38.0, cohesion_pa=1750.0)
+    assert mid == pytest.approx(0.5 * (friction_for_repose(38.0, cohesion_pa=500.0)
+                                       + friction_for_repose(38.0, cohesion_pa=3000.0)))
+    with pytest.raises(InputError, match="calibrated cohesions"):
+        friction_for_repose(38.0, cohesion_pa=1.0e4)
     # Newton's friction is not tan(phi): the calibrated value for 34 degrees differs from tan(34).
     assert abs(friction_for_repose(34.0) - math.tan(math.radians(34.0))) > 0.05
     with pytest.raises(InputError, match="calibrated range"):
@@ -139,13 +163,21 @@ def test_checkpoint_round_trip(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["dry_sand", "gravel"])
-def test_settled_pile_slope_within_3_degrees_of_preset(name):
+@pytest.mark.parametrize("name", list(MATERIALS))
+def test_settled_pile_slope_within_3_degrees_of_its_material(name):
+    """Each preset as used (friction, cohesion + numerical cohesion, COARSE) slumps to its material's
+    MinSlope repose angle. The cones are jittered with other seeds than the calibration's (seed 0),
+    so this checks the preset on piles it was not fitted on, not the interpolation."""
     from wam.datagen.mpm.calibrate import measure_repose_angle
 
     mat = MPM_PRESETS[name]
-    m = measure_repose_angle(mat)
-    assert abs(m.angle_deg - mat.repose_angle_deg) <= 3.0, m
+    target = math.degrees(MATERIALS[name].repose_angle_rad)
+    for seed in (11, 12):
+        m = measure_repose_angle(mat, seed=seed)
+        print(f"{name} seed {seed}: friction {mat.friction:.3f}, cohesion {mat.cohesion_pa:.0f} Pa -> "
+              f"{m.angle_deg:.1f} deg (material {target:.0f})")
+        assert m.peak_height_m < 0.95 * 3.0  # it did slump from its 50-degree start
+        assert abs(m.angle_deg - target) <= 3.0, m
 
 
 def _bench_slab(height_m=3.0, width_m=4.4, res=0.2, back_m=2.0, repose_deg=34.0):

@@ -7,7 +7,10 @@ MinSlope episode of the same (pile, material, seed) starts from. The MPM scene s
 bucket's approach); walls hold the cut sides. Actions are drawn like MinSlope's heuristic
 (:func:`~wam.datagen.minslope.env.sample_near_anchor`), planned on the *current MPM surface* with
 the shared :mod:`wam.geometry.scoop_path`, and the one whose swept volume is closest to 85 % of the
-bucket's capacity is executed (the same 7-D action means the same scoop in every domain).
+bucket's capacity is executed. Its path is the MPM domain's (:data:`~wam.datagen.mpm.paths.MPM_PATH_STYLE`):
+the same heading, offset, approach, cut length cap, speed and curl as every domain, but the bucket
+crowds level into the face and curls once it is full (the surface-following cut fills a simulated
+bucket to only 0.70, docs/mpm.md).
 """
 
 from __future__ import annotations
@@ -22,7 +25,9 @@ from wam.datagen.minslope.materials import Material
 from wam.datagen.minslope.piles import PileSpec
 from wam.geometry.bucket import Bucket
 from wam.geometry.grid import HeightGrid
-from wam.geometry.scoop_path import ScoopPath, path_from_profiles, scoop_profiles
+from wam.geometry.scoop_path import ScoopPath, scoop_profiles
+
+from .paths import MPM_PATH_STYLE, MpmPathStyle, mpm_scoop_path
 
 __all__ = ["EpisodeSpec", "choose_action", "pile_section"]
 
@@ -63,9 +68,11 @@ def pile_section(spec: EpisodeSpec, *, section_m: float = 12.0, face_margin_m: f
 
 
 def choose_action(terrain: HeightGrid, anchor_xy: np.ndarray, rng: np.random.Generator, *, bucket: Bucket,
-                  candidates: int = 16, target_fill: float = 0.85) -> tuple[np.ndarray, ScoopPath]:
+                  candidates: int = 16, target_fill: float = 0.85,
+                  style: MpmPathStyle = MPM_PATH_STYLE) -> tuple[np.ndarray, ScoopPath]:
     """A productive action on ``terrain``: of ``candidates`` near the anchor, the one whose swept
-    volume is closest to ``target_fill`` of the capacity with its cut inside the section."""
+    volume (shared surface-following path) is closest to ``target_fill`` of the capacity with its
+    cut inside the section; its path is the MPM domain's (``style``, :mod:`wam.datagen.mpm.paths`)."""
     a = sample_near_anchor(rng, candidates)
     prof = scoop_profiles(terrain, a, np.asarray(anchor_xy, float))
     g = swept_volumes(terrain, prof, bucket=bucket)
@@ -79,4 +86,5 @@ def choose_action(terrain: HeightGrid, anchor_xy: np.ndarray, rng: np.random.Gen
     score = np.abs(g - target_fill * bucket.heaped_capacity_m3)
     score = np.where(inside, score, np.inf) if inside.any() else -g
     k = int(np.argmin(score))
-    return a[k], path_from_profiles(prof, k)
+    return a[k], mpm_scoop_path(terrain, a[k], anchor_xy=np.asarray(anchor_xy, float), bucket=bucket,
+                                style=style)

@@ -16,6 +16,7 @@ import shutil
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +32,8 @@ from wam.geometry.trajectory import PHASE_APPROACH, BucketTrajectory
 from wam.schemas.store import StoreWriter
 
 from .episode import EpisodeSpec, choose_action, pile_section
-from .materials import REPOSE_CALIBRATION, mpm_material
+from .materials import REPOSE_CALIBRATION_BY_COHESION, mpm_material
+from .paths import MPM_PATH_STYLE
 from .scene import MpmScene
 from .scoop import run_scoops, surface
 from .settings import COARSE, SolverSettings
@@ -78,7 +80,9 @@ def _provenance(settings: SolverSettings, *, seed: int, scoops: int, envs: int, 
         "generator": "wam.datagen.mpm",
         "config": {"settings": settings.to_dict(), "scoops_per_episode": scoops, "section_m": section_m,
                    "approach_lead_s": APPROACH_LEAD_S,
-                   "repose_calibration": [list(r) for r in REPOSE_CALIBRATION],
+                   "repose_calibration": {str(c): [list(r) for r in t]
+                                          for c, t in REPOSE_CALIBRATION_BY_COHESION.items()},
+                   "path_style": asdict(MPM_PATH_STYLE),
                    "materials": {k: mpm_material(m).to_dict() for k, m in MATERIALS.items()}},
         "seed": int(seed),
         "simulator": {"name": "newton.solvers.SolverImplicitMPM", **versions(), "device": device,

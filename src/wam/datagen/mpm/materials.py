@@ -5,7 +5,9 @@ Newton's implicit MPM bounds the deviatoric stress by a Drucker-Prager cone,
 ``friction`` is *not* ``tan(phi)``. The map from a repose angle to ``friction`` is measured: a
 cone of particles steeper than any repose angle slumps on a rough ground and the settled flank
 angle is read off its top surface (:func:`wam.datagen.mpm.calibrate.measure_repose_angle`). The
-measured table is :data:`REPOSE_CALIBRATION`; :func:`friction_for_repose` interpolates it.
+measured table is :data:`REPOSE_CALIBRATION` (cohesionless); cohesion holds a pile steeper, so the
+cohesive presets have their own tables, measured with their cohesion as simulated
+(:data:`REPOSE_CALIBRATION_BY_COHESION`); :func:`friction_for_repose` interpolates them.
 
 Cohesion c [Pa] enters as ``yield_stress = sqrt(2) * c``: in simple shear the Frobenius norm of
 the deviatoric stress is ``sqrt(2) * tau``, and Mohr-Coulomb gives ``tau = c`` at zero pressure.
@@ -24,6 +26,7 @@ from wam.errors import InputError
 __all__ = [
     "MPM_PRESETS",
     "REPOSE_CALIBRATION",
+    "REPOSE_CALIBRATION_BY_COHESION",
     "MpmMaterial",
     "friction_for_repose",
     "mpm_material",
@@ -47,27 +50,91 @@ REPOSE_CALIBRATION: tuple[tuple[float, float], ...] = (
 )
 
 
-def _table() -> tuple[np.ndarray, np.ndarray]:
-    mu = np.array([m for m, _ in REPOSE_CALIBRATION])
-    angle = np.array([a for _, a in REPOSE_CALIBRATION])
+# The same protocol with the cohesive presets' cohesion (plus the 100 Pa numerical cohesion),
+# measured on the 2-core CPU (docs/mpm.md). Cohesion holds the 3 m cone far steeper: at the
+# cohesionless presets' friction both stood at 48 deg (iron-ore fines 0.817, moist sand 0.836), and
+# moist sand's 3000 Pa (c / rho g H = 0.06) holds 48 deg down to friction 0.3; its 39 degrees need a
+# friction of only 0.08, so its angle is held by cohesion and depends on the pile's height.
+IRON_ORE_FINES_CALIBRATION: tuple[tuple[float, float], ...] = (
+    (0.600, 20.7),
+    (0.650, 23.9),
+    (0.690, 32.7),
+    (0.700, 35.7),
+    (0.710, 38.9),
+    (0.720, 40.5),
+    (0.730, 40.9),
+    (0.750, 42.7),
+    (0.780, 45.1),
+    (0.817, 48.1),
+)
+MOIST_SAND_CALIBRATION: tuple[tuple[float, float], ...] = (
+    (0.000, 31.0),
+    (0.050, 35.8),
+    (0.070, 37.5),
+    (0.080, 39.9),
+    (0.090, 40.7),
+    (0.100, 41.2),
+    (0.120, 42.0),
+    (0.150, 43.2),
+    (0.200, 44.7),
+    (0.300, 48.2),
+)
+# Calibration table per material cohesion [Pa] (the MinSlope materials' 0, 500 and 3000 Pa).
+REPOSE_CALIBRATION_BY_COHESION: dict[float, tuple[tuple[float, float], ...]] = {
+    0.0: REPOSE_CALIBRATION,
+    500.0: IRON_ORE_FINES_CALIBRATION,
+    3000.0: MOIST_SAND_CALIBRATION,
+}
+
+
+def _table(cohesion_pa: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    rows = REPOSE_CALIBRATION_BY_COHESION[cohesion_pa]
+    mu = np.array([m for m, _ in rows])
+    angle = np.array([a for _, a in rows])
     return mu, angle
 
 
-def friction_for_repose(repose_angle_deg: float) -> float:
-    """Newton ``friction`` whose settled pile stands at ``repose_angle_deg`` (interpolated table)."""
-    mu, angle = _table()
+def _bracket(cohesion_pa: float) -> tuple[float, float, float]:
+    """The calibrated cohesions around ``cohesion_pa`` and the interpolation weight of the upper one."""
+    known = sorted(REPOSE_CALIBRATION_BY_COHESION)
+    if not known[0] <= cohesion_pa <= known[-1]:
+        raise InputError(
+            f"cohesion {cohesion_pa:.0f} Pa is outside the calibrated cohesions "
+            f"{known[0]:.0f}-{known[-1]:.0f} Pa "
+            "of wam.datagen.mpm.materials.REPOSE_CALIBRATION_BY_COHESION"
+        )
+    hi = next(c for c in known if c >= cohesion_pa)
+    lo = max(c for c in known if c <= cohesion_pa)
+    return lo, hi, 0.0 if hi == lo else (cohesion_pa - lo) / (hi - lo)
+
+
+def _friction_one(repose_angle_deg: float, cohesion_pa: float) -> float:
+    mu, angle = _table(cohesion_pa)
     if not angle[0] <= repose_angle_deg <= angle[-1]:
         raise InputError(
             f"repose angle {repose_angle_deg:.1f} deg is outside the calibrated range "
             f"{angle[0]:.0f}-{angle[-1]:.0f} deg of wam.datagen.mpm.materials.REPOSE_CALIBRATION"
+            f"{'' if cohesion_pa == 0 else f'_BY_COHESION[{cohesion_pa:.0f}]'}"
         )
     return float(np.interp(repose_angle_deg, angle, mu))
 
 
-def repose_for_friction(friction: float) -> float:
-    """Settled repose angle [deg] the calibration table predicts for a Newton ``friction``."""
-    mu, angle = _table()
-    return float(np.interp(friction, mu, angle))
+def friction_for_repose(repose_angle_deg: float, *, cohesion_pa: float = 0.0) -> float:
+    """Newton ``friction`` whose settled pile of cohesion ``cohesion_pa`` [Pa] stands at ``repose_angle_deg``.
+
+    Interpolated in the measured table of that cohesion; between two calibrated cohesions the two
+    tables' frictions are interpolated linearly in cohesion (not measured).
+    """
+    lo, hi, w = _bracket(float(cohesion_pa))
+    f_lo = _friction_one(repose_angle_deg, lo)
+    return f_lo if w == 0.0 else (1.0 - w) * f_lo + w * _friction_one(repose_angle_deg, hi)
+
+
+def repose_for_friction(friction: float, *, cohesion_pa: float = 0.0) -> float:
+    """Settled repose angle [deg] the calibration tables predict for a Newton ``friction`` and cohesion."""
+    lo, hi, w = _bracket(float(cohesion_pa))
+    a_lo = float(np.interp(friction, *_table(lo)))
+    return a_lo if w == 0.0 else (1.0 - w) * a_lo + w * float(np.interp(friction, *_table(hi)))
 
 
 @dataclass(frozen=True)
@@ -130,7 +197,7 @@ class MpmMaterial:
         }
 
     def with_repose(self, repose_angle_deg: float) -> MpmMaterial:
-        mu = friction_for_repose(repose_angle_deg)
+        mu = friction_for_repose(repose_angle_deg, cohesion_pa=self.cohesion_pa)
         return replace(self, repose_angle_deg=repose_angle_deg, friction=mu)
 
     def to_dict(self) -> dict[str, Any]:
@@ -138,12 +205,14 @@ class MpmMaterial:
 
 
 def _preset(name, bulk_density, packing, repose, cohesion=0.0, bucket_friction=0.4):
-    return MpmMaterial(name, bulk_density, packing, repose, friction_for_repose(repose), cohesion,
+    return MpmMaterial(name, bulk_density, packing, repose, friction_for_repose(repose, cohesion_pa=cohesion),
+                       cohesion,
                        bucket_friction=bucket_friction)
 
 
 # The MinSlope materials (wam.datagen.minslope.materials.MATERIALS), same names, densities, cohesion
-# and repose angles; the friction comes from the calibration table. Packing 0.60 (physics.md).
+# and repose angles; the friction comes from the calibration table of the material's cohesion.
+# Packing 0.60 (physics.md).
 def _from_minslope() -> dict[str, MpmMaterial]:
     from wam.datagen.minslope.materials import MATERIALS
 
@@ -185,7 +254,8 @@ def mpm_material(material: Any, *, repose_angle_deg: float | None = None) -> Mpm
             raise InputError(f"material {name!r}: needs a bulk density and a repose (or friction) angle")
         cohesion = pick("cohesion_pa", "cohesion", default=0.0)
         packing = pick("packing_fraction", default=0.6)
-        out = MpmMaterial(str(name), density, packing, repose, friction_for_repose(repose), cohesion)
+        out = MpmMaterial(str(name), density, packing, repose,
+                          friction_for_repose(repose, cohesion_pa=cohesion), cohesion)
     if repose_angle_deg is not None:
         out = out.with_repose(repose_angle_deg)
     return out
