@@ -5,9 +5,6 @@ from __future__ import annotations
 import pytest
 import torch
 
-# A width-reduced U-Net keeps CPU training to a few milliseconds per step.
-TINY_MODEL = {"model": "unet", "extra": {"model_options": {"widths": [8, 16]}}}
-
 
 @pytest.fixture(autouse=True)
 def one_torch_thread():
