@@ -62,8 +62,9 @@ def evaluate_run(run_dir: str | os.PathLike, *, data: str | os.PathLike | None =
     if len(sp) == 0:
         raise InputError(f"{path}: the {split} split is empty")
     t0 = time.perf_counter()
+    # Contiguous, as the trainer's default: GroupNorm copies channels-last tensors back (docs/training.md).
     result = evaluate_split(model, sp, norm=norm, batch_size=batch_size, amp=False,
-                            channels_last=dev.type == "cuda")
+                            channels_last=config.channels_last and dev.type == "cuda")
     eval_s = time.perf_counter() - t0
     counts = count_parameters(model)
     train_n = len(np.asarray(store.split_indices("train")))
