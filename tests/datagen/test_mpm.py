@@ -191,16 +191,18 @@ def _bench_slab(height_m=3.0, width_m=4.4, res=0.2, back_m=2.0, repose_deg=34.0)
 
 @pytest.mark.slow
 def test_full_face_cut_loads_a_plausible_fraction_of_capacity():
-    """The longest, deepest cut into a 3 m face sweeps more than the rated capacity: the bucket must
-    come out with a loader-like fill factor (physics.md: 0.60 for poor loading of blasted rock, the
-    lowest figure quoted, up to 1.2 for the best; easy stockpile loading is 1.0-1.1)."""
+    """The longest, deepest cut into a 3 m face sweeps more than the rated capacity: along the MPM
+    domain's path (level crowd, curl once full) the bucket must come out with a stockpile loader's
+    fill factor (physics.md: 1.0-1.1 easy loading of sand; 0.8 is a poor one), and the
+    surface-following shared path fills less (measured 0.70 vs 1.00, docs/mpm.md)."""
     from wam.datagen.minslope.cutting import swept_volumes
     from wam.datagen.mpm.generate import trim_approach
+    from wam.datagen.mpm.paths import MPM_PATH_STYLE, SURFACE_STYLE, mpm_scoop_path
     from wam.datagen.mpm.scene import MpmScene
     from wam.datagen.mpm.scoop import run_scoops
     from wam.datagen.mpm.settings import COARSE
     from wam.geometry.bucket import Bucket
-    from wam.geometry.scoop_path import scoop_path, scoop_profiles
+    from wam.geometry.scoop_path import scoop_profiles
 
     terrain, anchor = _bench_slab()
     a = np.zeros(7)
@@ -208,11 +210,19 @@ def test_full_face_cut_loads_a_plausible_fraction_of_capacity():
     bucket = Bucket()
     swept = float(swept_volumes(terrain, scoop_profiles(terrain, a[None], anchor), bucket=bucket)[0])
     assert swept > bucket.heaped_capacity_m3  # a full face: the cut alone could fill the bucket
-    path = scoop_path(terrain, a, anchor_xy=anchor)
-    scene = MpmScene([terrain], material=MPM_PRESETS["dry_sand"], settings=COARSE, bucket=bucket, seed=3,
-                     walls=True)
+    paths = [mpm_scoop_path(terrain, a, anchor_xy=anchor, bucket=bucket, style=st)
+             for st in (MPM_PATH_STYLE, SURFACE_STYLE)]
+    scene = MpmScene([terrain, terrain], material=MPM_PRESETS["dry_sand"], settings=COARSE, bucket=bucket,
+                     seed=3, walls=True)
     scene.settle(max_time_s=0.5, min_time_s=0.5)
-    (out,) = run_scoops(scene, [trim_approach(path.trajectory)], [terrain], settle_s=0.3)
-    fill = out.loaded_volume_m3 / bucket.heaped_capacity_m3
-    print(f"swept {swept:.2f} m^3, loaded {out.loaded_volume_m3:.2f} m^3, fill factor {fill:.2f}")
-    assert 0.60 <= fill <= 1.2
+    crowd, follow = run_scoops(scene, [trim_approach(p.trajectory) for p in paths], [terrain, terrain],
+                               settle_s=0.3)
+    fill = crowd.loaded_volume_m3 / bucket.heaped_capacity_m3
+    print(f"swept {swept:.2f} m^3; loaded {crowd.loaded_volume_m3:.2f} m^3 (fill {fill:.2f}) crowding, "
+          f"{follow.loaded_volume_m3:.2f} m^3 following the surface")
+    assert 0.80 <= fill <= 1.2
+    assert crowd.loaded_volume_m3 > follow.loaded_volume_m3
+    m = MPM_PRESETS["dry_sand"].bulk_density_kg_m3 * COARSE.spacing_m**3
+    for oc in (crowd, follow):
+        assert oc.active_after == oc.active_before - oc.removed_particles
+        assert oc.mass_after_kg == pytest.approx(oc.mass_before_kg - oc.removed_particles * m, rel=1e-5)
