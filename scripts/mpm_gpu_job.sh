@@ -15,6 +15,9 @@ mkdir -p "$OUT"
 export WARP_CACHE_PATH="${WARP_CACHE_PATH:-$HOME/.cache/wam/warp}"
 python -c "import warp as wp; wp.init(); print('warp devices:', wp.get_devices())"
 nvidia-smi --query-gpu=name,memory.total --format=csv || true
+# 0) the presets as used (with their cohesion) at the dataset's spacing: the repose tables in
+#    wam.datagen.mpm.materials were measured at 0.2 m on the CPU; finer spacing changes them.
+python -m wam.datagen.mpm.calibrate --presets --spacing "$SPACING" --device cuda 2>&1 | tee "$OUT/calibrate.txt"
 # 1) speed: one pile, then many piles in one model (aggregate scoops/s).
 for E in 1 "$ENVS"; do
   python -m wam.cli.main bench mpm --device cuda --spacing "$SPACING" --envs "$E" 2>&1 | tee -a "$OUT/bench.txt"

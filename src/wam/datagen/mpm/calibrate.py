@@ -82,11 +82,36 @@ def calibration_table(frictions, *, base: MpmMaterial, settings: SolverSettings 
                                  device=device) for mu in frictions]
 
 
-if __name__ == "__main__":  # python -m wam.datagen.mpm.calibrate 0.8 0.9 1.0 ...
-    import sys
+def _main(argv=None) -> int:
+    import argparse
+    from dataclasses import replace
 
     from .materials import MPM_PRESETS
 
-    for m in calibration_table([float(v) for v in sys.argv[1:]], base=MPM_PRESETS["dry_sand"]):
-        print(f"friction {m.friction:.3f}  angle {m.angle_deg:5.1f} deg  peak {m.peak_height_m:.2f} m  "
+    ap = argparse.ArgumentParser(prog="python -m wam.datagen.mpm.calibrate",
+                                 description="settled repose angle of slumped cones (docs/mpm.md)")
+    ap.add_argument("frictions", nargs="*", type=float, help="Newton frictions to measure (the table)")
+    ap.add_argument("--material", default="dry_sand", choices=sorted(MPM_PRESETS),
+                    help="preset whose density and cohesion the table uses")
+    ap.add_argument("--presets", action="store_true", help="measure every preset as used instead")
+    ap.add_argument("--spacing", type=float, default=COARSE.spacing_m, help="particle spacing [m]")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    settings = COARSE.with_(spacing_m=args.spacing)
+    if args.presets:
+        runs = list(MPM_PRESETS.values())
+    else:
+        base = MPM_PRESETS[args.material]
+        runs = [replace(base, friction=float(mu)) for mu in args.frictions]
+    for mat in runs:
+        m = measure_repose_angle(mat, settings=settings, device=args.device, seed=args.seed)
+        print(f"{mat.name}: friction {m.friction:.3f}  cohesion {mat.cohesion_pa:.0f} Pa  "
+              f"angle {m.angle_deg:5.1f} deg (preset {mat.repose_angle_deg:.0f})"
+              f"  peak {m.peak_height_m:.2f} m  "
               f"settled in {m.settle_time_s:.1f} s  ({m.particles} particles)", flush=True)
+    return 0
+
+
+if __name__ == "__main__":  # python -m wam.datagen.mpm.calibrate [--material NAME] MU... | --presets
+    raise SystemExit(_main())
