@@ -250,3 +250,56 @@ def test_stamps_are_header_times(sim_log):
         assert {tf.child_frame_id for tf in m.transforms} == {"lidar_front", "lidar_left", "lidar_right"}
         t, odom = next(iter(bag.messages("/rtk/odom", ("nav_msgs/msg/Odometry",))))
         assert stamp_ns(odom.header.stamp) == t
+
+
+class _StandingBetweenScoops:
+    """MinSlope scoops, each moved (world, pile and path together) so that its approach starts where
+    the previous retreat ended: the loader stands from one retreat to the next scoop, and the two
+    events share one dwell (as happened to 25 of 1,000 events of `wam bench field --seed 11`)."""
+
+    def __init__(self, *, seed: int):
+        from wam.adapters.field.kinematics import LoaderKinematics
+        from wam.datagen.field_sim.motion import MotionOptions
+
+        self.inner = MinSlopeScoops(seed=seed)
+        self.kin = LoaderKinematics.from_profile({}, source="test")
+        self.motion = MotionOptions()
+        self.retreat_end = None
+
+    def next_scoop(self):
+        import dataclasses
+
+        from wam.datagen.field_sim.log import Scoop
+        from wam.datagen.field_sim.motion import retreat_states, scoop_states
+        from wam.geometry.grid import HeightGrid
+
+        s = self.inner.next_scoop()
+        if self.retreat_end is not None:
+            first = scoop_states(s.trajectory, self.kin, s.pre, 0.0, options=self.motion)
+            dx, dy = self.retreat_end - first.base_xyz[0, :2]
+
+            def moved(g):
+                return HeightGrid(g.z, g.x0_m + dx, g.y0_m + dy, g.resolution_m)
+
+            lip = s.trajectory.lip_xyz + np.array([dx, dy, 0.0])
+            path = dataclasses.replace(s.trajectory, lip_xyz=lip)
+            s = Scoop(moved(s.pre), moved(s.post), path, s.volume_m3)
+        keys = scoop_states(s.trajectory, self.kin, s.pre, 0.0, options=self.motion)
+        back = retreat_states(keys, 0.0, options=self.motion, terrain=s.post)
+        self.retreat_end = back.base_xyz[-1, :2].copy()
+        return s
+
+
+def test_shared_dwell_between_scoops_gives_both_events_their_keyframes(tmp_path):
+    bag = tmp_path / "standing"
+    simulate_field_log(bag, _StandingBetweenScoops(seed=5), events=2, seed=11, progress=False)
+    report = convert_field_logs([bag], out=tmp_path / "s.zarr", progress=False)
+    events = [e for e in report.events if e.index >= 0]
+    assert len(events) == 2
+    # The post-scoop dwell of the first event is the pre-scoop dwell of the second: one dwell.
+    assert events[1].t_start_s < events[0].t_end_s
+    assert not report.skipped, report.summary()
+    assert events[1].pre_points > 0
+    m = recovery_metrics(bag, tmp_path / "s.zarr")
+    assert m["matched"] == 2
+    assert m["pre_mae_m"] <= 0.05

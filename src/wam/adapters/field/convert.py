@@ -401,17 +401,20 @@ class _Converter:
         p = self.profile
         frames = {lidar.topic: lidar.frame for lidar in p.lidars}
         windows: list[tuple[float, float, int, str]] = []
-        prev_end = -np.inf
+        prev_retreat = -np.inf
         for k, item in enumerate(pending):
             ev = item.event
             # Pre-scoop keyframes: the last scans before the dwell ends, none from before the previous
-            # event's post-scoop dwell ended (the terrain is the same since). Post: from the retreat on.
-            pre0 = max(ev.pre_dwell[1] - p.heightmap.pre_window_s, prev_end + 1e-3)
+            # event's retreat began (its bucket is out of the pile: the terrain is the same since).
+            # Post: from the retreat on. Where the loader stands from one retreat to the next scoop,
+            # the two events share one dwell, and a scan in it is post of one and pre of the next.
+            pre0 = max(ev.pre_dwell[1] - p.heightmap.pre_window_s, prev_retreat + 1e-3)
             windows.append((pre0, ev.pre_dwell[1], k, "pre"))
             windows.append((ev.retreat_s, ev.post_dwell[1], k, "post"))
-            prev_end = ev.post_dwell[1]
+            prev_retreat = ev.retreat_s
         windows.sort()
         starts = [w[0] for w in windows]
+        longest = max((w[1] - w[0] for w in windows), default=0.0)
         ext = self.extrinsics
         last_stamp: dict[str, int] = {}
         done = 0
@@ -424,17 +427,19 @@ class _Converter:
         try:
             for topic, t_ns, data in bag.raw(frames):
                 t = t_ns * 1e-9
+                # Every window holding t (windows overlap where two events share a dwell).
+                hits = []
                 w = bisect.bisect_right(starts, t) - 1
+                while w >= 0 and windows[w][0] >= t - longest:
+                    if windows[w][1] >= t and not pending[windows[w][2]].gap:
+                        hits.append(windows[w])
+                    w -= 1
                 # Finish every event whose post-scoop dwell the stream has passed.
                 while done < len(pending) and pending[done].event.post_dwell[1] + 0.5 < t:
                     self._finish(pending[done], clock, report)
                     done += 1
                     bar.update(1)
-                if w < 0 or not (windows[w][0] <= t <= windows[w][1]):
-                    continue
-                _, _, k, which = windows[w]
-                item = pending[k]
-                if item.gap:
+                if not hits:
                     continue
                 msg = bag.decode(topic, t_ns, data)
                 stamp = stamp_ns(msg.header.stamp)
@@ -453,29 +458,32 @@ class _Converter:
                 rng = np.linalg.norm(pts, axis=1)
                 pts = pts[(rng >= MIN_RANGE_M) & (rng <= p.heightmap.max_range_m)]
                 if not len(pts):
-                    item.empty.append(f"{topic} at t={stamp * 1e-9:.3f} s")
+                    for _, _, k, _ in hits:
+                        pending[k].empty.append(f"{topic} at t={stamp * 1e-9:.3f} s")
                     continue
                 ts = stamp * 1e-9
                 e = ext[frames[topic]]
                 xyz, rot, _ = clock.pose(np.array([ts]))
                 # One rotation and offset sensor -> world (contiguous: matmul's fast path).
                 r_sw = np.ascontiguousarray((rot[0] @ e.rot).T)
-                world = pts @ r_sw + (rot[0] @ e.xyz + xyz[0])
-                sp = item.spec
-                in_window = (
-                    (world[:, 0] >= sp.x0_m)
-                    & (world[:, 0] < sp.x0_m + sp.nx * sp.resolution_m)
-                    & (world[:, 1] >= sp.y0_m)
-                    & (world[:, 1] < sp.y0_m + sp.ny * sp.resolution_m)
-                )
-                world = world[in_window]
+                world_all = pts @ r_sw + (rot[0] @ e.xyz + xyz[0])
                 boxes = _bucket_boxes(self.kin, clock, ts, p.heightmap.self_filter_margin_m)
-                world = world[~inside_boxes(world, boxes)]
-                if which == "pre":
-                    item.pre.append(world)
-                    item.pre_by_lidar.setdefault(frames[topic], []).append(world)
-                else:
-                    item.post.append(world)
+                for _, _, k, which in hits:
+                    item = pending[k]
+                    sp = item.spec
+                    in_window = (
+                        (world_all[:, 0] >= sp.x0_m)
+                        & (world_all[:, 0] < sp.x0_m + sp.nx * sp.resolution_m)
+                        & (world_all[:, 1] >= sp.y0_m)
+                        & (world_all[:, 1] < sp.y0_m + sp.ny * sp.resolution_m)
+                    )
+                    world = world_all[in_window]
+                    world = world[~inside_boxes(world, boxes)]
+                    if which == "pre":
+                        item.pre.append(world)
+                        item.pre_by_lidar.setdefault(frames[topic], []).append(world)
+                    else:
+                        item.post.append(world)
             while done < len(pending):
                 self._finish(pending[done], clock, report)
                 done += 1

@@ -40,13 +40,16 @@ def recovery_metrics(bag: str | Path, store: str | Path) -> dict[str, float]:
     res = float(truth["resolution_m"])
     arrays = st.load_all(["height", "delta_h", "valid", "volume", "volume_valid", "roi_pose"])
     pre_err, post_err, vol_err, z_err, label_err = [], [], [], [], []
-    t_pre0, t_pre1 = truth["t_pre0"], truth["t_pre1"]
+    t_scoop0 = truth["t_scoop0"]
     matched = 0
     for row in range(len(table["id"])):
-        t0 = float(table["t_start_s"][row])
-        e = int(np.argmin(np.abs(t_pre0 - t0)))
-        if not t_pre0[e] - 0.5 <= t0 <= t_pre1[e] + 0.5:
+        # The episode is the one true event whose scoop starts inside it (its pre-scoop dwell may
+        # begin in the previous event's post-scoop dwell, where the loader stood between scoops).
+        t0, t1 = float(table["t_start_s"][row]), float(table["t_end_s"][row])
+        inside = np.flatnonzero((t_scoop0 >= t0) & (t_scoop0 <= t1))
+        if inside.size != 1:
             continue
+        e = int(inside[0])
         matched += 1
         k = int(table["first_sample"][row])
         pose = arrays["roi_pose"][k]
@@ -70,7 +73,7 @@ def recovery_metrics(bag: str | Path, store: str | Path) -> dict[str, float]:
     pre = np.concatenate(pre_err) if pre_err else np.zeros(0)
     post = np.concatenate(post_err) if post_err else np.zeros(0)
     return {
-        "events": len(t_pre0),
+        "events": len(t_scoop0),
         "matched": matched,
         "pre_mae_m": float(pre.mean()) if pre.size else float("nan"),
         "pre_p95_m": float(np.percentile(pre, 95)) if pre.size else float("nan"),
