@@ -47,7 +47,7 @@ class DemoSize:
 
 
 DEMO_SIZES = {
-    # About 3-5 minutes on two CPU cores.
+    # About 100 s on the 2-core CI machine.
     "default": DemoSize(episodes=10, max_scoops=60, model="dignet-s", epochs=6, proposal_scoops=25,
                         coverage_steps=500, finetune_steps=100, proposal_batch=64, plan_episodes=2,
                         plan_scoops=30),
@@ -116,8 +116,7 @@ def run(args: argparse.Namespace) -> int:
             raise WamError(f"demo step {k} ({title}) failed with exit status {rc}")
         print(f"   ({time.perf_counter() - t:.1f} s)", flush=True)
     print(f"\n== wam demo finished in {time.perf_counter() - t0:.0f} s; everything is in {out}/", flush=True)
-    for name in ("arch.md", "cross_domain.md"):
-        path = out / "tables" / name
+    for path in (out / "tables" / "arch.md", out / "tables" / "cross_domain.md", out / "plan" / "table5.md"):
         if path.is_file():
             print(f"\n{path}:\n{path.read_text()}")
     sys.stdout.flush()
