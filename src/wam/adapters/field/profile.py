@@ -52,6 +52,7 @@ class SegmentationOptions:
     min_curl_rad: float
     min_lift_rad: float
     min_retreat_m: float
+    min_approach_m: float
     curl_rate_radps: float
     lift_rate_radps: float
     max_pose_gap_s: float
@@ -195,6 +196,7 @@ def _parse(data: dict[str, Any], source: str) -> LogProfile:
         min_curl_rad=math.radians(_number(s, "min_curl_deg", source, "segmentation", positive=True)),
         min_lift_rad=math.radians(_number(s, "min_lift_deg", source, "segmentation", positive=True)),
         min_retreat_m=_number(s, "min_retreat_m", source, "segmentation", positive=True),
+        min_approach_m=_number(s, "min_approach_m", source, "segmentation", positive=True),
         curl_rate_radps=math.radians(_number(s, "curl_rate_dps", source, "segmentation", positive=True)),
         lift_rate_radps=math.radians(_number(s, "lift_rate_dps", source, "segmentation", positive=True)),
         max_pose_gap_s=_number(s, "max_pose_gap_s", source, "segmentation", positive=True),

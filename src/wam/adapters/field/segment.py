@@ -86,13 +86,17 @@ def find_events(
     events: list[LoadingEvent] = []
     skipped: list[Skipped] = []
 
-    def analyse(a1: int, b0: int):
-        """('none'|'skip'|'short'|'ok', reason, retreat index) of the stretch between two dwells."""
+    def analyse(a1: int, b0: int, b1: int):
+        """('none'|'skip'|'short'|'ok', reason, retreat index) of the stretch between two dwells.
+
+        ``b0``/``b1`` are the first/last index of the closing stop.
+        """
         seg = slice(a1 + 1, b0)
         v, boom, bucket = speed_mps[seg], boom_rad[seg], bucket_rad[seg]
         fwd_low = np.flatnonzero((v > o.move_speed_mps) & (boom < o.boom_low_rad))
-        if fwd_low.size == 0:
-            return "none", "", -1  # travel, dumping, repositioning: not a scoop
+        # Travel, dumping, or a creep into a dwell while the boom comes down: not a scoop candidate.
+        if fwd_low.size == 0 or float((v[fwd_low] * dt[seg][fwd_low]).sum()) < o.min_approach_m:
+            return "none", "", -1
         i_f = int(fwd_low[0])
         # The retreat is the last run of reverse motion before the stop (a lift may back the
         # machine off a little earlier; that is not the retreat).
@@ -110,6 +114,13 @@ def find_events(
         absolute = boom[i_f:end] + bucket[i_f:end]
         curl_gain = absolute - np.minimum.accumulate(absolute) if absolute.size else absolute
         if curl_gain.size == 0 or curl_gain.max() < o.min_curl_rad:
+            # The loader often stands in the pile while it curls: the stop that closes the stretch
+            # is then a pause inside the scoop, not the post-scoop dwell. Without a retreat, look
+            # at the curl through the end of that stop; if it curls there, look past the stop.
+            if r0 < 0:
+                through = boom_rad[a1 + 1 + i_f : b1 + 1] + bucket_rad[a1 + 1 + i_f : b1 + 1]
+                if (through - np.minimum.accumulate(through)).max() >= o.min_curl_rad:
+                    return "short", "no curl: the bucket curls only while the loader stands", -1
             # Driving in with the boom low and no curl is repositioning, unless the loader then
             # backs out as after a scoop: only then is it a scoop that went wrong.
             if retreat_m >= o.min_retreat_m:
@@ -122,7 +133,17 @@ def find_events(
                     ),
                     -1,
                 )
-            return "none", "", -1
+            # Not a scoop, but it moved like the start of one: reported, never dropped silently.
+            got = float(np.rad2deg(curl_gain.max())) if curl_gain.size else 0.0
+            return (
+                "skip",
+                (
+                    f"not a scoop (repositioning?): drives in with the boom low but curls {got:.0f} deg "
+                    f"(less than {np.rad2deg(o.min_curl_rad):.0f} deg) and backs off {retreat_m:.1f} m "
+                    f"(less than {o.min_retreat_m:.1f} m)"
+                ),
+                -1,
+            )
         i_c = i_f + int(np.argmax(curl_gain >= o.min_curl_rad))
         # A rise of the boom above its lowest point so far (lowering it is no lift).
         after = boom[i_c:end]
@@ -145,12 +166,12 @@ def find_events(
     while i < len(stops) - 1:
         a0, a1 = stops[i]
         j = i + 1
-        status, reason, r = analyse(a1, stops[j][0])
+        status, reason, r = analyse(a1, *stops[j])
         # A pause inside the scoop (the loader stands while it curls or lifts) is no post-scoop
         # stop: look past it, a few stops at most.
         while status == "short" and j + 1 < len(stops) and j - i < 4:
             j += 1
-            status, reason, r = analyse(a1, stops[j][0])
+            status, reason, r = analyse(a1, *stops[j])
         b0, b1 = stops[j]
         if status == "none":
             i += 1
