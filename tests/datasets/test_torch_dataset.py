@@ -149,3 +149,12 @@ def test_open_split_modes_and_map_style_dataset(tiny_store):
     torch.testing.assert_close(item["x"], resident.x[2])
     loader = torch.utils.data.DataLoader(ds, batch_size=4)
     assert next(iter(loader))["x"].shape == (4, 4, 16, 16)
+
+
+def test_a_train_split_without_terrain_change_is_refused():
+    from wam.datasets.torch_dataset import Normalization
+
+    base = {"mean": [0.0] * 6, "std": [1.0] * 6, "s_V": 6.0, "tau_h_m": 0.02}
+    assert Normalization.from_dict({**base, "s_H": 0.2}).s_h_m == 0.2
+    with pytest.raises(ValueError, match="no terrain change"):
+        Normalization.from_dict({**base, "s_H": 1e-9})

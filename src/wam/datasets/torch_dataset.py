@@ -35,6 +35,9 @@ import torch
 from wam.datasets.channels import CHANNELS, INPUT_SETS, channel_indices
 from wam.errors import InputError, StoreError
 
+# Smallest terrain-change scale that normalizes anything [m] (one micron).
+MIN_S_H_M = 1e-6
+
 # Arrays a split needs from the store.
 _READ = ("height", "normals", "sweep", "dig_depth", "delta_h", "valid", "volume", "volume_valid")
 
@@ -107,6 +110,9 @@ class Normalization:
             raise ValueError("mean and std need 6 values")
         if not all(math.isfinite(v) for v in (*mean, *std, s_h, s_v, tau)) or s_h <= 0 or s_v <= 0 or tau < 0:
             raise ValueError(f"non-finite or non-positive scales (s_H={s_h}, s_V={s_v}, tau_h_m={tau})")
+        if s_h < MIN_S_H_M:
+            # A train split without terrain change would blow every target up by 1 / s_H.
+            raise ValueError(f"s_H = {s_h:.3g} m: the train split shows no terrain change (< {MIN_S_H_M} m)")
         return cls(mean, std, s_h, s_v, tau)
 
     def to_dict(self) -> dict:
