@@ -49,11 +49,12 @@ def run(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         report = convert_field_logs([bag], out=store)
         seconds = time.perf_counter() - t0
-        n = len(report.events)
+        # The rate counts converted events only: skipped stretches (no scoop) cost little.
+        n = len(report.converted)
         print(report.summary())
         rate = n / seconds if seconds > 0 else float("inf")
         print(
-            f"convert field-logs: {n} events in {seconds:.1f} s ({rate:.2f} events/s); "
+            f"convert field-logs: {n} events converted in {seconds:.1f} s ({rate:.2f} events/s); "
             f"1,000 events: {1000 / rate:.0f} s (target <= 300 s)"
         )
         try:
