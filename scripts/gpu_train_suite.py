@@ -75,7 +75,8 @@ def table_fresh(md: Path, runs: list[str], split: str) -> bool:
 
 def build_jobs(a: argparse.Namespace) -> list[Job]:
     work = Path(a.work)
-    stores = {"roi10": (work / "store_roi10", 10, a.episodes), "roi5": (work / "store_roi5", 5, a.roi5_episodes or a.episodes),
+    stores = {"roi10": (work / "store_roi10", 10, a.episodes),
+              "roi5": (work / "store_roi5", 5, a.roi5_episodes or a.episodes),
               "global60": (work / "store_global60", 60, a.global_episodes)}
     jobs: list[Job] = []
     bench = work / "bench.txt"
@@ -130,7 +131,7 @@ def build_jobs(a: argparse.Namespace) -> list[Job]:
 def launch(job: Job, remaining: float, gpu_id: int | None, a: argparse.Namespace, log) -> subprocess.Popen:
     argv = list(job.argv)
     if job.kind == "train":
-        argv += ["--time-budget-s", f"{max(remaining - 25, 1):.0f}"]
+        argv += ["--time-budget-s", f"{max(remaining - a.reserve_s, 1):.0f}"]
     env = dict(os.environ)
     if gpu_id is not None:
         env["CUDA_VISIBLE_DEVICES"] = str(gpu_id)
@@ -152,7 +153,8 @@ def main() -> int:
     p.add_argument("--work", default="runs/gpu_suite", help="folder for stores, runs, logs and tables")
     p.add_argument("--time-budget-s", type=float, default=540.0, help="wall-clock budget of this invocation")
     p.add_argument("--episodes", type=int, default=300, help="MinSlope episodes of the ROI-5/ROI-10 stores")
-    p.add_argument("--roi5-episodes", type=int, default=None, help="episodes of the ROI-5 store (default --episodes)")
+    p.add_argument("--roi5-episodes", type=int, default=None,
+                   help="episodes of the ROI-5 store (default --episodes)")
     p.add_argument("--global-episodes", type=int, default=16, help="episodes of the Global-60 store")
     p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 2) - 1))
     p.add_argument("--epochs", type=int, default=100)
@@ -160,8 +162,11 @@ def main() -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--gpus", type=int, default=1, help="GPUs to spread trainings over")
     p.add_argument("--per-gpu", type=int, default=1,
-                   help="trainings sharing one GPU at once (small ROI-10 models leave an H100 mostly idle "
-                        "at batch 32, so several at once finish the suite sooner)")
+                   help="trainings sharing one GPU at once (keep 1: with CUDA-graph steps each training "
+                        "keeps the GPU busy; 8 at once on an H100 finished no 71k-sample epoch in 259 s, "
+                        "dignet-l alone needs 44 s)")
+    p.add_argument("--reserve-s", type=float, default=25.0,
+                   help="seconds of the budget kept from trainings for the evaluations and tables after them")
     p.add_argument("--compile", action="store_true", help="torch.compile every model")
     p.add_argument("--only", default="", help="comma-separated job-name prefixes to run (default all)")
     a = p.parse_args()

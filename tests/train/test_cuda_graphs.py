@@ -41,15 +41,20 @@ def _batch(n: int, r: int, *, seed: int, device: str = "cpu", channels: int = 6)
 
 
 def _twin_steps(model_name: str, *, device: str, options: dict, steps: int, graphed: bool,
-                amp: bool = False):
-    """Loss terms of ``steps`` optimizer steps of a freshly seeded model (graphed or eager)."""
+                amp: bool = False, capturable: bool | None = None):
+    """Loss terms of ``steps`` optimizer steps of a freshly seeded model (graphed or eager).
+
+    ``capturable``: the optimizer's graph mode (capturable AdamW, tensor learning rate); default on
+    exactly when the step is graphed on CUDA, as in training.
+    """
     cfg = TrainConfig(model=model_name, extra={"model_options": options}, seed=3)
     model = build_run_model(cfg).to(device).train()
     on_cuda = device.startswith("cuda")
+    capturable = (graphed and on_cuda) if capturable is None else capturable
     opt = torch.optim.AdamW(model.parameters(), lr=1e-3, fused=True if on_cuda else None,
-                            capturable=graphed and on_cuda)
+                            capturable=capturable)
     if on_cuda:
-        _optimizer_mode(opt, device=torch.device(device), capturable=graphed)
+        _optimizer_mode(opt, device=torch.device(device), capturable=capturable)
     step = _make_step(model, model, opt, amp=amp, channels_last=False, tau_n=0.1, lambda_v=1.0,
                       autocast_cache=not graphed)
     messages: list[str] = []
@@ -219,18 +224,37 @@ def test_world_model_graph_matches_eager_on_cuda(name, autocast, tiny_store):
 @pytest.mark.parametrize("name, options", [("dignet-s", {}),
                                            ("terrain-jepa", TINY_JEPA["extra"]["model_options"])])
 def test_captured_training_steps_match_eager_on_cuda(name, options):
+    # The eager twins run the graph's optimizer mode, so the runs differ by the capture alone. Some
+    # backward kernels (bilinear upsampling) add with atomics even under cudnn.deterministic, and 8
+    # training steps amplify that: on an H100 two runs differed by 3e-3 in the loss at step 8 (the
+    # eager twin then also ran plain AdamW). So the graph must stay as close to an eager run as a
+    # second eager run does; a graph that replays stale weights or skips the update is off by ~1e-1.
     torch.backends.cudnn.deterministic = True  # the comparison, not speed
     try:
-        eager, em, _, _ = _twin_steps(name, device="cuda", options=options, steps=8, graphed=False)
+        eager, em, _, _ = _twin_steps(name, device="cuda", options=options, steps=8, graphed=False,
+                                      capturable=True)
+        again, am, _, _ = _twin_steps(name, device="cuda", options=options, steps=8, graphed=False,
+                                      capturable=True)
         graph, gm, runner, messages = _twin_steps(name, device="cuda", options=options, steps=8, graphed=True)
     finally:
         torch.backends.cudnn.deterministic = False
     assert runner.captured and runner.replays == 5 and runner.eager_steps == 3, messages
-    print(f"{name}: eager losses {eager[:, 0].tolist()}\n{name}: graph losses {graph[:, 0].tolist()}")
-    torch.testing.assert_close(graph, eager, rtol=1e-3, atol=1e-5)
-    # Weights (and Terrain-JEPA's EMA buffers, updated by the hook inside the graph) agree.
-    for (k, a), b in zip(em.state_dict().items(), gm.state_dict().values(), strict=True):
-        torch.testing.assert_close(b, a, rtol=1e-3, atol=1e-5, msg=k)
+    print(f"{name}: eager losses {eager[:, 0].tolist()}\n{name}: again {again[:, 0].tolist()}\n"
+          f"{name}: graph losses {graph[:, 0].tolist()}")
+    # The first loss comes before any update: same weights, same batch.
+    torch.testing.assert_close(graph[0], eager[0], rtol=1e-6, atol=1e-7)
+    noise = float((again - eager).abs().max())
+    off = float((graph - eager).abs().max())
+    assert off <= 10 * noise + 1e-4 * float(eager.abs().max()), (off, noise)
+    # Weights (and Terrain-JEPA's EMA buffers, updated by the hook inside the graph) agree as well.
+    for (k, a), b, c in zip(em.state_dict().items(), gm.state_dict().values(), am.state_dict().values(),
+                            strict=True):
+        if not a.is_floating_point():
+            assert torch.equal(a, b), k
+            continue
+        w_noise = float((c - a).abs().max())
+        w_off = float((b - a).abs().max())
+        assert w_off <= 10 * w_noise + 1e-5 * max(float(a.abs().max()), 1.0), (k, w_off, w_noise)
 
 
 @pytest.mark.gpu
