@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 
@@ -70,6 +71,16 @@ def test_outputs_written(results, tmp_path):
     assert json.loads((tmp_path / "paired.json").read_text())["pairs"][0]["a"] == "wam"
     for png in ("paired_n10.png", "residual_vs_scoops.png"):
         assert (tmp_path / png).stat().st_size > 1000
+    # Only pairs with episodes of both policies get a scatter.
+    assert not list(tmp_path.glob("paired_n10_*_vs_*.png"))
+
+
+def test_each_pair_with_data_gets_its_scatter(results, tmp_path):
+    names = {"wam": "geometric-wm", "diffusion-direct": "geometric-heuristic"}
+    renamed = [dataclasses.replace(r, policy=names[r.policy]) for r in results]
+    write_outputs(renamed, tmp_path)
+    assert (tmp_path / "paired_n10_geometric-wm_vs_geometric-heuristic.png").stat().st_size > 1000
+    assert not (tmp_path / "paired_n10.png").exists()
 
 
 def test_cli_evaluate_resumes(tmp_path, capsys):

@@ -9,7 +9,8 @@ Outputs in ``out_dir``:
   apart), mean terminal residual % and mean load over all episodes, per policy;
 - ``paired.json``: the paired N10 comparison of WAM with Diffusion-direct (and of Geometric-5+WM with
   Geometric-heuristic);
-- ``paired_n10.png`` and ``residual_vs_scoops.png``.
+- ``paired_n10.png`` (WAM vs diffusion-direct), ``paired_n10_A_vs_B.png`` for the other pairs, and
+  ``residual_vs_scoops.png``.
 
 Episodes run in parallel over CPU worker processes (spawned, one torch thread each); a worker's models
 run on the GPU when there is one, each decision's candidates predicted as one batch.
@@ -301,7 +302,9 @@ def write_outputs(
             )
     (out / "table5.md").write_text("\n".join(lines) + "\n")
     (out / "paired.json").write_text(json.dumps({"pairs": pairs, "meta": meta or {}}, indent=2))
-    plot_paired_n10(results, out / "paired_n10.png")
+    for a, b in PAIRS:  # the headline pair keeps the plain name
+        name = "paired_n10.png" if (a, b) == PAIRS[0] else f"paired_n10_{a}_vs_{b}.png"
+        plot_paired_n10(results, out / name, a=a, b=b)
     plot_residual_curves(results, out / "residual_vs_scoops.png")
     return {"table": rows, "pairs": pairs}
 
