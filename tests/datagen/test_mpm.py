@@ -180,17 +180,8 @@ def test_settled_pile_slope_within_3_degrees_of_its_material(name):
         assert abs(m.angle_deg - target) <= 3.0, m
 
 
-def _bench_slab(height_m=3.0, width_m=4.4, res=0.2, back_m=2.0, repose_deg=34.0):
-    """A slab of a tall bench with a repose-angle face towards +x, walls on its cut sides."""
-    face_x = back_m + height_m / math.tan(math.radians(repose_deg))
-    nx, ny = round((face_x + 0.4) / res), round(width_m / res)
-    xs = (np.arange(nx) + 0.5) * res
-    z = np.clip(math.tan(math.radians(repose_deg)) * (face_x - xs), 0.0, height_m)[:, None] * np.ones((1, ny))
-    return HeightGrid(z, 0.0, 0.0, res), np.array([face_x - 0.5, 0.5 * width_m])
-
-
 @pytest.mark.slow
-def test_full_face_cut_loads_a_plausible_fraction_of_capacity():
+def test_full_face_cut_loads_a_plausible_fraction_of_capacity(bench_face):
     """The longest, deepest cut into a 3 m face sweeps more than the rated capacity: along the MPM
     domain's path (level crowd, curl once full) the bucket must come out with a stockpile loader's
     fill factor (physics.md: 1.0-1.1 easy loading of sand; 0.8 is a poor one), and the
@@ -204,7 +195,7 @@ def test_full_face_cut_loads_a_plausible_fraction_of_capacity():
     from wam.geometry.bucket import Bucket
     from wam.geometry.scoop_path import scoop_profiles
 
-    terrain, anchor = _bench_slab()
+    terrain, anchor = bench_face
     a = np.zeros(7)
     a[3], a[4] = 1.0, 1.0  # 4.5 m cut, 0.55 m deep
     bucket = Bucket()

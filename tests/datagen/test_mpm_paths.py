@@ -9,17 +9,8 @@ import pytest
 
 from wam.datagen.mpm.paths import MPM_PATH_STYLE, SURFACE_STYLE, MpmPathStyle, mpm_scoop_path
 from wam.geometry.bucket import Bucket
-from wam.geometry.grid import HeightGrid
 from wam.geometry.scoop_path import scoop_path
 from wam.geometry.trajectory import PHASE_CURL, PHASE_CUT
-
-
-def _bench(height=3.0, res=0.2, back=2.0, repose=34.0, width=4.4):
-    face_x = back + height / math.tan(math.radians(repose))
-    nx, ny = round((face_x + 0.4) / res), round(width / res)
-    xs = (np.arange(nx) + 0.5) * res
-    z = np.clip(math.tan(math.radians(repose)) * (face_x - xs), 0.0, height)[:, None] * np.ones((1, ny))
-    return HeightGrid(z, 0.0, 0.0, res), np.array([face_x - 0.5, 0.5 * width])
 
 
 def _full_face_action():
@@ -28,8 +19,8 @@ def _full_face_action():
     return a
 
 
-def test_surface_style_is_the_shared_path():
-    terrain, anchor = _bench()
+def test_surface_style_is_the_shared_path(bench_face):
+    terrain, anchor = bench_face
     a = _full_face_action()
     ours = mpm_scoop_path(terrain, a, anchor_xy=anchor, style=SURFACE_STYLE).trajectory
     shared = scoop_path(terrain, a, anchor_xy=anchor).trajectory
@@ -37,8 +28,8 @@ def test_surface_style_is_the_shared_path():
     np.testing.assert_array_equal(ours.t_s, shared.t_s)
 
 
-def test_crowd_path_drives_in_low_and_curls_once_full():
-    terrain, anchor = _bench()
+def test_crowd_path_drives_in_low_and_curls_once_full(bench_face):
+    terrain, anchor = bench_face
     bucket = Bucket()
     a = _full_face_action()
     shared = scoop_path(terrain, a, anchor_xy=anchor)
@@ -68,8 +59,8 @@ def test_crowd_path_drives_in_low_and_curls_once_full():
     assert np.linalg.norm(tr.lip_xyz[first_curl - 1, :2] - crowd.c_xy) < 0.2
 
 
-def test_style_changes_only_what_it_names():
-    terrain, anchor = _bench()
+def test_style_changes_only_what_it_names(bench_face):
+    terrain, anchor = bench_face
     a = _full_face_action()
     base = mpm_scoop_path(terrain, a, anchor_xy=anchor).trajectory
     slow_curl = mpm_scoop_path(terrain, a, anchor_xy=anchor, style=MpmPathStyle(curl_time_s=3.0)).trajectory

@@ -226,9 +226,9 @@ def test_world_model_graph_matches_eager_on_cuda(name, autocast, tiny_store):
 def test_captured_training_steps_match_eager_on_cuda(name, options):
     # The eager twins run the graph's optimizer mode, so the runs differ by the capture alone. Some
     # backward kernels (bilinear upsampling) add with atomics even under cudnn.deterministic, and 8
-    # training steps amplify that: on an H100 two runs differed by 3e-3 in the loss at step 8 (the
+    # training steps amplify that: on an H100 the two runs' loss terms came up to 2.7e-3 apart (the
     # eager twin then also ran plain AdamW). So the graph must stay as close to an eager run as a
-    # second eager run does; a graph that replays stale weights or skips the update is off by ~1e-1.
+    # second eager run does (a graph that replayed stale weights or skipped the update would not).
     torch.backends.cudnn.deterministic = True  # the comparison, not speed
     try:
         eager, em, _, _ = _twin_steps(name, device="cuda", options=options, steps=8, graphed=False,
