@@ -319,9 +319,11 @@ def _rng_state() -> dict[str, Any]:
 
 
 def _set_rng_state(state: dict[str, Any]) -> None:
-    torch.set_rng_state(state["torch"])
+    # The training state is loaded with map_location=device, which moves these byte tensors to the GPU
+    # too; both setters take CPU tensors only.
+    torch.set_rng_state(state["torch"].cpu())
     if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
+        torch.cuda.set_rng_state_all([s.cpu() for s in state["cuda"]])
 
 
 def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, progress: bool = True,
