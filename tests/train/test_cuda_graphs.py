@@ -246,15 +246,22 @@ def test_captured_training_steps_match_eager_on_cuda(name, options):
     noise = float((again - eager).abs().max())
     off = float((graph - eager).abs().max())
     assert off <= 10 * noise + 1e-4 * float(eager.abs().max()), (off, noise)
-    # Weights (and Terrain-JEPA's EMA buffers, updated by the hook inside the graph) agree as well.
+    # Weights (and Terrain-JEPA's EMA buffers, updated by the hook inside the graph) agree as well, as
+    # whole tensors against the size of the 8 steps' update. Not element by element: Adam moves a
+    # weight by about lr whatever its gradient's size, so where atomics flip the sign of a near-zero
+    # gradient one element ends ~2 lr off (an H100 run: 1.9e-3 in a Terrain-JEPA conv whose second
+    # eager run was 3e-5 off). A graph that skipped or repeated updates would be off by the update.
+    cfg = TrainConfig(model=name, extra={"model_options": options}, seed=3)
+    initial = build_run_model(cfg).state_dict()
     for (k, a), b, c in zip(em.state_dict().items(), gm.state_dict().values(), am.state_dict().values(),
                             strict=True):
         if not a.is_floating_point():
             assert torch.equal(a, b), k
             continue
-        w_noise = float((c - a).abs().max())
-        w_off = float((b - a).abs().max())
-        assert w_off <= 10 * w_noise + 1e-5 * max(float(a.abs().max()), 1.0), (k, w_off, w_noise)
+        update = float((a.cpu() - initial[k]).norm())
+        w_noise = float((c - a).norm())
+        w_off = float((b - a).norm())
+        assert w_off <= 10 * w_noise + 0.05 * update + 1e-7, (k, w_off, w_noise, update)
 
 
 @pytest.mark.gpu
