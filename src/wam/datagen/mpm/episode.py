@@ -29,7 +29,10 @@ from wam.geometry.scoop_path import ScoopPath, scoop_profiles
 
 from .paths import MPM_PATH_STYLE, MpmPathStyle, mpm_scoop_path
 
-__all__ = ["EpisodeSpec", "choose_action", "pile_section"]
+__all__ = ["FACE_TOE_HEIGHT_M", "EpisodeSpec", "choose_action", "pile_section"]
+
+# Height below which the terrain counts as the ground in front of the face [m].
+FACE_TOE_HEIGHT_M = 0.05
 
 
 @dataclass(frozen=True)
@@ -48,20 +51,31 @@ class EpisodeSpec:
 
 
 def pile_section(spec: EpisodeSpec, *, section_m: float = 12.0, face_margin_m: float = 4.0,
-                 bucket: Bucket | None = None) -> tuple[HeightGrid, np.ndarray]:
+                 bucket: Bucket | None = None,
+                 toe_height_m: float = FACE_TOE_HEIGHT_M) -> tuple[HeightGrid, np.ndarray]:
     """The initial terrain of the episode's working-face section and the face anchor (world, m).
 
-    The section spans ``[ax - section_m + face_margin_m, ax + face_margin_m]`` in x (the loader
-    comes from +x) and ``ay +- section_m / 2`` in y, on the MinSlope 0.2 m cells.
+    MinSlope's anchor is the mass-weighted centre of the fullest bucket-wide band, well inside the
+    pile, while the loader comes from +x. So the section is placed on the face toe: the first cell
+    beyond the anchor (+x, along the anchor's band) where the pile is lower than ``toe_height_m``. It
+    spans ``[toe - section_m + face_margin_m, toe + face_margin_m]`` in x, so its +x side is open
+    ground for the approach and its other sides cut the pile (walls hold them), and ``ay +- section_m / 2``
+    in y, on the MinSlope 0.2 m cells.
     """
     env = MinSlopeEnv(spec.pile, spec.material, seed=spec.seed, bucket=bucket, max_scoops=1)
     terrain = env.terrain
     anchor = env.anchor_xy.copy()
     res = terrain.resolution_m
-    i0 = int(np.floor((anchor[0] + face_margin_m - section_m - terrain.x0_m) / res))
-    j0 = int(np.floor((anchor[1] - 0.5 * section_m - terrain.y0_m) / res))
-    n = round(section_m / res)
     nx, ny = terrain.shape
+    n = round(section_m / res)
+    half_band = max(1, round(0.5 * env.bucket.outer_width_m / res))
+    ja = int(np.clip(np.floor((anchor[1] - terrain.y0_m) / res), 0, ny - 1))
+    band = terrain.z[:, max(ja - half_band, 0):ja + half_band + 1].max(axis=1)
+    ia = int(np.clip(np.floor((anchor[0] - terrain.x0_m) / res), 0, nx - 1))
+    low = np.flatnonzero(band[ia:] < toe_height_m)
+    toe_x = terrain.x0_m + (ia + (low[0] if low.size else nx - 1 - ia)) * res
+    i0 = int(np.floor((toe_x + face_margin_m - section_m - terrain.x0_m) / res))
+    j0 = int(np.floor((anchor[1] - 0.5 * section_m - terrain.y0_m) / res))
     i0, j0 = min(max(i0, 0), nx - n), min(max(j0, 0), ny - n)
     z = terrain.z[i0:i0 + n, j0:j0 + n].copy()
     return HeightGrid(z, terrain.x0_m + i0 * res, terrain.y0_m + j0 * res, res), anchor

@@ -181,7 +181,9 @@ def generate_mpm(
                 rngs = [np.random.default_rng([seed, s.episode_id]) for s in batch]
                 scene.settle()
                 k0 = 0
-                initial = [float(np.nansum(g.z)) for g, _ in sections]
+                # The remaining ratio is of the settled particle surface, the one every pre-scoop map is
+                # read from (not of the MinSlope heights the particles were seeded from).
+                initial = [float(np.nansum(surface(scene, e, g).z)) for e, (g, _) in enumerate(sections)]
                 meta = {"ids": ids, "initial_volume_sum": initial}
             grids = [g for g, _ in sections]
             for k in range(k0, scoops):
