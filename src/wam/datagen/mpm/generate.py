@@ -181,10 +181,7 @@ def generate_mpm(
                 rngs = [np.random.default_rng([seed, s.episode_id]) for s in batch]
                 scene.settle()
                 k0 = 0
-                # The remaining ratio is of the settled particle surface, the one every pre-scoop map is
-                # read from (not of the MinSlope heights the particles were seeded from).
-                initial = [float(np.nansum(surface(scene, e, g).z)) for e, (g, _) in enumerate(sections)]
-                meta = {"ids": ids, "initial_volume_sum": initial}
+                meta = {"ids": ids}
             grids = [g for g, _ in sections]
             for k in range(k0, scoops):
                 plans = []
@@ -193,15 +190,19 @@ def generate_mpm(
                     plans.append((terrain, *choose_action(terrain, anchors[e], rngs[e], bucket=bucket)))
                 trimmed = [trim_approach(p.trajectory) for _, _, p in plans]
                 steps = max(math.ceil((tr.t_s[-1] - tr.t_s[0]) / settings.dt_s) for tr in trimmed)
+                # The remaining ratio is MinSlope's "initial minus loaded" over the initial: only a
+                # load removes particles, so it is the active share of the pile's particles. (A ratio
+                # of top-surface volumes is not: the bucket loosens the surface, which then stands
+                # higher, and one CPU episode read 1.01 after its first scoop.)
+                remaining = [float(scene.active_mask(e).sum()) / scene.envs[e].count
+                             for e in range(len(batch))]
                 with tqdm(total=steps, disable=not show, desc=f"episodes {ids} scoop {k + 1}/{scoops}",
                           leave=False) as bar:
                     outcomes = run_scoops(scene, trimmed, grids, progress=bar.update)
                 for e, ((_, action, scoop), oc) in enumerate(zip(plans, outcomes, strict=True)):
                     oc.trajectory = scoop.trajectory  # the full path (ROI frame, sweep) goes in the sample
-                    vol0 = meta["initial_volume_sum"][e]
-                    ratio = float(np.nansum(oc.pre.z)) / vol0 if vol0 > 0 else float("nan")
                     samples[e].append(outcome_sample(oc, bucket=bucket, action=action, episode=ids[e], step=k,
-                                                     remaining_ratio=ratio, spec=roi))
+                                                     remaining_ratio=remaining[e], spec=roi))
                     if scoop.face_found:
                         anchors[e] = scoop.b_xy.copy()
                     log(f"mpm: episode {ids[e]} scoop {k + 1}/{scoops}: loaded {oc.loaded_volume_m3:.2f} m^3 "
