@@ -70,13 +70,18 @@ def point_counts(points: np.ndarray, grid_spec: GridSpec | HeightGrid) -> np.nda
 
 def rasterize_top_surface(points: np.ndarray, radii: np.ndarray | float, grid_spec: GridSpec | HeightGrid, *,
                           min_points: int = 1, empty_is_ground: bool = False) -> HeightGrid:
-    """Top-surface heights: per-cell maximum of ``z + r`` over the particles centred in the cell [m].
+    """Top-surface heights: per-cell maximum of ``z + r`` over the particles covering the cell [m].
+
+    A particle covers its own cell and every cell whose centre lies under its plan square
+    ``[x - r, x + r] x [y - r, y + r]``. Particles coarser than the cells (an MPM lattice of 0.4 m on
+    0.2 m cells) then tile the surface as the cubes they stand for; binning centres only would leave
+    three cells in four of such a lattice reading the layer below, or the ground.
 
     Args:
         points: Particle centres ``(P, 3)`` in the grid's frame [m].
-        radii: Particle radii [m], scalar or ``(P,)``.
+        radii: Particle radii [m] (half the side of an MPM particle's cube), scalar or ``(P,)``.
         grid_spec: Target grid geometry.
-        min_points: Fewest particles for a valid cell; sparser cells are NaN.
+        min_points: Fewest covering particles for a valid cell; sparser cells are NaN.
         empty_is_ground: The domain has a floor at z = 0: empty cells are 0, sparse ones keep their value.
     """
     spec = GridSpec.of(grid_spec)
@@ -86,6 +91,25 @@ def rasterize_top_surface(points: np.ndarray, radii: np.ndarray | float, grid_sp
     top = np.full(spec.nx * spec.ny, -np.inf)
     np.maximum.at(top, flat, pts[inside, 2] + r[inside])
     counts = np.bincount(flat, minlength=top.size)
+    res = spec.resolution_m
+    big = inside & (r >= 0.5 * res)  # only these can reach another cell's centre
+    if big.any():
+        p, rb = pts[big], r[big]
+        i0 = np.floor((p[:, 0] - spec.x0_m) / res).astype(np.int64)
+        j0 = np.floor((p[:, 1] - spec.y0_m) / res).astype(np.int64)
+        reach = int(np.ceil(rb.max() / res))
+        for di in range(-reach, reach + 1):
+            for dj in range(-reach, reach + 1):
+                if di == 0 and dj == 0:
+                    continue
+                i, j = i0 + di, j0 + dj
+                cx = spec.x0_m + (i + 0.5) * res
+                cy = spec.y0_m + (j + 0.5) * res
+                hit = ((i >= 0) & (i < spec.nx) & (j >= 0) & (j < spec.ny)
+                       & (np.abs(cx - p[:, 0]) <= rb) & (np.abs(cy - p[:, 1]) <= rb))
+                cells = i[hit] * spec.ny + j[hit]
+                np.maximum.at(top, cells, p[hit, 2] + rb[hit])
+                counts += np.bincount(cells, minlength=top.size)
     # A particle resting on the floor tops out above 0, so the floor itself is the empty value.
     return _finish(top, counts, spec, min_points=min_points, empty_is_ground=empty_is_ground)
 
