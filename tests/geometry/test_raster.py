@@ -72,6 +72,7 @@ def test_top_surface_and_mass_height_differ_by_the_packing_fraction():
     assert rasterize_mass(lifted, spec, particle_volume_m3=vol, packing_fraction=np.pi / 6).z[0, 0] == (
         pytest.approx(6 * r + vol / (np.pi / 6) / 0.04))
 
+
 def test_top_surface_of_particles_coarser_than_the_cells_has_no_pits():
     # An MPM lattice of 0.4 m particles (r = 0.2 m, cubes of 0.4 m) on 0.2 m cells: three cells in four
     # hold no particle centre, yet every cell under the block must read the block's top, and a cell
@@ -86,7 +87,6 @@ def test_top_surface_of_particles_coarser_than_the_cells_has_no_pits():
     # Small particles (r < half a cell) still only mark their own cell.
     lone = rasterize_top_surface(np.array([[0.31, 0.31, 0.5]]), 0.05, spec, empty_is_ground=True)
     assert lone.z[1, 1] == pytest.approx(0.55) and np.count_nonzero(lone.z) == 1
-
 
 
 def test_lidar_max_and_mean():

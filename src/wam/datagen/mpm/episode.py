@@ -25,14 +25,11 @@ from wam.datagen.minslope.materials import Material
 from wam.datagen.minslope.piles import PileSpec
 from wam.geometry.bucket import Bucket
 from wam.geometry.grid import HeightGrid
-from wam.geometry.scoop_path import ScoopPath, scoop_profiles
+from wam.geometry.scoop_path import ScoopPath, ScoopPathConfig, scoop_profiles
 
 from .paths import MPM_PATH_STYLE, MpmPathStyle, mpm_scoop_path
 
-__all__ = ["FACE_TOE_HEIGHT_M", "EpisodeSpec", "choose_action", "pile_section"]
-
-# Height below which the terrain counts as the ground in front of the face [m].
-FACE_TOE_HEIGHT_M = 0.05
+__all__ = ["EpisodeSpec", "choose_action", "pile_section"]
 
 
 @dataclass(frozen=True)
@@ -51,13 +48,13 @@ class EpisodeSpec:
 
 
 def pile_section(spec: EpisodeSpec, *, section_m: float = 12.0, face_margin_m: float = 4.0,
-                 bucket: Bucket | None = None,
-                 toe_height_m: float = FACE_TOE_HEIGHT_M) -> tuple[HeightGrid, np.ndarray]:
+                 bucket: Bucket | None = None) -> tuple[HeightGrid, np.ndarray]:
     """The initial terrain of the episode's working-face section and the face anchor (world, m).
 
     MinSlope's anchor is the mass-weighted centre of the fullest bucket-wide band, well inside the
     pile, while the loader comes from +x. So the section is placed on the face toe: the first cell
-    beyond the anchor (+x, along the anchor's band) where the pile is lower than ``toe_height_m``. It
+    beyond the anchor (+x, along the anchor's band) lower than the height at which the shared path
+    generator finds the face (``ScoopPathConfig.face_threshold_m``). It
     spans ``[toe - section_m + face_margin_m, toe + face_margin_m]`` in x, so its +x side is open
     ground for the approach and its other sides cut the pile (walls hold them), and ``ay +- section_m / 2``
     in y, on the MinSlope 0.2 m cells.
@@ -72,7 +69,7 @@ def pile_section(spec: EpisodeSpec, *, section_m: float = 12.0, face_margin_m: f
     ja = int(np.clip(np.floor((anchor[1] - terrain.y0_m) / res), 0, ny - 1))
     band = terrain.z[:, max(ja - half_band, 0):ja + half_band + 1].max(axis=1)
     ia = int(np.clip(np.floor((anchor[0] - terrain.x0_m) / res), 0, nx - 1))
-    low = np.flatnonzero(band[ia:] < toe_height_m)
+    low = np.flatnonzero(band[ia:] < ScoopPathConfig().face_threshold_m)
     toe_x = terrain.x0_m + (ia + (low[0] if low.size else nx - 1 - ia)) * res
     i0 = int(np.floor((toe_x + face_margin_m - section_m - terrain.x0_m) / res))
     j0 = int(np.floor((anchor[1] - 0.5 * section_m - terrain.y0_m) / res))

@@ -194,8 +194,7 @@ def generate_mpm(
                 # load removes particles, so it is the active share of the pile's particles. (A ratio
                 # of top-surface volumes is not: the bucket loosens the surface, which then stands
                 # higher, and one CPU episode read 1.01 after its first scoop.)
-                remaining = [float(scene.active_mask(e).sum()) / scene.envs[e].count
-                             for e in range(len(batch))]
+                remaining = scene.remaining_fractions()
                 with tqdm(total=steps, disable=not show, desc=f"episodes {ids} scoop {k + 1}/{scoops}",
                           leave=False) as bar:
                     outcomes = run_scoops(scene, trimmed, grids, progress=bar.update)

@@ -261,6 +261,11 @@ class MpmScene:
         active = (flags & int(self._newton.ParticleFlags.ACTIVE)) != 0
         return active if env is None else active[self._slice(env)]
 
+    def remaining_fractions(self) -> list[float]:
+        """Share of each pile's particles still in the simulation (only a load removes them)."""
+        active = self.active_mask()
+        return [float(active[self._slice(e)].mean()) for e in range(len(self.envs))]
+
     def _slice(self, env: int) -> slice:
         e = self.envs[env]
         return slice(e.first, e.first + e.count)
