@@ -92,7 +92,9 @@ def rasterize_top_surface(points: np.ndarray, radii: np.ndarray | float, grid_sp
     np.maximum.at(top, flat, pts[inside, 2] + r[inside])
     counts = np.bincount(flat, minlength=top.size)
     res = spec.resolution_m
-    big = inside & (r >= 0.5 * res)  # only these can reach another cell's centre
+    # Only a particle wider than a cell can reach another cell's centre (at exactly a cell's width
+    # only by a tie on the cell's edge): particles at or under the cell size skip the extra passes.
+    big = inside & (r > 0.5 * res)
     if big.any():
         p, rb = pts[big], r[big]
         i0 = np.floor((p[:, 0] - spec.x0_m) / res).astype(np.int64)
