@@ -19,7 +19,7 @@ size, the solver ignores them.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -96,6 +96,10 @@ def collider_bucket_mesh(bucket: Bucket, *, margin_m: float, keep_cavity: bool =
     mesh = grown.mesh()
     mesh.apply_translation([-margin_m, 0.0, 0.0])
     return mesh
+
+
+# One bucket's command: its pose (None: parked above the scene), linear [m/s] and angular [rad/s] velocity.
+BucketCommand = tuple[BucketPose | None, np.ndarray | None, np.ndarray | None]
 
 
 def _quat_xyzw(rot: np.ndarray) -> np.ndarray:
@@ -215,8 +219,10 @@ class MpmScene:
         self._newton = newton
         self.sim_time_s = 0.0
         self.steps = 0
-        for e in range(len(self.envs)):
-            self._write_body(e, None, None)
+        # Host copies of particle arrays, valid until the particles next change (a step, a removal, a
+        # restore): per-pile readers would otherwise copy the whole model's arrays once per pile.
+        self._host_cache: dict[str, np.ndarray] = {}
+        self._write_bodies({e: (None, None, None) for e in range(len(self.envs))})
         self.solver = SolverImplicitMPM(self.model, settings.newton_config())
         self.solver.reset(self.state)
 
@@ -255,9 +261,24 @@ class MpmScene:
     def particle_count(self) -> int:
         return int(self.model.particle_count)
 
+    def _host(self, name: str) -> np.ndarray:
+        """Read-only host copy of ``particle_q``, ``particle_qd``, ``particle_flags`` or ``particle_mass``."""
+        arr = self._host_cache.get(name)
+        if arr is None:
+            owner = self.model if name in ("particle_flags", "particle_mass") else self.state
+            arr = getattr(owner, name).numpy()
+            arr.setflags(write=False)
+            self._host_cache[name] = arr
+        return arr
+
+    def _particles_changed(self) -> None:
+        self._host_cache.pop("particle_q", None)
+        self._host_cache.pop("particle_qd", None)
+        self._host_cache.pop("particle_flags", None)
+
     def active_mask(self, env: int | None = None) -> np.ndarray:
         """Boolean mask of particles still in the simulation (all, or of one environment)."""
-        flags = self.model.particle_flags.numpy()
+        flags = self._host("particle_flags")
         active = (flags & int(self._newton.ParticleFlags.ACTIVE)) != 0
         return active if env is None else active[self._slice(env)]
 
@@ -273,15 +294,15 @@ class MpmScene:
     # ---- particles -----------------------------------------------------------------------------
     def positions(self, env: int, *, active_only: bool = True) -> np.ndarray:
         """Particle positions of one pile in its own world frame, ``(N, 3)`` [m]."""
-        q = self.state.particle_q.numpy()[self._slice(env)].astype(np.float64) - self.envs[env].offset
+        q = self._host("particle_q")[self._slice(env)].astype(np.float64) - self.envs[env].offset
         return q[self.active_mask(env)] if active_only else q
 
     def velocities(self, env: int, *, active_only: bool = True) -> np.ndarray:
-        qd = self.state.particle_qd.numpy()[self._slice(env)].astype(np.float64)
+        qd = self._host("particle_qd")[self._slice(env)].astype(np.float64)
         return qd[self.active_mask(env)] if active_only else qd
 
     def active_mass_kg(self, env: int) -> float:
-        m = self.model.particle_mass.numpy()[self._slice(env)].astype(np.float64)
+        m = self._host("particle_mass")[self._slice(env)].astype(np.float64)
         return float(m[self.active_mask(env)].sum())
 
     def remove(self, env: int, local_index: np.ndarray) -> int:
@@ -299,35 +320,45 @@ class MpmScene:
         qd = self.state.particle_qd.numpy()
         qd[idx] = 0.0
         self.state.particle_qd.assign(qd)
+        self._particles_changed()
         self.solver.notify_model_changed(self._newton.ModelFlags.MODEL_PROPERTIES)
         return int(was.sum())
 
     # ---- bucket --------------------------------------------------------------------------------
-    def _write_body(self, env: int, pose: BucketPose | None, velocity: np.ndarray | None,
-                    angular: np.ndarray | None = None) -> None:
-        e = self.envs[env]
-        if e.body < 0:
-            return
-        if pose is None:
-            centre = e.offset + np.array([self.piles[env].x0_m, self.piles[env].y0_m, PARK_HEIGHT_M])
-            pos, quat = centre, np.array([0.0, 0.0, 0.0, 1.0])
-        else:
-            pos, quat = np.asarray(pose.lip_xyz, float) + e.offset, _quat_xyzw(pose.rotation())
+    def _write_bodies(self, poses: Mapping[int, BucketCommand]) -> None:
+        """Write the buckets' poses and velocities of several piles in one host round trip."""
         q = self.state.body_q.numpy()
-        q[e.body] = np.concatenate([pos, quat])
-        self.state.body_q.assign(q)
         qd = self.state.body_qd.numpy()
-        lin = np.zeros(3) if velocity is None else np.asarray(velocity, float)
-        ang = np.zeros(3) if angular is None else np.asarray(angular, float)
-        qd[e.body] = np.concatenate([lin, ang])
+        for env, (pose, velocity, angular) in poses.items():
+            e = self.envs[env]
+            if e.body < 0:
+                continue
+            if pose is None:
+                centre = e.offset + np.array([self.piles[env].x0_m, self.piles[env].y0_m, PARK_HEIGHT_M])
+                pos, quat = centre, np.array([0.0, 0.0, 0.0, 1.0])
+            else:
+                pos, quat = np.asarray(pose.lip_xyz, float) + e.offset, _quat_xyzw(pose.rotation())
+            q[e.body] = np.concatenate([pos, quat])
+            lin = np.zeros(3) if velocity is None else np.asarray(velocity, float)
+            ang = np.zeros(3) if angular is None else np.asarray(angular, float)
+            qd[e.body] = np.concatenate([lin, ang])
+        self.state.body_q.assign(q)
         self.state.body_qd.assign(qd)
 
     def set_bucket(self, env: int, pose: BucketPose | None, *, velocity_m_s: np.ndarray | None = None,
                    angular_rad_s: np.ndarray | None = None) -> None:
         """Place one pile's bucket (None parks it above the scene) with its linear/angular velocity."""
+        self.set_buckets({env: (pose, velocity_m_s, angular_rad_s)})
+
+    def set_buckets(self, poses: Mapping[int, BucketCommand]) -> None:
+        """Place several piles' buckets at once: ``{env: (pose or None, velocity [m/s], angular [rad/s])}``.
+
+        One host round trip for all of them; a GPU step of many piles otherwise spends its time in
+        per-pile copies.
+        """
         if self.bucket is None:
             raise InputError("this MPM scene has no bucket")
-        self._write_body(env, pose, velocity_m_s, angular_rad_s)
+        self._write_bodies(poses)
 
     # ---- time ----------------------------------------------------------------------------------
     def step(self, n: int = 1) -> None:
@@ -340,9 +371,10 @@ class MpmScene:
                 self.solver.project_outside(self.state, self.state, dt)
             self.sim_time_s += dt
             self.steps += 1
+        self._particles_changed()
 
     def max_speed_m_s(self) -> float:
-        qd = self.state.particle_qd.numpy()
+        qd = self._host("particle_qd")
         act = self.active_mask()
         return float(np.linalg.norm(qd[act], axis=1).max()) if act.any() else 0.0
 
@@ -398,6 +430,7 @@ class MpmScene:
             getattr(self.state.mpm, name).assign(data[f"mpm_{name}"])
         self.sim_time_s = float(data["sim_time_s"])
         self.steps = int(data["steps"])
+        self._particles_changed()
         self.solver.notify_model_changed(self._newton.ModelFlags.MODEL_PROPERTIES)
 
     def load_checkpoint(self, path: Path) -> None:

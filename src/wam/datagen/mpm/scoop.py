@@ -116,15 +116,16 @@ def run_scoops(
             continue
         tr.validate()
         running.append(e)
-        scene.set_bucket(e, pose_at(tr, tr.t_s[0]))
+    scene.set_buckets({e: (pose_at(trajectories[e], trajectories[e].t_s[0]), None, None) for e in running})
     t_local = 0.0
     while running:
+        poses = {}
         for e in running:
             tr = trajectories[e]
             t0 = tr.t_s[0] + t_local
             a, b = pose_at(tr, t0), pose_at(tr, t0 + dt)
-            lin, ang = _velocity(a, b, dt)
-            scene.set_bucket(e, a, velocity_m_s=lin, angular_rad_s=ang)
+            poses[e] = (a, *_velocity(a, b, dt))
+        scene.set_buckets(poses)
         scene.step()
         t_local += dt
         if progress is not None:
