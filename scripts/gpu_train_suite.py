@@ -168,7 +168,8 @@ def main() -> int:
     p.add_argument("--reserve-s", type=float, default=25.0,
                    help="seconds of the budget kept from trainings for the evaluations and tables after them")
     p.add_argument("--compile", action="store_true", help="torch.compile every model")
-    p.add_argument("--only", default="", help="comma-separated job-name prefixes to run (default all)")
+    p.add_argument("--only", default="",
+                   help="comma-separated job-name prefixes to run, in this order of launch (default all)")
     a = p.parse_args()
     t0 = time.perf_counter()
     work = Path(a.work)
@@ -176,7 +177,9 @@ def main() -> int:
     jobs = build_jobs(a)
     only = [s for s in a.only.split(",") if s]
     if only:
-        jobs = [j for j in jobs if any(j.name.startswith(o) for o in only)]
+        # The listed order is the launch order: the first prefix a job matches ranks it.
+        rank = {j.name: next((i for i, o in enumerate(only) if j.name.startswith(o)), None) for j in jobs}
+        jobs = sorted((j for j in jobs if rank[j.name] is not None), key=lambda j: rank[j.name])
     by_name = {j.name: j for j in jobs}
     log = sys.stdout
     running: dict[str, tuple[subprocess.Popen, int | None, float]] = {}
@@ -207,7 +210,9 @@ def main() -> int:
             tried.add(name)
             log.write(f"[{time.strftime('%H:%M:%S')}] end {name}: rc {rc}\n")
         pending = [j for j in jobs if not j.done() and j.name not in running and j.name not in failed]
-        launchable = [j for j in pending if j.name not in tried]
+        # A finished run is evaluated before the next training starts (seconds, and a run that ends
+        # the budget unevaluated is no use to the tables).
+        launchable = sorted((j for j in pending if j.name not in tried), key=lambda j: j.kind != "evaluate")
         if not launchable and not running:
             break
         if remaining < 40:

@@ -327,12 +327,13 @@ class MpmScene:
     # ---- bucket --------------------------------------------------------------------------------
     def _write_bodies(self, poses: Mapping[int, BucketCommand]) -> None:
         """Write the buckets' poses and velocities of several piles in one host round trip."""
+        poses = {env: cmd for env, cmd in poses.items() if self.envs[env].body >= 0}
+        if not poses:
+            return  # no bucket in this scene
         q = self.state.body_q.numpy()
         qd = self.state.body_qd.numpy()
         for env, (pose, velocity, angular) in poses.items():
             e = self.envs[env]
-            if e.body < 0:
-                continue
             if pose is None:
                 centre = e.offset + np.array([self.piles[env].x0_m, self.piles[env].y0_m, PARK_HEIGHT_M])
                 pos, quat = centre, np.array([0.0, 0.0, 0.0, 1.0])

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Watches the jobs of scripts/device/bg_start.sh for up to $1 seconds (or until both have ended),
+# printing their progress, then copies what they have produced so far into $OUT:
+# runs.tar (the suite's run folders without weights, its logs and tables), mpm.tar.part* (the MPM
+# store without its checkpoints), warpcache.tar (Warp's compiled kernels, to carry next time), logs.
+set -u
+W=/tmp/w; LIMIT=${1:-540}; END=$(( $(date +%s) + LIMIT ))
+alive() { pgrep -f "$1" > /dev/null; }
+while [ "$(date +%s)" -lt "$END" ]; do
+  alive "generate mpm" || alive "gpu_train_suite" || break
+  sleep 30
+  echo "--- $(( $(date +%s) - $(cat $W/started) )) s: $(nvidia-smi --query-gpu=utilization.gpu,memory.used --format=csv,noheader)"
+  grep -h "scoop\|wrote\|Error\|error" "$W/logs/mpm.log" 2>/dev/null | tail -2
+  grep -h "start\|end " "$W/logs/suite.log" 2>/dev/null | tail -2
+  tail -qn1 "$W"/suite/logs/train-*.log 2>/dev/null | tail -1
+done
+cp "$W"/logs/*.log "$W/device.txt" "$OUT/" 2>/dev/null
+[ -d "$W/suite" ] && tar -cf "$OUT/runs.tar" -C "$W" --exclude='*.safetensors' --exclude=optimizer.pt \
+  --exclude='store_*' suite
+if [ -d "$W/mpm.zarr" ]; then
+  tar -cf /tmp/mpm.tar -C "$W" mpm.zarr && rm -f "$OUT"/mpm.tar.part* &&
+    split -b 15000000 -d -a 1 /tmp/mpm.tar "$OUT/mpm.tar.part"
+fi
+[ -d /tmp/warpcache ] && tar -cf - -C /tmp warpcache | xz -T8 -3 > "$OUT/warpcache.tar.xz"
+ls -la "$OUT"
