@@ -63,6 +63,22 @@ def test_inspect_json_counts_agree_with_the_store(store, capsys):
     assert lo >= 0 and hi > 0
 
 
+def test_inspect_quality_shares_match_a_direct_count(store, capsys):
+    from wam.schemas.store import SampleStore
+
+    assert main(["inspect", "--json", str(store)]) == 0
+    s = json.loads(capsys.readouterr().out)
+    st = SampleStore.open(store)
+    valid, sweep = st.read("valid", slice(None)) == 1, st.read("sweep", slice(None)) == 1
+    moved = valid & (np.abs(st.read("delta_h", slice(None))) >= st.tau_h_m)
+    assert s["changed_fraction"] == pytest.approx(moved.sum() / valid.sum())
+    outside = valid & ~sweep
+    assert s["changed_outside_sweep_fraction"] == pytest.approx((moved & outside).sum() / outside.sum())
+    vv = st.read("volume_valid", slice(None)) == 1
+    fill = st.read("volume", slice(None))[vv].mean() / st.bucket_capacity_m3
+    assert s["mean_fill"] == pytest.approx(fill, rel=1e-5)
+
+
 def test_inspect_bad_store_is_one_clear_error(tmp_path, capsys):
     (tmp_path / "x.zarr").mkdir()
     assert main(["inspect", str(tmp_path / "x.zarr")]) == 1

@@ -38,16 +38,24 @@ def summarize(store) -> dict:
 
     lo = {k: np.inf for k in (*_CELL_ARRAYS, *_SAMPLE_ARRAYS)}
     hi = {k: -np.inf for k in lo}
-    valid_cells = swept_cells = cells = labelled = 0
+    valid_cells = swept_cells = cells = labelled = changed = outside = changed_outside = 0
+    volume_sum = 0.0
+    tau = store.tau_h_m
     block = store.chunk_samples * max(1, 2048 // max(1, store.chunk_samples))
     for start in tqdm(range(0, store.n, block), desc="inspect", unit="block", leave=False, disable=None):
         sl = slice(start, min(start + block, store.n))
         valid = store.read("valid", sl) == 1
         cells += valid.size
         valid_cells += int(valid.sum())
-        swept_cells += int((store.read("sweep", sl) == 1).sum())
+        sweep = store.read("sweep", sl) == 1
+        swept_cells += int(sweep.sum())
         for name in _CELL_ARRAYS:
             a = store.read(name, sl)
+            if name == "delta_h" and tau is not None:
+                moved = valid & (np.abs(np.nan_to_num(a)) >= tau)
+                changed += int(moved.sum())
+                outside += int((valid & ~sweep).sum())
+                changed_outside += int((moved & ~sweep).sum())
             v = a[np.broadcast_to(valid[:, None], a.shape)] if a.ndim == 4 else a[valid]
             v = v[np.isfinite(v)]
             if v.size:
@@ -58,6 +66,8 @@ def summarize(store) -> dict:
             a = store.read(name, sl)
             a = a[sel] if sel is not None else a
             a = a[np.isfinite(a)]
+            if name == "volume":
+                volume_sum += float(a.sum())
             if a.size:
                 lo[name], hi[name] = min(lo[name], float(a.min())), max(hi[name], float(a.max()))
     ranges = {k: (None if not np.isfinite(lo[k]) else [lo[k], hi[k]]) for k in lo}
@@ -79,6 +89,12 @@ def summarize(store) -> dict:
         "valid_fraction": valid_cells / cells if cells else None,
         "swept_fraction": swept_cells / cells if cells else None,
         "labelled_volumes": labelled,
+        # Data-quality checks: the share of valid cells that changed by tau_H or more, the share of
+        # the cells outside the sweep that did (avalanching, creep, raster noise) and the mean fill.
+        "changed_fraction": changed / valid_cells if valid_cells and tau is not None else None,
+        "changed_outside_sweep_fraction": changed_outside / outside if outside else None,
+        "mean_fill": (volume_sum / labelled / store.bucket_capacity_m3
+                      if labelled and store.bucket_capacity_m3 else None),
         "ranges": ranges,
         "norm": store.norm,
         "provenance": {
@@ -110,6 +126,11 @@ def _print(summary: dict) -> None:
     print(
         f"samples     {s['samples']} in {s['episodes']} episodes; valid cells {_fmt(s['valid_fraction'])}, "
         f"swept {_fmt(s['swept_fraction'])}, labelled volumes {s['labelled_volumes']}"
+    )
+    print(
+        f"quality     changed (|delta_h| >= tau_H) {_fmt(s['changed_fraction'])} of valid cells, "
+        f"{_fmt(s['changed_outside_sweep_fraction'])} of those outside the sweep; "
+        f"mean fill {_fmt(s['mean_fill'])} of C"
     )
     print(f"split       {'':6} {'samples':>8} {'groups':>7}   ({s['split_method']})")
     for name, c in s["splits"].items():
