@@ -5,7 +5,7 @@
 #   CALL 1 (carry .wcarry/part0):           mkdir -p /tmp/keep && cp .wcarry/part0 /tmp/keep/
 #   CALL 2 (carry .wcarry/part1 and .whl):  bash scripts/device/bg_start.sh && bash scripts/device/bg_poll.sh 540
 #   CALL 3...:                              bash scripts/device/bg_poll.sh 560
-# Two jobs share the GPU:
+# Two jobs share the GPU (with MPM_YIELD=1, the default, the simulation waits while a training runs):
 # - Newton MPM: `wam generate mpm` at 0.2 m (MPM_ENVS piles a model, MPM_EPISODES x MPM_SCOOPS);
 #   it resumes from /tmp/w/mpm.zarr, which can be carried in from an earlier session as
 #   .carry/mpm.tar (a batch of episodes reaches the store when its last scoop ends).
@@ -23,7 +23,15 @@ if [ "${MPM:-1}" = 1 ]; then
   setsid nohup wam generate mpm --out "$W/mpm.zarr" --device cuda --spacing 0.2 --envs "${MPM_ENVS:-36}" \
     --episodes "${MPM_EPISODES:-144}" --scoops "${MPM_SCOOPS:-4}" --seed 0 \
     > "$W/logs/mpm.log" 2>&1 < /dev/null &
-  echo "mpm generation started (pid $!)"
+  MPM_PID=$!
+  echo "mpm generation started (pid $MPM_PID)"
+  if [ "${MPM_YIELD:-1}" = 1 ]; then
+    # The tables come first: the simulation is paused (SIGSTOP) while a training holds the GPU, and
+    # runs beside the store build, the evaluations and after the suite.
+    setsid nohup bash -c "while kill -0 $MPM_PID 2>/dev/null; do
+        if pgrep -f 'wam.cli.main train' >/dev/null; then kill -STOP $MPM_PID; else kill -CONT $MPM_PID; fi
+        sleep 3; done" > /dev/null 2>&1 < /dev/null &
+  fi
 fi
 if [ "${SUITE:-1}" = 1 ]; then
   setsid nohup python3 scripts/gpu_train_suite.py --work "$W/suite" --episodes 340 --per-gpu 1 \
