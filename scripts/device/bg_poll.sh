@@ -7,7 +7,7 @@ set -u
 W=/tmp/w; LIMIT=${1:-540}; END=$(( $(date +%s) + LIMIT ))
 alive() { pgrep -f "$1" > /dev/null; }
 while [ "$(date +%s)" -lt "$END" ]; do
-  alive "generate mpm" || alive "gpu_train_suite" || break
+  alive "m [w]am.cli.main generate mpm" || alive "[g]pu_train_suite" || break
   sleep 30
   echo "--- $(( $(date +%s) - $(cat $W/started) )) s: $(nvidia-smi --query-gpu=utilization.gpu,memory.used --format=csv,noheader)"
   grep -h "scoop\|wrote\|Error\|error" "$W/logs/mpm.log" 2>/dev/null | tail -2

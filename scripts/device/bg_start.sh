@@ -23,13 +23,14 @@ if [ "${MPM:-1}" = 1 ]; then
   setsid nohup wam generate mpm --out "$W/mpm.zarr" --device cuda --spacing 0.2 --envs "${MPM_ENVS:-36}" \
     --episodes "${MPM_EPISODES:-144}" --scoops "${MPM_SCOOPS:-4}" --seed 0 \
     > "$W/logs/mpm.log" 2>&1 < /dev/null &
-  MPM_PID=$!
-  echo "mpm generation started (pid $MPM_PID)"
+  echo "mpm generation started (pid $!)"
   if [ "${MPM_YIELD:-1}" = 1 ]; then
     # The tables come first: the simulation is paused (SIGSTOP) while a training holds the GPU, and
     # runs beside the store build, the evaluations and after the suite.
-    setsid nohup bash -c "while kill -0 $MPM_PID 2>/dev/null; do
-        if pgrep -f 'wam.cli.main train' >/dev/null; then kill -STOP $MPM_PID; else kill -CONT $MPM_PID; fi
+    # (The [w] keeps these patterns from matching this loop's own command line.)
+    G='m [w]am.cli.main generate mpm'
+    setsid nohup bash -c "sleep 5; while pgrep -f '$G' >/dev/null; do
+        if pgrep -f 'm [w]am.cli.main train' >/dev/null; then pkill -STOP -f '$G'; else pkill -CONT -f '$G'; fi
         sleep 3; done" > /dev/null 2>&1 < /dev/null &
   fi
 fi
