@@ -2,7 +2,8 @@
 # Watches the jobs of scripts/device/bg_start.sh for up to $1 seconds (or until both have ended),
 # printing their progress, then copies what they have produced so far into $OUT:
 # runs.tar (the suite's run folders without weights, its logs and tables), mpm.tar.part* (the MPM
-# store without its checkpoints), warpcache.tar (Warp's compiled kernels, to carry next time), logs.
+# store without its checkpoints), warpcache.tar.xz (Warp's compiled kernels, to carry next time) and
+# logs.tar (at most 8 files come back from a call).
 set -u
 W=/tmp/w; LIMIT=${1:-540}; END=$(( $(date +%s) + LIMIT ))
 alive() { pgrep -f "$1" > /dev/null; }
@@ -14,7 +15,7 @@ while [ "$(date +%s)" -lt "$END" ]; do
   grep -h "start\|end " "$W/logs/suite.log" 2>/dev/null | tail -2
   tail -qn1 "$W"/suite/logs/train-*.log 2>/dev/null | tail -1
 done
-cp "$W"/logs/*.log "$W/device.txt" "$OUT/" 2>/dev/null
+tar -cf "$OUT/logs.tar" -C "$W" logs device.txt 2>/dev/null
 [ -d "$W/suite" ] && tar -cf "$OUT/runs.tar" -C "$W" --exclude='*.safetensors' --exclude=optimizer.pt \
   --exclude='store_*' suite
 if [ -d "$W/mpm.zarr" ]; then
