@@ -14,6 +14,9 @@ while [ "$(date +%s)" -lt "$END" ]; do
   grep -h "scoop\|wrote\|Error\|error" "$W/logs/mpm.log" 2>/dev/null | tail -2
   grep -h "start\|end " "$W/logs/suite.log" 2>/dev/null | tail -2
   tail -qn1 "$W"/suite/logs/train-*.log 2>/dev/null | tail -1
+  # The small results every round, so a call stopped at its limit still brings them back.
+  [ -d "$W/suite/runs" ] && tar -cf "$OUT/runs.tar" -C "$W" --exclude='*.safetensors' --exclude=optimizer.pt \
+    --exclude='store_*' suite
 done
 tar -cf "$OUT/logs.tar" -C "$W" logs device.txt 2>/dev/null
 [ -d "$W/suite" ] && tar -cf "$OUT/runs.tar" -C "$W" --exclude='*.safetensors' --exclude=optimizer.pt \
