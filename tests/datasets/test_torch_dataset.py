@@ -22,6 +22,14 @@ from wam.datasets.torch_dataset import (
 from wam.errors import InputError
 
 
+def test_threaded_resident_load_equals_the_serial_one(tiny_store):
+    serial = ResidentSplit(tiny_store, "train", block=3, workers=1)
+    threaded = ResidentSplit(tiny_store, "train", block=3, workers=3)
+    assert len(serial) > 3 * 4  # more blocks than the window, so the window slides
+    for name in ("x", "delta_h", "valid", "volume", "volume_valid"):
+        assert torch.equal(getattr(serial, name), getattr(threaded, name)), name
+
+
 def test_inputs_are_normalized_with_store_stats_and_invalid_cells_are_zero(tiny_store):
     split = ResidentSplit(tiny_store, "train")
     norm = Normalization.from_store(tiny_store)

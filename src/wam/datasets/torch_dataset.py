@@ -339,11 +339,14 @@ class ResidentSplit(_SplitBase):
         input_dtype: Storage dtype of the inputs; default bfloat16 on CUDA (lossless with respect to
             bf16 autocast, which casts the first convolution's input to bf16), float32 elsewhere.
         block: Samples read and normalized per step while loading (bounds host memory).
+        workers: Threads reading and normalizing blocks at once (zarr's decoding and numpy's
+            arithmetic release the GIL); default one per core, at most 4. At most ``workers + 1``
+            blocks are in flight (about 0.6 GB of host memory each at ROI-10 and 4096 samples).
     """
 
     def __init__(self, store: Any, split: str, *, inputs: str = "H+N+A", norm: Normalization | None = None,
                  device: torch.device | str = "cpu", input_dtype: torch.dtype | None = None,
-                 block: int = 4096):
+                 block: int = 4096, workers: int | None = None):
         super().__init__(store, split, inputs=inputs, norm=norm, device=device)
         if input_dtype is None:
             input_dtype = torch.bfloat16 if self.device.type == "cuda" else torch.float32
@@ -355,14 +358,35 @@ class ResidentSplit(_SplitBase):
         self.volume = torch.empty((n,), dtype=torch.float32, device=dev)
         self.volume_valid = torch.empty((n,), dtype=torch.bool, device=dev)
         source = _store_name(store)
-        for start in range(0, n, block):
+
+        def load(start: int) -> tuple[int, tuple[np.ndarray, ...]]:
             idx = self.store_index[start:start + block]
-            parts = _prepare(_read_block(store, idx), norm=self.norm, channels=self.channels,
-                             source=f"{source} ({split} samples {idx[0]}..{idx[-1]})")
-            sl = slice(start, start + len(idx))
+            return start, _prepare(_read_block(store, idx), norm=self.norm, channels=self.channels,
+                                   source=f"{source} ({split} samples {idx[0]}..{idx[-1]})")
+
+        def put(start: int, parts: tuple[np.ndarray, ...]) -> None:
+            sl = slice(start, start + len(parts[0]))
             for dst, src in zip((self.x, self.delta_h, self.valid, self.volume, self.volume_valid), parts,
                                 strict=True):
                 dst[sl] = torch.from_numpy(src).to(dev, non_blocking=False)
+
+        starts = list(range(0, n, block))
+        workers = max(1, min(4, os.cpu_count() or 1) if workers is None else int(workers))
+        if workers == 1 or len(starts) == 1:
+            for start in starts:
+                put(*load(start))
+            return
+        from concurrent.futures import ThreadPoolExecutor
+
+        # A window of workers + 1 blocks: the host never holds the whole split at once.
+        window = workers + 1
+        with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="resident-load") as pool:
+            pending = [pool.submit(load, s) for s in starts[:window]]
+            for i in range(len(starts)):
+                put(*pending[i].result())
+                pending[i] = None
+                if i + window < len(starts):
+                    pending.append(pool.submit(load, starts[i + window]))
 
     def gather(self, pos: torch.Tensor | np.ndarray) -> Batch:
         """The batch at split positions ``pos``."""
