@@ -13,7 +13,7 @@
 #   jobs in SUITE_ONLY, SUITE_S seconds in all).
 set -u
 source scripts/device_env.sh
-W=/tmp/w; mkdir -p "$W/logs" /tmp/keep && cp -n .wcarry/part* /tmp/keep/ 2>/dev/null
+W=/tmp/w; mkdir -p "$W/logs"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader > "$W/device.txt"
 cat "$W/device.txt"
 if [ "${MPM:-1}" = 1 ]; then

@@ -340,8 +340,9 @@ class ResidentSplit(_SplitBase):
             bf16 autocast, which casts the first convolution's input to bf16), float32 elsewhere.
         block: Samples read and normalized per step while loading (bounds host memory).
         workers: Threads reading and normalizing blocks at once (zarr's decoding and numpy's
-            arithmetic release the GIL); default one per core, at most 4. At most ``workers + 1``
-            blocks are in flight (about 0.6 GB of host memory each at ROI-10 and 4096 samples).
+            arithmetic mostly release the GIL); default one per core, at most 4. At most
+            ``workers + 1`` blocks are in flight; a 4096-sample ROI-10 block is 0.27 GB as read and
+            0.30 GB normalized.
     """
 
     def __init__(self, store: Any, split: str, *, inputs: str = "H+N+A", norm: Normalization | None = None,
