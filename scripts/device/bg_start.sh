@@ -10,7 +10,7 @@
 #   it resumes from /tmp/w/mpm.zarr, which can be carried in from an earlier session as
 #   .carry/mpm.tar (a batch of episodes reaches the store when its last scoop ends).
 # - the prediction tables: scripts/gpu_train_suite.py (ROI-10 store, SUITE_EPOCHS epochs a run, the
-#   jobs in SUITE_ONLY, SUITE_S seconds in all).
+#   jobs in SUITE_ONLY, SUITE_S seconds in all, SUITE_PER_GPU trainings at once).
 set -u
 source scripts/device_env.sh
 W=/tmp/w; mkdir -p "$W/logs"
@@ -35,7 +35,7 @@ if [ "${MPM:-1}" = 1 ]; then
   fi
 fi
 if [ "${SUITE:-1}" = 1 ]; then
-  setsid nohup python3 scripts/gpu_train_suite.py --work "$W/suite" --episodes 340 --per-gpu 1 \
+  setsid nohup python3 scripts/gpu_train_suite.py --work "$W/suite" --episodes 340 --per-gpu "${SUITE_PER_GPU:-1}" \
     --workers "${SUITE_WORKERS:-13}" --epochs "${SUITE_EPOCHS:-3}" --time-budget-s "${SUITE_S:-1200}" \
     --only "${SUITE_ONLY:-store-roi10,train-arch,train-inputs,eval-arch,eval-inputs}" \
     > "$W/logs/suite.log" 2>&1 < /dev/null &
