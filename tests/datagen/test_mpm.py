@@ -142,6 +142,21 @@ def test_fixed_seed_reproduces_on_cpu():
     assert a.shape != c.shape or not np.array_equal(a, c)
 
 
+def test_a_pile_far_from_the_origin_rests_on_the_ground():
+    """A pile 600 m out settles like the one at the origin (Newton's MPM makes an "infinite" plane a
+    1000 m mesh: piles past 500 m fell through it, and GPU runs of 36 piles loaded nothing past the 17th)."""
+    from wam.datagen.mpm.scene import MpmScene
+    from wam.datagen.mpm.settings import COARSE
+
+    scene = MpmScene([_face(nx=12, ny=10)] * 2, material=MPM_PRESETS["gravel"],
+                     settings=COARSE.with_(spacing_m=SPACING), seed=2, env_stride_m=600.0)
+    assert scene.envs[1].offset[0] >= 600.0
+    scene.step(15)
+    near, far = scene.positions(0), scene.positions(1)
+    assert far[:, 2].min() > -SPACING
+    np.testing.assert_allclose(far[:, 2].mean(), near[:, 2].mean(), atol=0.02)
+
+
 def test_checkpoint_round_trip(tmp_path):
     from wam.datagen.mpm.scene import MpmScene
     from wam.datagen.mpm.settings import COARSE

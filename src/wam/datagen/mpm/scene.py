@@ -178,7 +178,15 @@ class MpmScene:
 
         builder = newton.ModelBuilder(up_axis=newton.Axis.Z, gravity=(0.0, 0.0, -9.81))
         SolverImplicitMPM.register_custom_attributes(builder)
-        builder.add_ground_plane(cfg=newton.ModelBuilder.ShapeConfig(mu=self.material.ground_friction))
+        # Newton's MPM rasterises an "infinite" plane as a 1000 m square mesh centred on the origin
+        # (implicit_mpm_model._get_shape_mesh): piles laid out past x = 500 m fell through the ground.
+        # The ground is a finite plane, then, centred on the origin and covering every pile.
+        x_far = max(abs(extents[0][0]), abs(extents[0][0] + (len(piles) - 1) * stride + width))
+        y_far = max(max(abs(p.y0_m), abs(p.y0_m + p.shape[1] * p.resolution_m)) for p in piles)
+        margin = 50.0
+        builder.add_shape_plane(plane=(0.0, 0.0, 1.0, 0.0), width=2.0 * (x_far + margin),
+                                length=2.0 * (y_far + margin), label="ground_plane",
+                                cfg=newton.ModelBuilder.ShapeConfig(mu=self.material.ground_friction))
         self.envs: list[_Env] = []
         mesh = None
         if bucket is not None:
