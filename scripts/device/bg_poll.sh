@@ -8,10 +8,10 @@ set -u
 W=/tmp/w; LIMIT=${1:-540}; END=$(( $(date +%s) + LIMIT ))
 alive() { pgrep -f "$1" > /dev/null; }
 while [ "$(date +%s)" -lt "$END" ]; do
-  alive "m [w]am.cli.main generate mpm" || alive "[g]pu_train_suite" || break
+  alive "[m]pm_chain.sh" || alive "[g]pu_train_suite" || break
   sleep 30
   echo "--- $(( $(date +%s) - $(cat $W/started) )) s: $(nvidia-smi --query-gpu=utilization.gpu,memory.used --format=csv,noheader)"
-  grep -h "scoop\|wrote\|Error\|error" "$W/logs/mpm.log" 2>/dev/null | tail -2
+  grep -h "scoop\|wrote\|epoch\|Error\|error" "$W/logs/mpm.log" 2>/dev/null | tail -2
   grep -h "start\|end " "$W/logs/suite.log" 2>/dev/null | tail -2
   tail -qn1 "$W"/suite/logs/train-*.log 2>/dev/null | tail -1
   # The small results every round, so a call stopped at its limit still brings them back.

@@ -7,8 +7,10 @@
 #   CALL 2 (carry .wcarry/part0):  bash scripts/device/bg_start.sh && bash scripts/device/bg_poll.sh 540
 #   CALL 3...:                     bash scripts/device/bg_poll.sh 560
 # (.wcarry/part0 is 61 MiB of a call's 64 MiB: the small things travel with part1.)
+# The Newton MPM row alone (the tables are done): SUITE=0 in CALL 2.
 # Two jobs share the GPU (with MPM_YIELD=1, the default, the simulation waits while a training runs):
-# - Newton MPM: `wam generate mpm` at 0.2 m (MPM_ENVS piles a model, MPM_EPISODES x MPM_SCOOPS);
+# - Newton MPM: scripts/device/mpm_chain.sh, `wam generate mpm` at 0.2 m (MPM_ENVS piles a model,
+#   MPM_EPISODES x MPM_SCOOPS), then dignet-l trained and evaluated on the store (MPM_TRAIN=1);
 #   it resumes from /tmp/w/mpm.zarr, which can be carried in from an earlier session as
 #   .carry/mpm.tar (a batch of episodes reaches the store when its last scoop ends), with the Warp
 #   kernels compiled then as .carry/warpcache.tar (bg_poll.sh brings both back as mpm.tar.part* and
@@ -25,8 +27,8 @@ if [ "${MPM:-1}" = 1 ]; then
   mkdir -p /tmp/keep && for f in mpm.tar warpcache.tar; do [ -f ".carry/$f" ] && cp -n ".carry/$f" /tmp/keep/; done
   [ -f /tmp/keep/warpcache.tar ] && [ ! -d /tmp/warpcache ] && tar xf /tmp/keep/warpcache.tar -C /tmp
   [ -f /tmp/keep/mpm.tar ] && [ ! -d "$W/mpm.zarr" ] && tar xf /tmp/keep/mpm.tar -C "$W" && echo "resuming the carried MPM store"
-  setsid nohup wam generate mpm --out "$W/mpm.zarr" --device cuda --spacing 0.2 --envs "${MPM_ENVS:-36}" \
-    --episodes "${MPM_EPISODES:-144}" --scoops "${MPM_SCOOPS:-4}" --seed 0 \
+  # The store, then dignet-l on it (the suite's runs folder, so bg_poll brings the run back).
+  STORE="$W/mpm.zarr" RUN="$W/suite/runs/mpm-dignet-l" setsid nohup bash scripts/device/mpm_chain.sh \
     > "$W/logs/mpm.log" 2>&1 < /dev/null &
   echo "mpm generation started (pid $!)"
   if [ "${MPM_YIELD:-1}" = 1 ]; then
