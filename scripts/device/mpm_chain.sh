@@ -3,13 +3,14 @@
 # the MPM store, then train dignet-l on it and evaluate it on the test split, so one GPU visit
 # yields the cross-domain table's Newton MPM row (`wam table --kind cross-domain` on the run).
 #   STORE=/tmp/w/mpm.zarr RUN=/tmp/w/suite/runs/mpm-dignet-l bash scripts/device/mpm_chain.sh
-# Knobs: MPM_DEVICE (cuda), MPM_SPACING (0.2), MPM_ENVS (36), MPM_EPISODES (144), MPM_SCOOPS (4),
+# Knobs: MPM_DEVICE (cuda), MPM_SPACING (0.2), MPM_ENVS (36), MPM_EPISODES (196), MPM_SCOOPS (4),
 # MPM_TRAIN (1: train and evaluate after the store is complete), MPM_TRAIN_EPOCHS (100; early
-# stopping usually ends it sooner).
+# stopping usually ends it sooner). 196 x 4 = 784 scoops, near the paper's 804 (662 train, 142
+# test); after the 16 episodes carried from 2026-12-14 that is 5 batches of 36.
 set -euo pipefail
 : "${STORE:?set STORE}" "${RUN:?set RUN}"
 wam generate mpm --out "$STORE" --device "${MPM_DEVICE:-cuda}" --spacing "${MPM_SPACING:-0.2}" \
-  --envs "${MPM_ENVS:-36}" --episodes "${MPM_EPISODES:-144}" --scoops "${MPM_SCOOPS:-4}" --seed 0
+  --envs "${MPM_ENVS:-36}" --episodes "${MPM_EPISODES:-196}" --scoops "${MPM_SCOOPS:-4}" --seed 0
 wam validate "$STORE"
 wam inspect "$STORE"
 if [ "${MPM_TRAIN:-1}" = 1 ]; then
