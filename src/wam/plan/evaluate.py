@@ -292,12 +292,12 @@ def write_outputs(
     if pairs:
         lines.append("")
         for p in pairs:
-            red = p.get("n10_reduction_pct_both")
+            red = _fmt(p.get("n10_reduction_pct_both"), ".1f")
             lines.append(
                 f"- {DISPLAY_NAMES.get(p['a'], p['a'])} vs {DISPLAY_NAMES.get(p['b'], p['b'])}: "
                 f"better in {p['a_better']}/{p['pairs']} paired episodes, worse in {p['b_better']}, "
                 f"{p['both_failed']} both failed; N10 reduction over the {p['both_success']} pairs "
-                f"both completed: {_fmt(red, '.1f')}%"
+                f"both completed: {'n/a' if red == '-' else red + '%'}"
                 + (f" (Wilcoxon p = {p['wilcoxon_p']:.2g})" if "wilcoxon_p" in p else "")
             )
     (out / "table5.md").write_text("\n".join(lines) + "\n")
