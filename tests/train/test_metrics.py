@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
-from wam.train.metrics import MetricAccumulator, compute_metrics
+from wam.train.metrics import MetricAccumulator, compute_metrics, reference_baselines
 
 TAU = 0.05  # m
 
@@ -53,3 +54,21 @@ def test_accumulation_pools_over_batches():
     acc.update(pred[:1], true[:1], valid[:1], vp[:1], vt[:1], r[:1])
     acc.update(pred[1:], true[1:], valid[1:], vp[1:], vt[1:], r[1:])
     assert acc.compute() == pytest.approx(compute_metrics(pred, true, valid, vp, vt, r, tau_h_m=TAU))
+
+
+def test_reference_baselines_match_numpy(module_store):
+    # Block size 3 makes the split span several blocks, so the pooling across blocks is exercised too.
+    b = reference_baselines(module_store, "val", block_samples=3)
+    train, val = module_store.split_indices("train"), module_store.split_indices("val")
+    labelled = module_store.read("volume_valid", train).astype(bool)
+    mean_volume = module_store.read("volume", train)[labelled].astype(np.float64).mean()
+    dh = module_store.read("delta_h", val).astype(np.float64)
+    valid = module_store.read("valid", val).astype(bool)
+    changed = valid & (np.abs(np.where(valid, dh, 0.0)) >= module_store.tau_h_m)
+    v_ok = module_store.read("volume_valid", val).astype(bool)
+    v = module_store.read("volume", val).astype(np.float64)[v_ok]
+    assert b["mean_volume_m3"] == pytest.approx(mean_volume)
+    assert b["no_change_terrain_mae_m"] == pytest.approx(np.abs(dh[valid]).mean())
+    assert b["no_change_changed_mae_m"] == pytest.approx(np.abs(dh[changed]).mean())
+    assert b["mean_volume_mae_m3"] == pytest.approx(np.abs(v - mean_volume).mean(), rel=1e-6)
+    assert b["no_change_terrain_mae_m"] > 0

@@ -94,6 +94,9 @@ def test_cross_domain_table_uses_test_metrics_and_known_domains(evaluated_run, t
     rows = list(csv.reader(open(paths["csv"])))
     test = json.loads((a / "metrics_test.json").read_text())
     assert int(rows[1][4]) == test["split_n"] and rows[1][6] == str(test["terrain_mae_m"])
+    # The model-free baselines stand beside each row (the tiny run may or may not beat them).
+    assert rows[0][12:] == ["no-change terrain MAE (m)", "mean-volume MAE (m^3)"]
+    assert float(rows[1][12]) == test["no_change_terrain_mae_m"] > 0
 
 
 def test_missing_metrics_is_a_clear_error(tmp_path):

@@ -8,15 +8,21 @@
 - ``volume_mae_m3``: mean |predicted - true V| over samples with a volume label (r_i = 1).
 
 Sums accumulate in float64 on the tensors' device, so evaluation needs one host sync at the end.
+
+``reference_baselines`` gives the two predictors that need no model, the yardstick that makes a row
+of one domain readable beside another's: "no change" (delta_h = 0, so its terrain MAE is the mean
+|delta_h| of the split) and "the train split's mean volume" for every scoop.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
+import numpy as np
 import torch
 
-__all__ = ["METRIC_NAMES", "MetricAccumulator", "compute_metrics"]
+__all__ = ["METRIC_NAMES", "MetricAccumulator", "compute_metrics", "reference_baselines"]
 
 METRIC_NAMES = ("terrain_mae_m", "changed_mae_m", "changed_iou", "volume_mae_m3", "volume_bias_m3")
 
@@ -89,3 +95,30 @@ def compute_metrics(delta_h_pred_m: torch.Tensor, delta_h_true_m: torch.Tensor, 
     acc = MetricAccumulator(tau_h_m=tau_h_m)
     acc.update(delta_h_pred_m, delta_h_true_m, valid, volume_pred_m3, volume_true_m3, volume_valid)
     return acc.compute()
+
+
+def reference_baselines(store: Any, split: str, *, block_samples: int = 4096) -> dict[str, float]:
+    """Metrics of the model-free predictors on ``split`` of an open ``SampleStore``.
+
+    Returns:
+        ``no_change_terrain_mae_m`` and ``no_change_changed_mae_m`` (predict delta_h = 0 everywhere;
+        its changed-region IoU is 0 by definition), ``mean_volume_m3`` (the mean labelled volume of the
+        train split, m^3) and ``mean_volume_mae_m3`` (that constant as every scoop's prediction).
+        NaN where the split or the train split has no valid pixels or volume labels.
+    """
+    train = store.split_indices("train")
+    labelled = store.read("volume_valid", train).astype(bool)
+    volumes = store.read("volume", train)[labelled]
+    mean_volume = float(np.mean(volumes, dtype=np.float64)) if volumes.size else math.nan
+    acc = MetricAccumulator(tau_h_m=float(store.tau_h_m))
+    index = store.split_indices(split)
+    for start in range(0, len(index), block_samples):
+        rows = index[start:start + block_samples]
+        true = torch.from_numpy(store.read("delta_h", rows).astype(np.float32))
+        vol = torch.from_numpy(store.read("volume", rows).astype(np.float32))
+        acc.update(torch.zeros_like(true), true, torch.from_numpy(store.read("valid", rows).astype(bool)),
+                   torch.full_like(vol, mean_volume), vol,
+                   torch.from_numpy(store.read("volume_valid", rows).astype(bool)))
+    m = acc.compute()
+    return {"no_change_terrain_mae_m": m["terrain_mae_m"], "no_change_changed_mae_m": m["changed_mae_m"],
+            "mean_volume_m3": mean_volume, "mean_volume_mae_m3": m["volume_mae_m3"]}

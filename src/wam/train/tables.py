@@ -10,7 +10,7 @@ Four kinds, each with the paper's figures beside ours where the paper has them:
 - ``inputs``: the input ablation (``fig:input``): terrain MAE, changed MAE, IoU, volume MAE for H,
   H+N, H+A, H+N+A. The paper gives relative changes only; they are compared in a second table.
 - ``cross-domain``: the domain table (``tab:multisim``): domain, train N, test N, terrain MAE, IoU,
-  volume MAE, one row per run/store.
+  volume MAE, one row per run/store, with the model-free baselines of each row's split beside it.
 
 The paper's latencies were measured on an RTX 3070 Laptop GPU; ours on the device in each JSON.
 """
@@ -236,11 +236,15 @@ def _cross(records: list[dict[str, Any]]) -> Table:
         key = _domain_key(r.get("domain", "unknown"))
         p = PAPER_CROSS_DOMAIN.get(key, (str(r.get("domain")), None, None, None, None, None))
         rows.append([p[0], r.get("model"), r.get("train_n"), p[1], r.get("split_n"), p[2],
-                     r.get("terrain_mae_m"), p[3], r.get("changed_iou"), p[4], r.get("volume_mae_m3"), p[5]])
+                     r.get("terrain_mae_m"), p[3], r.get("changed_iou"), p[4], r.get("volume_mae_m3"), p[5],
+                     r.get("no_change_terrain_mae_m"), r.get("mean_volume_mae_m3")])
     return Table("Domain-specific evaluation",
                  ["Domain", "Model", "Train N", "paper", "Test N", "paper", "Terrain MAE (m)", "paper",
-                  "IoU", "paper", "Volume MAE (m^3)", "paper"], rows,
-                 [f"ours: {_splits(records)} split, one row per run/store"])
+                  "IoU", "paper", "Volume MAE (m^3)", "paper", "no-change terrain MAE (m)",
+                  "mean-volume MAE (m^3)"], rows,
+                 [f"ours: {_splits(records)} split, one row per run/store",
+                  "baselines on the same split, no model: no-change predicts delta_h = 0 (IoU 0); "
+                  "mean-volume predicts the train split's mean load for every scoop"])
 
 
 def _splits(records: list[dict[str, Any]]) -> str:
