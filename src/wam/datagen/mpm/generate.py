@@ -34,8 +34,8 @@ from wam.schemas.store import StoreWriter
 from .episode import EpisodeSpec, choose_action, pile_section
 from .materials import REPOSE_CALIBRATION_BY_COHESION, mpm_material
 from .paths import MPM_PATH_STYLE
-from .scene import MpmScene
-from .scoop import run_scoops, surface
+from .scene import WALL_BELOW_GROUND_M, MpmScene
+from .scoop import below_ground_mask, run_scoops, surface
 from .settings import COARSE, SolverSettings
 from .warp_env import versions
 
@@ -79,7 +79,7 @@ def _provenance(settings: SolverSettings, *, seed: int, scoops: int, envs: int, 
     return {
         "generator": "wam.datagen.mpm",
         "config": {"settings": settings.to_dict(), "scoops_per_episode": scoops, "section_m": section_m,
-                   "approach_lead_s": APPROACH_LEAD_S,
+                   "approach_lead_s": APPROACH_LEAD_S, "wall_below_ground_m": WALL_BELOW_GROUND_M,
                    "repose_calibration": {str(c): [list(r) for r in t]
                                           for c, t in REPOSE_CALIBRATION_BY_COHESION.items()},
                    "path_style": asdict(MPM_PATH_STYLE),
@@ -174,6 +174,7 @@ def generate_mpm(
                 for r, st in zip(rngs, meta["rng"], strict=True):
                     r.bit_generator.state = st
                 k0 = int(meta["scoop"])
+                ended = set(meta.get("ended", []))
                 log(f"mpm: resuming episodes {ids} at scoop {k0}")
             else:
                 samples = [[] for _ in batch]
@@ -181,15 +182,19 @@ def generate_mpm(
                 rngs = [np.random.default_rng([seed, s.episode_id]) for s in batch]
                 scene.settle()
                 k0 = 0
+                ended = set()
                 meta = {"ids": ids}
             grids = [g for g, _ in sections]
             for k in range(k0, scoops):
-                plans = []
-                for e in range(len(batch)):
-                    terrain = surface(scene, e, grids[e])
-                    plans.append((terrain, *choose_action(terrain, anchors[e], rngs[e], bucket=bucket)))
-                trimmed = [trim_approach(p.trajectory) for _, _, p in plans]
-                steps = max(math.ceil((tr.t_s[-1] - tr.t_s[0]) / settings.dt_s) for tr in trimmed)
+                if len(ended) == len(batch):
+                    break
+                # A pile cannot leave a finalized Newton model: an ended episode's pile only settles.
+                plans = [None if e in ended else
+                         choose_action(surface(scene, e, grids[e]), anchors[e], rngs[e], bucket=bucket)
+                         for e in range(len(batch))]
+                trimmed = [None if p is None else trim_approach(p[1].trajectory) for p in plans]
+                steps = max(math.ceil((tr.t_s[-1] - tr.t_s[0]) / settings.dt_s)
+                            for tr in trimmed if tr is not None)
                 # The remaining ratio is MinSlope's "initial minus loaded" over the initial: only a
                 # load removes particles, so it is the active share of the pile's particles. (A ratio
                 # of top-surface volumes is not: the bucket loosens the surface, which then stands
@@ -198,7 +203,19 @@ def generate_mpm(
                 with tqdm(total=steps, disable=not show, desc=f"episodes {ids} scoop {k + 1}/{scoops}",
                           leave=False) as bar:
                     outcomes = run_scoops(scene, trimmed, grids, progress=bar.update)
-                for e, ((_, action, scoop), oc) in enumerate(zip(plans, outcomes, strict=True)):
+                for e, (plan, oc) in enumerate(zip(plans, outcomes, strict=True)):
+                    if plan is None:
+                        continue
+                    action, scoop = plan
+                    if oc.leaked_particles:
+                        # Particles fell through the ground plane: the post-scoop map is wrong, and so
+                        # would every later scoop of this pile be. The episode ends with its last good
+                        # scoop; the leaked particles leave the model.
+                        scene.remove(e, np.flatnonzero(below_ground_mask(scene, e)))
+                        ended.add(e)
+                        log(f"mpm: episode {ids[e]} scoop {k + 1}/{scoops}: {oc.leaked_particles} particles "
+                            f"fell through the ground; the episode ends with {len(samples[e])} scoops")
+                        continue
                     oc.trajectory = scoop.trajectory  # the full path (ROI frame, sweep) goes in the sample
                     samples[e].append(outcome_sample(oc, bucket=bucket, action=action, episode=ids[e], step=k,
                                                      remaining_ratio=remaining[e], spec=roi))
@@ -208,9 +225,12 @@ def generate_mpm(
                         f"({oc.removed_particles} particles), sim {oc.sim_time_s:.1f} s, "
                         f"wall {time.time() - t_wall:.0f} s")
                 meta.update(scoop=k + 1, anchors=[a.tolist() for a in anchors],
-                            rng=[r.bit_generator.state for r in rngs])
+                            rng=[r.bit_generator.state for r in rngs], ended=sorted(ended))
                 _save_batch(path, scene, meta, samples)
             for s, rows in zip(batch, samples, strict=True):
+                if not rows:
+                    log(f"mpm: episode {s.episode_id} has no good scoop and is not written")
+                    continue
                 stacked = {name: np.stack([r[name] for r in rows]) for name in rows[0]}
                 writer.append_episode(s.episode_id, stacked, context=s.context(), split=s.split)
                 written += len(rows)

@@ -33,10 +33,17 @@ from .materials import MpmMaterial
 from .settings import COARSE, SolverSettings
 from .warp_env import init_warp
 
-__all__ = ["PARK_HEIGHT_M", "MpmScene", "collider_bucket_mesh", "particles_from_heights"]
+__all__ = [
+    "PARK_HEIGHT_M",
+    "WALL_BELOW_GROUND_M",
+    "MpmScene",
+    "collider_bucket_mesh",
+    "particles_from_heights",
+]
 
 # Where an idle bucket waits: far above any pile, so it never meets a particle.
 PARK_HEIGHT_M = 40.0
+WALL_BELOW_GROUND_M = 1.0  # how deep the section walls reach under the ground plane [m]
 
 
 def particles_from_heights(
@@ -256,9 +263,14 @@ class MpmScene:
             top = float(edge.max())
             if top <= 2 * res:
                 continue
-            hz = 0.5 * (top + 1.0)
-            builder.add_shape_box(body=-1, xform=wp.transform(wp.vec3(cx, cy, hz), wp.quat_identity()),
-                                  hx=hx, hy=hy, hz=hz, cfg=cfg)
+            # From WALL_BELOW_GROUND_M under the ground to 1 m above the edge. A wall whose bottom face
+            # lay on the ground plane pushed particles caught at its foot out through that face, under
+            # the plane, and they fell (a CPU scene leaked 5 of 580 in two scoops; a GPU scoop's map read
+            # -965 m). Sunk into the ground, the wall's nearest face there is its side.
+            lo, hi = -WALL_BELOW_GROUND_M, top + 1.0
+            centre = wp.vec3(cx, cy, 0.5 * (lo + hi))
+            builder.add_shape_box(body=-1, xform=wp.transform(centre, wp.quat_identity()),
+                                  hx=hx, hy=hy, hz=0.5 * (hi - lo), cfg=cfg)
 
     # ---- sizes ---------------------------------------------------------------------------------
     @property

@@ -10,7 +10,8 @@ For every environment at once (trajectories may differ in length):
    heap, :func:`wam.geometry.particles.loaded_mask`); its bulk volume is the particles' solid volume
    over the packing fraction (``count * s^3``); those particles leave the simulation and the bucket
    parks above the scene;
-4. the pile settles (no bucket) and the post-scoop map is rasterised the same way.
+4. the pile settles (no bucket) and the post-scoop map is rasterised the same way; particles that
+   fell through the ground plane are counted (``leaked_particles``) so the caller can drop the scoop.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from wam.geometry.trajectory import BucketTrajectory
 
 from .scene import MpmScene
 
-__all__ = ["ScoopOutcome", "pose_at", "run_scoops", "surface"]
+__all__ = ["ScoopOutcome", "below_ground_mask", "pose_at", "run_scoops", "surface"]
 
 
 def surface(scene: MpmScene, env: int, grid: GridSpec | HeightGrid) -> HeightGrid:
@@ -71,6 +72,9 @@ class ScoopOutcome:
         active_before, active_after: Particles in the simulation before and after the scoop.
         mass_before_kg, mass_after_kg: Their total mass [kg].
         sim_time_s: Simulated time of the scoop, settling included [s].
+        leaked_particles: Active particles more than one spacing below the ground plane after the
+            settle: they fell through it, a solver failure that spoils ``post`` (see
+            :func:`below_ground_mask`).
     """
 
     pre: HeightGrid
@@ -83,6 +87,19 @@ class ScoopOutcome:
     mass_before_kg: float
     mass_after_kg: float
     sim_time_s: float
+    leaked_particles: int = 0
+
+
+def below_ground_mask(scene: MpmScene, env: int) -> np.ndarray:
+    """Mask over one pile's particle array: active particles deeper than one spacing below z = 0.
+
+    The ground is a plane at z = 0 and particles rest on it at z of about half a spacing, so one
+    this deep has passed through it. Seen once in 520 GPU scoops at 0.2 m (2026-12-14): a few
+    particles of a thin layer beside the sweep fell through during the settle and reached z = -965 m;
+    the top-surface raster then read their depth as the surface.
+    """
+    z = scene.positions(env, active_only=False)[:, 2]
+    return scene.active_mask(env) & (z < -scene.settings.spacing_m)
 
 
 def run_scoops(
@@ -152,6 +169,7 @@ def run_scoops(
             loaded_volume_m3=float(vol[e]), removed_particles=removed[e], active_before=before[e],
             active_after=int(scene.active_mask(e).sum()), mass_before_kg=mass_before[e],
             mass_after_kg=scene.active_mass_kg(e), sim_time_s=scene.sim_time_s - t_start,
+            leaked_particles=int(below_ground_mask(scene, e).sum()),
         )
         for e in range(n)
     ]
