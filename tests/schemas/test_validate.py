@@ -208,3 +208,11 @@ def test_reads_block_by_block_and_reports_global_indices(tmp_path, monkeypatch):
         _array(store, "delta_h")[s, i, j] = np.inf
     [v] = [v for v in validate_store(store) if v.kind == "delta_h_not_finite"]
     assert v.samples == [10, 22] and v.count == 2
+
+
+def test_an_implausible_terrain_change_is_reported(store):
+    # An MPM map once read -965 m where particles had fallen through the ground plane.
+    i, j = _valid_cell(store, 3)
+    _array(store, "delta_h")[3, i, j] = -965.0
+    [v] = [v for v in validate_store(store) if v.kind == "delta_h_implausible"]
+    assert v.samples == [3] and "10 m" in v.message

@@ -7,7 +7,7 @@ the validator (which re-checks a store chunk by chunk). Each failed rule yields 
 Rules (``C`` is the bucket's heaped capacity):
 
 - ``valid``, ``sweep``, ``volume_valid`` in {0, 1};
-- ``height``, ``normals``, ``delta_h`` finite on valid cells;
+- ``height``, ``normals``, ``delta_h`` finite on valid cells; ``|delta_h|`` at most 10 m there;
 - ``normals`` of unit length (1e-3) pointing up (``n_z > 0``) on valid cells;
 - ``dig_depth`` finite and >= 0 everywhere, 0 outside the sweep;
 - ``volume`` finite, >= 0, <= 1.5 C where labelled and 0 where ``volume_valid`` is 0;
@@ -24,6 +24,7 @@ import numpy as np
 
 __all__ = [
     "ACTION_TOL",
+    "MAX_TERRAIN_CHANGE_M",
     "NORMAL_TOL",
     "VOLUME_CAPACITY_FACTOR",
     "Violation",
@@ -34,6 +35,9 @@ __all__ = [
 NORMAL_TOL = 1e-3  # float32 normals from central differences are unit to ~1e-7; allow for rounding
 ACTION_TOL = 1e-6
 VOLUME_CAPACITY_FACTOR = 1.5  # label noise aside, no scoop carries more than 1.5 x the heaped capacity
+# No scoop moves a cell's surface this far: a loader cuts 1-3 m deep under a face of at most ~10 m. A
+# larger change is broken data (an MPM map once read -965 m where particles fell through the ground).
+MAX_TERRAIN_CHANGE_M = 10.0
 MAX_LISTED = 5
 
 
@@ -112,6 +116,13 @@ def check_samples(
                     f"{name}_not_finite",
                     f"{name} must be finite on valid cells",
                     ~np.isfinite(arrays[name]) & on,
+                )
+        if "delta_h" in arrays:
+            with np.errstate(invalid="ignore"):
+                flag(
+                    "delta_h_implausible",
+                    f"|delta_h| must not exceed {MAX_TERRAIN_CHANGE_M:g} m on valid cells (one scoop)",
+                    on & (np.abs(arrays["delta_h"]) > MAX_TERRAIN_CHANGE_M),
                 )
         if "normals" in arrays:
             n = arrays["normals"].astype(np.float64)
