@@ -113,3 +113,10 @@ def test_cli_reports_errors_in_one_line(tmp_path, capsys):
     missing = str(tmp_path / "none")
     assert main(["train", "--data", missing, "--out", str(tmp_path / "r"), "--device", "cpu"]) == 1
     assert "no such store" in capsys.readouterr().err
+
+
+def test_evaluate_draws_predictions_beside_the_truth(evaluated_run, tmp_path, capsys):
+    png = tmp_path / "pred.png"
+    assert main(["evaluate", str(evaluated_run), "--split", "val", "--device", "cpu", "--no-latency",
+                 "--out", str(tmp_path / "m.json"), "--png", str(png), "--samples", "3"]) == 0
+    assert png.stat().st_size > 5000 and f"wrote {png}" in capsys.readouterr().out

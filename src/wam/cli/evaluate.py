@@ -19,6 +19,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--out", default=None, help="JSON path (default RUN/metrics_<split>.json)")
     parser.add_argument("--no-latency", action="store_true", help="skip the latency measurement")
+    parser.add_argument("--png", metavar="FILE", default=None,
+                        help="also draw predicted beside true delta_h for --samples samples of the split")
+    parser.add_argument("--samples", type=int, default=4, metavar="K", help="samples to draw with --png (4)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -30,4 +33,14 @@ def run(args: argparse.Namespace) -> int:
             "volume_mae_m3", "latency_b1_ms", "latency_b5_ms", "device")
     print(json.dumps({k: record.get(k) for k in keys}, indent=2))
     print(f"wrote {args.out or metrics_path(args.run_dir, args.split)}")
+    if args.png:
+        from wam.errors import InputError
+        from wam.schemas.store import SampleStore
+        from wam.train.picture import draw_predictions
+
+        if args.samples < 1:
+            raise InputError(f"--samples must be >= 1, got {args.samples}")
+        store = SampleStore.open(args.data or record["store"])
+        drawn = draw_predictions(args.run_dir, store, args.split, args.png, samples=args.samples)
+        print(f"wrote {args.png} (samples {drawn})")
     return 0

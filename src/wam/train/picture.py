@@ -1,0 +1,73 @@
+"""A picture of a trained world model's predictions beside the truth: ``wam evaluate RUN --png FILE``.
+
+One row per sample (evenly spaced over the split): pre-scoop height with the sweep's outline, the
+true delta_h, the predicted delta_h on the same colour scale, and their difference; the row's label
+gives the true and predicted loaded volume.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+
+__all__ = ["draw_predictions"]
+
+
+def draw_predictions(run_dir: str | os.PathLike, store: Any, split: str, path: str | os.PathLike, *,
+                     samples: int = 4, device: str = "cpu") -> list[int]:
+    """Draw ``samples`` samples of ``split`` with the run's predictions into a PNG at ``path``.
+
+    Returns:
+        The store indices drawn.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from wam.errors import InputError
+    from wam.train.checkpoint import WorldModel
+
+    index = store.split_indices(split)
+    if len(index) == 0:
+        raise InputError(f"{store.path}: the {split} split is empty")
+    k = max(1, min(samples, len(index)))
+    pick = index[np.unique(np.linspace(0, len(index) - 1, k).round().astype(int))]
+    inputs = ("height", "normals", "sweep", "dig_depth", "valid")
+    labels = ("delta_h", "volume", "volume_valid", "episode")
+    data = {name: store.read(name, pick) for name in (*inputs, *labels)}
+    model = WorldModel.load(run_dir, device=device)
+    pred_dh, pred_v = model.predict({name: data[name] for name in inputs})
+    valid = data["valid"].astype(bool)
+    true_dh = np.where(valid, data["delta_h"], np.nan)
+    scale = float(np.nanmax(np.abs(true_dh))) if np.isfinite(true_dh).any() else 1.0
+    extent = (0.0, store.roi_size_m, 0.0, store.roi_size_m)
+    fig, axes = plt.subplots(len(pick), 4, figsize=(12, 3.0 * len(pick)), squeeze=False)
+    titles = ("height H [m], sweep outlined", "true delta_h [m]", "predicted delta_h [m]",
+              "predicted - true [m]")
+    for row in range(len(pick)):
+        # Arrays are [x, y]: transpose so x runs left to right and y upwards.
+        panels = ((np.where(valid[row], data["height"][row], np.nan), {"cmap": "viridis"}),
+                  (true_dh[row], {"cmap": "RdBu", "vmin": -scale, "vmax": scale}),
+                  (pred_dh[row], {"cmap": "RdBu", "vmin": -scale, "vmax": scale}),
+                  (pred_dh[row] - true_dh[row], {"cmap": "PuOr", "vmin": -scale / 2, "vmax": scale / 2}))
+        for col, (img, kw) in enumerate(panels):
+            ax = axes[row, col]
+            image = ax.imshow(img.T, origin="lower", extent=extent, **kw)
+            fig.colorbar(image, ax=ax, fraction=0.046, pad=0.04)
+            if col == 0:
+                ax.contour(data["sweep"][row].T, levels=[0.5], colors="w", linewidths=0.8, origin="lower",
+                           extent=extent)
+            ax.set_title(titles[col] if row == 0 else "", fontsize=9)
+            ax.set_xticks([])
+            ax.set_yticks([])
+        truth = f"{data['volume'][row]:.2f}" if data["volume_valid"][row] else "-"
+        axes[row, 0].set_ylabel(f"#{pick[row]} ep {data['episode'][row]}\nV true {truth}, "
+                                f"pred {pred_v[row]:.2f} m^3", fontsize=8)
+    fig.suptitle(f"{model.config.model} on {store.domain} ({split}): {os.fspath(run_dir)}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return pick.tolist()
