@@ -6,7 +6,8 @@
 # Knobs: MPM_DEVICE (cuda), MPM_SPACING (0.2), MPM_ENVS (36), MPM_EPISODES (196), MPM_SCOOPS (4),
 # MPM_TRAIN (1: train and evaluate after the store is complete), MPM_TRAIN_EPOCHS (100; early
 # stopping usually ends it sooner). 196 x 4 = 784 scoops, near the paper's 804 (662 train, 142
-# test); after the 16 episodes carried from 2026-12-14 that is 5 batches of 36.
+# test). The 520-scoop store of 2026-12-14 (sixth session) was made with the section walls of
+# before that day's fix; its provenance differs, so it does not resume: start a new store.
 set -euo pipefail
 : "${STORE:?set STORE}" "${RUN:?set RUN}"
 wam generate mpm --out "$STORE" --device "${MPM_DEVICE:-cuda}" --spacing "${MPM_SPACING:-0.2}" \
