@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from wam.train.metrics import MetricAccumulator, compute_metrics, reference_baselines
+from wam.datasets.torch_dataset import open_split
+from wam.train.metrics import MetricAccumulator, compute_metrics, reference_baselines, train_mean_volume_m3
 
 TAU = 0.05  # m
 
@@ -57,8 +58,9 @@ def test_accumulation_pools_over_batches():
 
 
 def test_reference_baselines_match_numpy(module_store):
-    # Block size 3 makes the split span several blocks, so the pooling across blocks is exercised too.
-    b = reference_baselines(module_store, "val", block_samples=3)
+    # Batches of 3 make the split span several batches, so the pooling across them is exercised too.
+    split = open_split(module_store, "val", device="cpu")
+    b = reference_baselines(split, mean_volume_m3=train_mean_volume_m3(module_store), batch_size=3)
     train, val = module_store.split_indices("train"), module_store.split_indices("val")
     labelled = module_store.read("volume_valid", train).astype(bool)
     mean_volume = module_store.read("volume", train)[labelled].astype(np.float64).mean()

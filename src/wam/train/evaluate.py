@@ -19,7 +19,7 @@ from wam.datasets.torch_dataset import open_split
 from wam.errors import InputError
 from wam.train.checkpoint import load_checkpoint, resolve_device, save_json
 from wam.train.latency import device_name, measure_latency
-from wam.train.metrics import reference_baselines
+from wam.train.metrics import reference_baselines, train_mean_volume_m3
 from wam.train.trainer import evaluate_split
 
 __all__ = ["evaluate_run", "metrics_path"]
@@ -87,7 +87,8 @@ def evaluate_run(run_dir: str | os.PathLike, *, data: str | os.PathLike | None =
         "device": device_name(dev),
         "eval_s": eval_s,
         **{k: v for k, v in result.items()},
-        **reference_baselines(store, split),
+        # From the split already loaded for the model, not a second read of the store.
+        **reference_baselines(sp, mean_volume_m3=train_mean_volume_m3(store)),
     }
     if latency:
         lat = measure_latency(model, in_channels=sp.in_channels, roi_cells=sp.roi_cells, device=dev,

@@ -22,7 +22,13 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = ["METRIC_NAMES", "MetricAccumulator", "compute_metrics", "reference_baselines"]
+__all__ = [
+    "METRIC_NAMES",
+    "MetricAccumulator",
+    "compute_metrics",
+    "reference_baselines",
+    "train_mean_volume_m3",
+]
 
 METRIC_NAMES = ("terrain_mae_m", "changed_mae_m", "changed_iou", "volume_mae_m3", "volume_bias_m3")
 
@@ -97,28 +103,35 @@ def compute_metrics(delta_h_pred_m: torch.Tensor, delta_h_true_m: torch.Tensor, 
     return acc.compute()
 
 
-def reference_baselines(store: Any, split: str, *, block_samples: int = 4096) -> dict[str, float]:
-    """Metrics of the model-free predictors on ``split`` of an open ``SampleStore``.
+def reference_baselines(split: Any, *, mean_volume_m3: float, batch_size: int = 4096) -> dict[str, float]:
+    """Metrics of the model-free predictors on an open split (``open_split``), from its own tensors.
+
+    Args:
+        split: A resident or streaming split; its batches carry delta_h / s_H and V / s_V
+            (``split.norm``).
+        mean_volume_m3: The constant volume prediction, the train split's mean label
+            (:func:`train_mean_volume_m3`) [m^3].
+        batch_size: Samples per pass (does not change the pooled metrics).
 
     Returns:
         ``no_change_terrain_mae_m`` and ``no_change_changed_mae_m`` (predict delta_h = 0 everywhere;
-        its changed-region IoU is 0 by definition), ``mean_volume_m3`` (the mean labelled volume of the
-        train split, m^3) and ``mean_volume_mae_m3`` (that constant as every scoop's prediction).
-        NaN where the split or the train split has no valid pixels or volume labels.
+        its changed-region IoU is 0 by definition), ``mean_volume_m3`` and ``mean_volume_mae_m3``
+        (that constant as every scoop's prediction). NaN where there are no valid pixels or labels.
     """
-    train = store.split_indices("train")
-    labelled = store.read("volume_valid", train).astype(bool)
-    volumes = store.read("volume", train)[labelled]
-    mean_volume = float(np.mean(volumes, dtype=np.float64)) if volumes.size else math.nan
-    acc = MetricAccumulator(tau_h_m=float(store.tau_h_m))
-    index = store.split_indices(split)
-    for start in range(0, len(index), block_samples):
-        rows = index[start:start + block_samples]
-        true = torch.from_numpy(store.read("delta_h", rows).astype(np.float32))
-        vol = torch.from_numpy(store.read("volume", rows).astype(np.float32))
-        acc.update(torch.zeros_like(true), true, torch.from_numpy(store.read("valid", rows).astype(bool)),
-                   torch.full_like(vol, mean_volume), vol,
-                   torch.from_numpy(store.read("volume_valid", rows).astype(bool)))
+    norm = split.norm
+    acc = MetricAccumulator(tau_h_m=norm.tau_h_m)
+    for batch in split.batches(np.arange(len(split)), batch_size=batch_size):
+        true = batch.delta_h.float() * norm.s_h_m
+        vol = batch.volume.float() * norm.s_v_m3
+        acc.update(torch.zeros_like(true), true, batch.valid, torch.full_like(vol, mean_volume_m3), vol,
+                   batch.volume_valid)
     m = acc.compute()
     return {"no_change_terrain_mae_m": m["terrain_mae_m"], "no_change_changed_mae_m": m["changed_mae_m"],
-            "mean_volume_m3": mean_volume, "mean_volume_mae_m3": m["volume_mae_m3"]}
+            "mean_volume_m3": float(mean_volume_m3), "mean_volume_mae_m3": m["volume_mae_m3"]}
+
+
+def train_mean_volume_m3(store: Any) -> float:
+    """Mean labelled loaded volume of a store's train split [m^3] (NaN without labels)."""
+    train = store.split_indices("train")
+    volumes = store.read("volume", train)[store.read("volume_valid", train).astype(bool)]
+    return float(np.mean(volumes, dtype=np.float64)) if volumes.size else math.nan
