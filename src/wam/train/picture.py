@@ -16,7 +16,7 @@ __all__ = ["draw_predictions"]
 
 
 def draw_predictions(run_dir: str | os.PathLike, store: Any, split: str, path: str | os.PathLike, *,
-                     samples: int = 4, device: str = "cpu") -> list[int]:
+                     samples: int = 4, device: str | Any = "cpu") -> list[int]:
     """Draw ``samples`` samples of ``split`` with the run's predictions into a PNG at ``path``.
 
     Returns:

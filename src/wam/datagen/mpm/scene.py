@@ -265,7 +265,7 @@ class MpmScene:
                 continue
             # From WALL_BELOW_GROUND_M under the ground to 1 m above the edge. A wall whose bottom face
             # lay on the ground plane pushed particles caught at its foot out through that face, under
-            # the plane, and they fell (a CPU scene leaked 5 of 580 in two scoops; a GPU scoop's map read
+            # the plane, and they fell (a CPU scene leaked 5 of 530 in two scoops; a GPU scoop's map read
             # -965 m). Sunk into the ground, the wall's nearest face there is its side.
             lo, hi = -WALL_BELOW_GROUND_M, top + 1.0
             centre = wp.vec3(cx, cy, 0.5 * (lo + hi))
