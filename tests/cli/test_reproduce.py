@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import pytest
 
 from wam.cli.main import build_parser, main
+from wam.cli.reproduce import _leaf_commands
 from wam.reproduce import load_spec, render_commands
 from wam.reproduce.markdown import DOCS_WORKERS
 from wam.reproduce.runner import dependencies
@@ -15,13 +15,6 @@ from wam.reproduce.runner import dependencies
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "reproduce.md"
 TINY = ["--set", "episodes=4", "--set", "max_scoops=10", "--set", "row_model=unet", "--set", "epochs=1",
         "--set", "device=cpu", "--set", "workers=1", "--set", "evaluate_flag=--no-latency"]
-
-
-def _leaves(parser, prefix=()):
-    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
-    if not subs:
-        return {prefix}
-    return set().union(*(_leaves(p, (*prefix, n)) for a in subs for n, p in a.choices.items()))
 
 
 def test_help_lists_every_target(capsys):
@@ -38,7 +31,7 @@ def test_every_step_parses_with_the_real_wam_parser():
     """The flags of the targets file are the subcommands' real flags, budget flags included."""
     spec = load_spec(overrides={"evaluate_flag": "--no-latency"})
     parser = build_parser()
-    leaves = _leaves(parser)
+    leaves = _leaf_commands(parser)
     checked = 0
     for target in spec.targets.values():
         for step in target.steps:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import fnmatch
 import itertools
+import json
 import os
 import shlex
 from dataclasses import dataclass
@@ -39,8 +40,6 @@ class Output:
         if self.kind == "store":
             return (p / "zarr.json").is_file()
         if self.kind == "run":
-            import json
-
             try:
                 return json.loads((p / "config.json").read_text()).get("status") in _FINISHED_RUN
             except (OSError, ValueError):
