@@ -22,7 +22,8 @@ def test_help_lists_every_target(capsys):
         main(["reproduce", "--help"])
     assert exit_.value.code == 0
     out = capsys.readouterr().out
-    targets = ("prediction-tables", "table5", "minslope-row", "mpm-row", "field-row", "dem-row", "chrono-row")
+    targets = ("prediction-tables", "table5", "minslope-row", "mpm-row", "field-row", "dem-row", "chrono-row",
+               "speed")
     for name in targets:
         assert f"  {name} " in out
 

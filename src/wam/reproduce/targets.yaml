@@ -137,6 +137,32 @@ steps:
     stdout: "{work}/table5/bench_plan_{policy}.txt"
     outputs: {file: "{work}/table5/bench_plan_{policy}.txt"}
 
+  # ---- speed figures (each benchmark's output is kept in a file) ----
+  bench-train:
+    run: wam bench train --model dignet-l --batch-size 32 --device {device}
+    stdout: "{work}/speed/bench_train.txt"
+    outputs: {file: "{work}/speed/bench_train.txt"}
+  bench-train-compiled:
+    run: wam bench train --model dignet-l --batch-size 32 --device {device} --mode eager --compile
+         --compile-mode reduce-overhead --steps 300
+    stdout: "{work}/speed/bench_train_compiled.txt"
+    outputs: {file: "{work}/speed/bench_train_compiled.txt"}
+  bench-infer-{precision}:
+    for: {precision: [fp32, bf16], flag: ["", --bf16]}
+    zip: true
+    run: wam bench infer --model dignet-l --device {device} {flag}
+    stdout: "{work}/speed/bench_infer_{precision}.txt"
+    outputs: {file: "{work}/speed/bench_infer_{precision}.txt"}
+  bench-minslope:
+    run: wam bench minslope --workers {workers}
+    stdout: "{work}/speed/bench_minslope.txt"
+    outputs: {file: "{work}/speed/bench_minslope.txt"}
+  bench-mpm-{piles}:
+    for: {piles: [1, 8, 16]}
+    run: wam bench mpm --device {sim_device} --spacing 0.1 --envs {piles} --seed {seed}
+    stdout: "{work}/speed/bench_mpm_0.1m_{piles}piles.txt"
+    outputs: {file: "{work}/speed/bench_mpm_0.1m_{piles}piles.txt"}
+
   # ---- Newton MPM ----
   mpm-store:
     run: wam generate mpm --out {work}/stores/mpm.zarr --device {sim_device} --spacing {mpm_spacing}
@@ -221,6 +247,9 @@ targets:
   table5:
     help: Table V, closed-loop depletion of the 32 MinSlope test piles by the five policies
     steps: [minslope-roi10, train-minslope, train-proposal, train-sac, table5, bench-plan-*]
+  speed:
+    help: the speed figures (training and inference of dignet-l, MinSlope generation, Newton MPM at 0.1 m)
+    steps: [bench-train, bench-train-compiled, bench-infer-*, bench-minslope, bench-mpm-*]
   mpm-row:
     help: the Newton MPM row (GPU store at 0.2 m, dignet-l, test split)
     steps: [mpm-store, validate-mpm, inspect-mpm, train-mpm, evaluate-mpm-*, picture-mpm, table-mpm-row]
