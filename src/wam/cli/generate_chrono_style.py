@@ -1,0 +1,59 @@
+"""``wam generate chrono-style``: pybullet sphere scoops written as Chrono output folders (and a store)."""
+
+from __future__ import annotations
+
+import argparse
+
+COMMAND = ("generate", "chrono-style")
+HELP = "simulate rigid-sphere scoops with pybullet and write them as Chrono output files"
+DESCRIPTION = (
+    "Simulate episodes of scoops on MinSlope pile sections filled with rigid spheres (pybullet, headless; "
+    "friction and rolling friction calibrated to the presets' angles of repose) and write each episode as "
+    "a folder of Chrono output frames: Chrono::GPU CSV or HDF5, or DEM-Engine sphere CSV, with the bucket "
+    "as a VTK mesh per frame and a ChWriterCSV pose log (docs/chrono.md). With --store the folders are "
+    "converted at once with `wam convert chrono`'s reader. One process per episode; a killed run resumes."
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", required=True, help="folder of the run folders (resumed when it exists)")
+    parser.add_argument("--format", default="gpu-csv", choices=("gpu-csv", "gpu-hdf5", "deme-csv"),
+                        help="Chrono output format of the particle frames")
+    parser.add_argument("--episodes", type=int, default=2, help="episodes (one pile section each)")
+    parser.add_argument("--scoops", type=int, default=4, help="scoops per episode")
+    parser.add_argument("--store", default=None, help="also convert into this sample store (resumed)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=1, help="simulation processes (one per episode)")
+    parser.add_argument("--radius", type=float, default=None, help="mean sphere radius [m] (default 0.18)")
+    parser.add_argument("--spread", type=float, default=None,
+                        help="radii uniform in radius x (1 +- spread) (deme-csv only; default 0.1 there)")
+    parser.add_argument("--section", type=float, default=None,
+                        help="side of the simulated section [m] (default 10)")
+    parser.add_argument("--quiet", "-q", action="store_true", help="no per-episode log and no summary")
+
+
+def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from wam.datagen.pybullet.episode import SimConfig
+    from wam.datagen.pybullet.generate import generate_chrono_style
+    from wam.errors import InputError
+
+    config = SimConfig(spread=0.1 if args.format == "deme-csv" else 0.0)
+    given = (("radius_m", args.radius), ("spread", args.spread), ("section_m", args.section))
+    changes = {k: v for k, v in given if v is not None}
+    for k, v in changes.items():
+        if not (v >= 0 if k == "spread" else v > 0):
+            need = ">= 0" if k == "spread" else "positive"
+            raise InputError(f"--{k.split('_')[0]} must be {need}, got {v}")
+    config = replace(config, **changes)
+    summary = generate_chrono_style(args.out, formats=args.format, episodes=args.episodes, scoops=args.scoops,
+                                    store=args.store, seed=args.seed, workers=args.workers, config=config,
+                                    log=(lambda _m: None) if args.quiet else None)
+    if not args.quiet:
+        per = summary["sim_s_per_episode"]
+        rate = f", {sum(per) / len(per) / args.scoops:.0f} s per scoop" if per else ""
+        print(f"{summary['simulated_episodes']} of {summary['episodes']} episodes simulated into {args.out} "
+              f"in {summary['wall_s']:.0f} s{rate}"
+              + (f"; {summary['scoops_stored']} scoops stored in {args.store}" if args.store else ""))
+    return 0
