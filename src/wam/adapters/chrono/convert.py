@@ -113,13 +113,12 @@ def store_writer(out: Path, profile: ChronoProfile, *, bucket: Bucket = DEFAULT_
                        bucket_capacity_m3=bucket.heaped_capacity_m3, tau_h_m=profile.tau_h_m, provenance=prov)
 
 
-def _window(run: ChronoRun, profile: ChronoProfile, lip_xy: np.ndarray) -> GridSpec:
-    """The height maps' world window: the profile's bounds, else the first frame's particles and the
-    ground the lip drove over during the scoops (``heightmap.tool_margin_m`` around its path)."""
+def _window(run: ChronoRun, profile: ChronoProfile, pts: np.ndarray, lip_xy: np.ndarray) -> GridSpec:
+    """The height maps' world window: the profile's bounds, else the first frame's particles ``pts`` and
+    the ground the lip drove over during the scoops (``heightmap.tool_margin_m`` around its path)."""
     if profile.bounds_m is not None:
         x0, y0, x1, y1 = profile.bounds_m
     else:
-        pts, _ = run.particles(0)
         if not len(pts):
             raise InputError(f"{run.files[0]}: the first frame holds no particle (set heightmap.bounds_m)")
         m = profile.tool_margin_m
@@ -172,7 +171,11 @@ def convert_run(folder: str | Path, *, profile: ChronoProfile, episode: int, rep
     t = run.t_s
     events, odd = find_tool_events(t, pose.lip_xyz, pose.pitch_rad, profile)
     moving = np.concatenate([np.arange(ev.start, ev.end + 1) for ev in events] or [np.zeros(0, int)])
-    spec = _window(run, profile, pose.lip_xyz[moving, :2])
+    first_pts, first_r = run.particles(0)
+    spec = _window(run, profile, first_pts, pose.lip_xyz[moving, :2])
+    # The remaining ratio: the spheres' solid volume before a scoop over that of the run's first frame
+    # (only a load taken out of the run lowers it).
+    first_solid = float((4.0 / 3.0 * np.pi * first_r**3).sum())
     for a, b, reason in odd:
         report.scoops.append(ScoopRecord(str(folder), -1, int(run.numbers[a]), int(run.numbers[b]),
                                          "skipped", reason))
@@ -180,7 +183,6 @@ def convert_run(folder: str | Path, *, profile: ChronoProfile, episode: int, rep
     if actions is not None and len(actions) != len(events):
         raise InputError(f"{folder / EPISODE_FILE}: {len(actions)} actions for {len(events)} scoops "
                          f"in the frames")
-    first_solid = None
     cap = VOLUME_CAPACITY_FACTOR * bucket.heaped_capacity_m3
     rows: dict[str, list] = {"pres": [], "posts": [], "trajectories": [], "volumes_m3": [], "actions": [],
                              "steps": [], "remaining_ratios": []}
@@ -206,7 +208,6 @@ def convert_run(folder: str | Path, *, profile: ChronoProfile, episode: int, rep
         post_pts, post_r = run.particles(ev.post)
         post = _surface(post_pts, post_r, pose[ev.post], spec, bucket, profile)
         pre_solid = float((4.0 / 3.0 * np.pi * pre_r**3).sum())
-        first_solid = pre_solid if first_solid is None else first_solid
         traj = BucketTrajectory(t[sl], pose.lip_xyz[sl], pose.heading_rad[sl], pose.pitch_rad[sl],
                                 pose.roll_rad[sl], phase, source=f"{folder} scoop {k}")
         rows["pres"].append(pre)
@@ -215,8 +216,7 @@ def convert_run(folder: str | Path, *, profile: ChronoProfile, episode: int, rep
         rows["volumes_m3"].append(volume)
         rows["actions"].append(None if actions is None else np.asarray(actions[k], float))
         rows["steps"].append(k)
-        # Only a load removed from the run lowers the spheres' solid volume.
-        rows["remaining_ratios"].append(pre_solid / first_solid)
+        rows["remaining_ratios"].append(pre_solid / first_solid if first_solid > 0 else float("nan"))
         records.append(rec)
         rec.volume_m3 = float(volume)
     if not records:
