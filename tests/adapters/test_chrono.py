@@ -44,9 +44,10 @@ def _scoop_poses(x_start: float, z_cut: float) -> list[tuple[np.ndarray, float]]
     return poses
 
 
-def write_run(folder, *, formats=("gpu-csv",), air_pass: bool = True):
+def write_run(folder, *, formats=("gpu-csv",), air_pass: bool = True, to_file=lambda p: p, scale=1.0):
     """A scripted run: dwell, a scoop taking the spheres of x in [6, 8], |y| < 1.6, z > 0.4, dwell, and
-    (``air_pass``) a pass of the bucket over the bed that never cuts, dwell. Returns the removed count."""
+    (``air_pass``) a pass of the bucket over the bed that never cuts, dwell. ``to_file`` maps world
+    points to the files' axes and units (``scale`` for radii). Returns the removed count."""
     bed = _bed()
     take = (bed[:, 0] > 6.0) & (np.abs(bed[:, 1]) < 1.6) & (bed[:, 2] > 0.4)
     frames: list[tuple[np.ndarray, BucketPose]] = []
@@ -75,9 +76,9 @@ def write_run(folder, *, formats=("gpu-csv",), air_pass: bool = True):
         out = folder / fmt
         out.mkdir(parents=True)
         for k, (pts, pose) in enumerate(frames):
-            write_particle_frame(out / f"step{k:06d}{SUFFIX[fmt]}", fmt, pts, np.full(len(pts), R),
-                                 np.zeros_like(pts))
-            verts = pose.to_world(np.asarray(mesh.vertices))
+            write_particle_frame(out / f"step{k:06d}{SUFFIX[fmt]}", fmt, to_file(pts),
+                                 np.full(len(pts), R * scale), np.zeros_like(pts))
+            verts = to_file(pose.to_world(np.asarray(mesh.vertices)))
             write_vtk_mesh(out / f"step{k:06d}_mesh.vtk", verts, mesh.faces)
             if fmt == formats[0]:
                 rows.append([k * DT, *pose.lip_xyz, *quaternion_wxyz(pose.rotation())])
@@ -166,6 +167,27 @@ def test_labels_close_with_the_maps_and_the_air_pass_is_reported(runs, tmp_path)
     assert skip.reason.startswith("no cut")
     saved = json.loads((tmp_path / "r.json").read_text())
     assert saved["converted"] == 1 and saved["skipped"] == 1 and saved["scoops"][1]["reason"] == skip.reason
+
+
+def test_centimetres_and_y_up_read_like_metres_and_z_up(runs, tmp_path):
+    # File x, y, z of a y-up scene are world x, z, -y; lengths in centimetres.
+    write_run(tmp_path / "cm", air_pass=False, scale=100.0,
+              to_file=lambda p: 100.0 * np.stack([p[:, 0], p[:, 2], -p[:, 1]], axis=1))
+    write_run(tmp_path / "m", air_pass=False)
+    # One fixed window: a window from the particles' extent may differ by a cell where a rounded
+    # extent falls on a cell edge.
+    window = {"bounds_m": [-1.0, -5.0, 12.0, 5.0]}
+    cm = _profile(tmp_path / "cm.yaml", particles={"radius": 100 * R}, units={"length": "cm"}, up_axis="y",
+                  heightmap=window)
+    convert_chrono(tmp_path / "cm" / "gpu-csv", out=tmp_path / "s_cm", profile=cm)
+    convert_chrono(tmp_path / "m" / "gpu-csv", out=tmp_path / "s_m",
+                   profile=_profile(tmp_path / "m.yaml", heightmap=window))
+    a, b = _arrays(tmp_path / "s_cm"), _arrays(tmp_path / "s_m")
+    # Heading pi and -pi are one heading (the sign of a rounding error picks one).
+    for arrays in (a, b):
+        arrays["roi_pose"][:, 2] = np.cos(arrays["roi_pose"][:, 2])
+    for key in a:
+        np.testing.assert_allclose(a[key], b[key], atol=1e-4, err_msg=key)
 
 
 def _copy(runs, tmp_path, fmt="gpu-csv"):
