@@ -45,7 +45,8 @@ def find_tool_events(t_s: np.ndarray, lip_xyz: np.ndarray, pitch_rad: np.ndarray
     step = np.linalg.norm(np.diff(lip_xyz, axis=0), axis=1)
     turn = np.abs(np.diff(pitch_rad))
     jump = step > profile.max_step_m
-    moving = ~jump & ((step > profile.still_speed_mps * dt) | (turn > profile.curl_rate_radps * dt * 0.1))
+    # A curl turns the bucket while its lip moves little: a tenth of the curl rate is motion too.
+    moving = ~jump & ((step > profile.still_speed_mps * dt) | (turn > 0.1 * profile.curl_rate_radps * dt))
     # A frame stands when neither of its moves is tool motion (a relocation counts as standing: it
     # is the bucket being put somewhere, not a scoop).
     still = np.ones(n, dtype=bool)

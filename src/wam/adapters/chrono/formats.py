@@ -40,6 +40,7 @@ __all__ = [
     "GPU_OPTIONAL",
     "GPU_REQUIRED",
     "ParticleFrame",
+    "check_header",
     "detect_format",
     "read_header",
     "read_particle_frame",
