@@ -55,5 +55,5 @@ def run(args: argparse.Namespace) -> int:
         rate = f", {sum(per) / len(per) / args.scoops:.0f} s per scoop" if per else ""
         print(f"{summary['simulated_episodes']} of {summary['episodes']} episodes simulated into {args.out} "
               f"in {summary['wall_s']:.0f} s{rate}"
-              + (f"; {summary['scoops_stored']} scoops stored in {args.store}" if args.store else ""))
+              + (f"; {summary['scoops_stored']} scoop(s) stored in {args.store}" if args.store else ""))
     return 0
