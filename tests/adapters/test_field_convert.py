@@ -11,13 +11,13 @@ import shutil
 import numpy as np
 import pytest
 
-from wam.adapters.field.bag import BagReader, BagWriter, stamp_ns, time_msg
 from wam.adapters.field.convert import convert_field_logs
 from wam.adapters.field.profile import load_profile
 from wam.datagen.field_sim.log import simulate_field_log, truth_path
 from wam.datagen.field_sim.minslope_source import MinSlopeScoops
 from wam.datagen.field_sim.recovery import recovery_metrics
 from wam.errors import InputError, StoreError
+from wam.io.ros.bag import BagReader, BagWriter, stamp_ns, time_msg
 from wam.schemas.store import SampleStore
 from wam.schemas.validate import validate_store
 
@@ -117,7 +117,7 @@ def test_wrong_message_type(sim_log, tmp_path):
 
 
 def _float(v):
-    from wam.adapters.field.bag import typestore
+    from wam.io.ros.bag import typestore
 
     return typestore().types["std_msgs/msg/Float64"](data=float(v))
 
@@ -258,8 +258,8 @@ class _StandingBetweenScoops:
     events share one dwell (as happened to 25 of 1,000 events of `wam bench field --seed 11`)."""
 
     def __init__(self, *, seed: int):
-        from wam.adapters.field.kinematics import LoaderKinematics
         from wam.datagen.field_sim.motion import MotionOptions
+        from wam.geometry.linkage import LoaderKinematics
 
         self.inner = MinSlopeScoops(seed=seed)
         self.kin = LoaderKinematics.from_profile({}, source="test")

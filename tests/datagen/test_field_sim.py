@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wam.adapters.field.bag import BagReader
-from wam.adapters.field.pointcloud2 import read_points
 from wam.datagen.field_sim.lidar import LidarSpec, cast_rays, default_lidars, surface_height
 from wam.datagen.field_sim.log import Scoop, simulate_field_log, truth_path
 from wam.datagen.field_sim.sensors import AngleSensorModel, RtkModel, VolumeLabelModel
 from wam.errors import InputError
 from wam.geometry.grid import HeightGrid, workspace_grid
 from wam.geometry.trajectory import BucketTrajectory
+from wam.io.ros.bag import BagReader
+from wam.io.ros.pointcloud2 import read_points
 
 
 def _cone():

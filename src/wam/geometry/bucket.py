@@ -37,6 +37,8 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
+from wam.geometry.rotation import rotation_matrices
+
 __all__ = ["DEFAULT_BUCKET", "Bucket", "BucketPose", "convex_hull_2d", "heap_volume_m3", "rotation_matrices"]
 
 # Segments used to sample the heel arc. The capacity is computed from the same polygon the interior
@@ -54,28 +56,6 @@ def heap_volume_m3(*, strike_length_m: float, width_m: float) -> float:
     """
     w, length = max(width_m, strike_length_m), min(width_m, strike_length_m)
     return w * length**2 / 8.0 - length**3 / 24.0
-
-
-def rotation_matrices(heading_rad, pitch_rad, roll_rad) -> np.ndarray:
-    """Bucket-to-world rotations ``Rz(heading) @ Ry(pitch) @ Rx(roll)``, shape ``(..., 3, 3)``.
-
-    ``Ry(pitch)`` with positive pitch maps the bucket's +x to ``(cos, 0, -sin)``: the lip tilts down.
-    """
-    h, p, r = np.broadcast_arrays(
-        np.asarray(heading_rad, float), np.asarray(pitch_rad, float), np.asarray(roll_rad, float)
-    )
-    ch, sh, cp, sp, cr, sr = np.cos(h), np.sin(h), np.cos(p), np.sin(p), np.cos(r), np.sin(r)
-    rot = np.empty((*h.shape, 3, 3))
-    rot[..., 0, 0] = ch * cp
-    rot[..., 0, 1] = ch * sp * sr - sh * cr
-    rot[..., 0, 2] = ch * sp * cr + sh * sr
-    rot[..., 1, 0] = sh * cp
-    rot[..., 1, 1] = sh * sp * sr + ch * cr
-    rot[..., 1, 2] = sh * sp * cr - ch * sr
-    rot[..., 2, 0] = -sp
-    rot[..., 2, 1] = cp * sr
-    rot[..., 2, 2] = cp * cr
-    return rot
 
 
 @dataclass(frozen=True)

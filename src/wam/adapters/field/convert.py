@@ -28,7 +28,6 @@ from tqdm.auto import tqdm
 
 import wam
 from wam.adapters.core import make_sample, stack_samples
-from wam.adapters.field.bag import BagReader, stamp_ns
 from wam.adapters.field.heightmap import (
     align_post_to_pre,
     apply_transform,
@@ -36,16 +35,18 @@ from wam.adapters.field.heightmap import (
     inside_boxes,
     window_spec,
 )
-from wam.adapters.field.kinematics import LoaderKinematics, matrix_to_rpy, rotation_rpy
-from wam.adapters.field.pointcloud2 import read_points
 from wam.adapters.field.profile import LogProfile, load_profile
 from wam.adapters.field.segment import LoadingEvent, find_events, signed_speed
 from wam.adapters.field.streams import LogStreams, read_streams
 from wam.errors import InputError, StoreError
 from wam.geometry.bucket import Bucket
 from wam.geometry.grid import GridSpec
+from wam.geometry.linkage import LoaderKinematics
 from wam.geometry.roi import roi_spec
+from wam.geometry.rotation import matrix_to_rpy, rotation_matrices
 from wam.geometry.trajectory import PHASE_APPROACH, PHASE_CURL, PHASE_CUT, PHASE_LIFT, BucketTrajectory
+from wam.io.ros.bag import BagReader, stamp_ns
+from wam.io.ros.pointcloud2 import read_points
 from wam.schemas.invariants import VOLUME_CAPACITY_FACTOR
 from wam.schemas.store import StoreWriter, sample_chunk_length
 
@@ -165,7 +166,7 @@ class _Clock:
         tt, xyz_w, rpy_w = self.t[w], self.xyz[w], self.rpy[w]
         xyz = np.stack([np.interp(t, tt, xyz_w[:, k]) for k in range(3)], axis=1)
         rpy = np.stack([np.interp(t, tt, rpy_w[:, k]) for k in range(3)], axis=1)
-        return xyz, rotation_rpy(rpy[:, 0], rpy[:, 1], rpy[:, 2]), rpy
+        return xyz, rotation_matrices(rpy[:, 2], rpy[:, 1], rpy[:, 0]), rpy
 
     def angles(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t = np.atleast_1d(t_s)

@@ -34,7 +34,7 @@ calibration: null
 # keypoints, the footprint of the sweep and the capacity C of the store.
 bucket: {}
 
-# Loader linkage (see wam/adapters/field/loader.xml); any key here overrides the MJCF default.
+# Loader linkage (see wam/geometry/loader.xml); any key here overrides the MJCF default.
 kinematics: {}
 
 segmentation:

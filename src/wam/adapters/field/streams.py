@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from wam.adapters.field.bag import BagReader, stamp_ns
-from wam.adapters.field.kinematics import quaternion_to_matrix, rotation_rpy
 from wam.adapters.field.profile import LogProfile
 from wam.errors import InputError
+from wam.geometry.rotation import quaternion_to_matrix, rotation_matrices
+from wam.io.ros.bag import BagReader, stamp_ns
 
 __all__ = [
     "POSE_TYPES",
@@ -233,7 +233,7 @@ def read_extrinsics(bag: BagReader, profile: LogProfile) -> dict[str, Extrinsic]
                     f"{source}: frame {name}: needs xyz [3 numbers] and rpy_deg [3 numbers]"
                 ) from None
             parent = entry.get("parent", profile.base_frame)
-            edges[str(name)] = (parent, Extrinsic(str(name), xyz, rotation_rpy(*rpy)))
+            edges[str(name)] = (parent, Extrinsic(str(name), xyz, rotation_matrices(*rpy[::-1])))
     else:
         topic = profile.tf_static_topic
         source = f"bag {bag.path}: topic {topic}"

@@ -31,15 +31,16 @@ from typing import Protocol
 import numpy as np
 from tqdm.auto import tqdm
 
-from wam.adapters.field.bag import BagWriter, time_msg
-from wam.adapters.field.kinematics import LoaderKinematics, quaternion_from_rpy, rotation_rpy
-from wam.adapters.field.pointcloud2 import make_pointcloud2
 from wam.datagen.field_sim.lidar import LidarSpec, cast_rays, default_lidars
 from wam.datagen.field_sim.motion import MotionOptions, StateKeys, retreat_states, scoop_states
 from wam.datagen.field_sim.sensors import AngleSensorModel, RtkModel, VolumeLabelModel
 from wam.errors import InputError
 from wam.geometry.grid import HeightGrid
+from wam.geometry.linkage import LoaderKinematics
+from wam.geometry.rotation import quaternion_from_rpy, rotation_matrices
 from wam.geometry.trajectory import BucketTrajectory
+from wam.io.ros.bag import BagWriter, time_msg
+from wam.io.ros.pointcloud2 import make_pointcloud2
 
 __all__ = ["FieldSimOptions", "Scoop", "ScoopSource", "simulate_field_log", "truth_path"]
 
@@ -121,7 +122,7 @@ class _Recorder:
 def _bucket_box(kin: LoaderKinematics, state: StateKeys, k: int):
     fk = kin.forward(state.boom_rad[k : k + 1], state.bucket_rad[k : k + 1])
     lo, hi = kin.bucket_box()
-    r_base = rotation_rpy(np.array(0.0), np.array(0.0), np.array(state.yaw_rad[k]))
+    r_base = rotation_matrices(state.yaw_rad[k], 0.0, 0.0)
     r_bucket = r_base @ fk["bucket_rot"][0]
     centre = state.base_xyz[k] + r_base @ (fk["pin"][0] + fk["bucket_rot"][0] @ (0.5 * (lo + hi)))
     return centre, r_bucket, 0.5 * (hi - lo)
@@ -137,8 +138,8 @@ def _scan(
     t_s: float,
 ):
     """One organized PointCloud2 of ``lidar`` from the loader state ``k``."""
-    r_base = rotation_rpy(np.array(0.0), np.array(0.0), np.array(state.yaw_rad[k]))
-    r_mount = rotation_rpy(*(np.array(v) for v in lidar.rpy_rad))
+    r_base = rotation_matrices(state.yaw_rad[k], 0.0, 0.0)
+    r_mount = rotation_matrices(*lidar.rpy_rad[::-1])
     dirs_s = lidar.beam_directions()
     origin = state.base_xyz[k] + r_base @ np.asarray(lidar.xyz_m)
     dirs_w = dirs_s @ (r_base @ r_mount).T

@@ -1,7 +1,7 @@
 """The simulated loader's motion: base pose and boom/bucket angles over a log of scoops.
 
 Each scoop's bucket path (from the height-field simulator) is turned into loader states by the
-closed-form inverse kinematics of :class:`wam.adapters.field.kinematics.LoaderKinematics`: the lip
+closed-form inverse kinematics of :class:`wam.geometry.linkage.LoaderKinematics`: the lip
 height and pitch fix the two angles, and the base sits behind the lip by the linkage's reach. The
 loader is taken to stand level (zero pitch and roll) on the ground under its rear axle.
 
@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wam.adapters.field.kinematics import LoaderKinematics
 from wam.datagen.field_sim.lidar import surface_height
 from wam.geometry.grid import HeightGrid
+from wam.geometry.linkage import LoaderKinematics
 from wam.geometry.trajectory import BucketTrajectory
 
 __all__ = ["EventTimes", "MotionOptions", "StateKeys", "scoop_states"]

@@ -1,4 +1,4 @@
-"""Loader kinematics: boom and bucket angles to cutting-edge points, through a MuJoCo MJCF model.
+"""Loader linkage: boom and bucket angles to cutting-edge points, through a MuJoCo MJCF model.
 
 The linkage lives in ``loader.xml`` beside this module (its comment documents the frames, the joint
 conventions and the dimensions). :class:`LoaderDims` reads the defaults from that file; a log
@@ -9,7 +9,6 @@ sensor simulator to drive the loader along a bucket path) is checked against it 
 
 from __future__ import annotations
 
-import math
 import xml.etree.ElementTree as ET
 from dataclasses import asdict, dataclass, fields, replace
 from importlib import resources
@@ -19,20 +18,11 @@ import numpy as np
 
 from wam.errors import InputError
 
-__all__ = [
-    "LoaderDims",
-    "LoaderKinematics",
-    "base_to_world",
-    "matrix_to_rpy",
-    "quaternion_from_rpy",
-    "quaternion_to_matrix",
-    "rotation_rpy",
-    "wrap_angle",
-]
+__all__ = ["LoaderDims", "LoaderKinematics"]
 
 
 def _model_text() -> str:
-    return resources.files("wam.adapters.field").joinpath("loader.xml").read_text()
+    return resources.files("wam.geometry").joinpath("loader.xml").read_text()
 
 
 def _vec(text: str) -> list[float]:
@@ -101,29 +91,6 @@ class LoaderDims:
                     f"{source}: kinematics.{key} = {value} m is not a loader dimension (0.1..10 m)"
                 )
         return dims
-
-
-def rotation_rpy(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
-    """Rotation matrices ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (ROS convention), shape ``(..., 3, 3)``."""
-    cr, sr = np.cos(roll), np.sin(roll)
-    cp, sp = np.cos(pitch), np.sin(pitch)
-    cy, sy = np.cos(yaw), np.sin(yaw)
-    r = np.empty((*np.shape(roll), 3, 3))
-    r[..., 0, 0] = cy * cp
-    r[..., 0, 1] = cy * sp * sr - sy * cr
-    r[..., 0, 2] = cy * sp * cr + sy * sr
-    r[..., 1, 0] = sy * cp
-    r[..., 1, 1] = sy * sp * sr + cy * cr
-    r[..., 1, 2] = sy * sp * cr - cy * sr
-    r[..., 2, 0] = -sp
-    r[..., 2, 1] = cp * sr
-    r[..., 2, 2] = cp * cr
-    return r
-
-
-def base_to_world(points_base: np.ndarray, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-    """Points ``(..., 3)`` in base_link to the world for a base pose ``(3,)``, ``(3, 3)`` (or batches)."""
-    return np.einsum("...ij,...j->...i", rotation, points_base) + position
 
 
 class LoaderKinematics:
@@ -230,47 +197,3 @@ class LoaderKinematics:
 
     def describe(self) -> dict[str, float]:
         return asdict(self.dims)
-
-
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Angles wrapped to ``(-pi, pi]``."""
-    return np.mod(np.asarray(a) + math.pi, 2 * math.pi) - math.pi
-
-
-def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """Quaternion ``(x, y, z, w)`` of ``Rz(yaw) Ry(pitch) Rx(roll)``."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-        cr * cp * cy + sr * sp * sy,
-    )
-
-
-def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices ``(..., 3, 3)`` of unit quaternions ``(..., 4)`` ordered ``(x, y, z, w)``."""
-    q = np.asarray(q, dtype=np.float64)
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    r = np.empty((*q.shape[:-1], 3, 3))
-    r[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    r[..., 0, 1] = 2 * (x * y - z * w)
-    r[..., 0, 2] = 2 * (x * z + y * w)
-    r[..., 1, 0] = 2 * (x * y + z * w)
-    r[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    r[..., 1, 2] = 2 * (y * z - x * w)
-    r[..., 2, 0] = 2 * (x * z - y * w)
-    r[..., 2, 1] = 2 * (y * z + x * w)
-    r[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return r
-
-
-def matrix_to_rpy(r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Roll, pitch, yaw of rotation matrices ``(..., 3, 3)`` (inverse of :func:`rotation_rpy`)."""
-    r = np.asarray(r)
-    pitch = -np.arcsin(np.clip(r[..., 2, 0], -1.0, 1.0))
-    roll = np.arctan2(r[..., 2, 1], r[..., 2, 2])
-    yaw = np.arctan2(r[..., 1, 0], r[..., 0, 0])
-    return roll, pitch, yaw

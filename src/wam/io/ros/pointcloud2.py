@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from wam.adapters.field.bag import time_msg, typestore
 from wam.errors import InputError
+from wam.io.ros.bag import time_msg, typestore
 
 __all__ = ["DATATYPES", "make_pointcloud2", "read_points", "structured_dtype"]
 

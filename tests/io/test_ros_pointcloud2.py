@@ -8,8 +8,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from wam.adapters.field.pointcloud2 import make_pointcloud2, read_points
 from wam.errors import InputError
+from wam.io.ros.pointcloud2 import make_pointcloud2, read_points
 
 
 def _field(name, offset, datatype, count=1):

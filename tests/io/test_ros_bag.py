@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wam.adapters.field.bag import BagReader, BagWriter, stamp_ns, time_msg
-from wam.adapters.field.pointcloud2 import make_pointcloud2, read_points
 from wam.errors import InputError
+from wam.io.ros.bag import BagReader, BagWriter, stamp_ns, time_msg
+from wam.io.ros.pointcloud2 import make_pointcloud2, read_points
 
 
 def _write(path, storage, rng):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wam.adapters.field.kinematics import LoaderDims, LoaderKinematics
 from wam.errors import InputError
+from wam.geometry.linkage import LoaderDims, LoaderKinematics
 
 
 def _hand(d: LoaderDims, boom, bucket):

@@ -13,7 +13,7 @@
   With both angles zero the bucket floor is horizontal, so the bucket's pitch (positive tilts the
   lip down, the wam convention) is -(boom + bucket).
 
-  Dimensions (m) are the defaults wam.adapters.field.kinematics.LoaderDims reads from this file; a
+  Dimensions (m) are the defaults wam.geometry.linkage.LoaderDims reads from this file; a
   log profile's `kinematics:` section overrides them:
     boom_pivot_x_m, boom_pivot_z_m   boom pivot in base_link      (body "boom" pos)
     boom_length_m                    pivot to bucket pin          (body "bucket" pos)
