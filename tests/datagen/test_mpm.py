@@ -201,13 +201,13 @@ def test_full_face_cut_loads_a_plausible_fraction_of_capacity(bench_face):
     domain's path (level crowd, curl once full) the bucket must come out with a stockpile loader's
     fill factor (physics.md: 1.0-1.1 easy loading of sand; 0.8 is a poor one), and the
     surface-following shared path fills less (measured 0.70 vs 1.00, docs/mpm.md)."""
-    from wam.datagen.minslope.cutting import swept_volumes
     from wam.datagen.mpm.generate import trim_approach
     from wam.datagen.mpm.paths import MPM_PATH_STYLE, SURFACE_STYLE, mpm_scoop_path
     from wam.datagen.mpm.scene import MpmScene
     from wam.datagen.mpm.scoop import run_scoops
     from wam.datagen.mpm.settings import COARSE
     from wam.geometry.bucket import Bucket
+    from wam.geometry.edge_strip import swept_volumes
     from wam.geometry.scoop_path import scoop_profiles
 
     terrain, anchor = bench_face

@@ -23,6 +23,7 @@ __all__ = [
     "ACTION_NAMES",
     "ACTION_UNITS",
     "PhysicalAction",
+    "sample_near_anchor",
     "to_normalized",
     "to_physical",
 ]
@@ -110,3 +111,14 @@ class PhysicalAction:
 
     def to_normalized(self) -> np.ndarray:
         return to_normalized(self.to_array())
+
+
+def sample_near_anchor(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Random normalized actions for a productive scoop: near-nominal heading, full lateral range,
+    deep-ish long-ish cuts, generous curl."""
+    a = rng.uniform(-1.0, 1.0, size=(n, ACTION_DIM))
+    a[:, 0] = np.clip(rng.normal(0.0, 0.35, size=n), -1.0, 1.0)
+    a[:, 3] = rng.uniform(-0.4, 1.0, size=n)
+    a[:, 4] = rng.uniform(-0.4, 1.0, size=n)
+    a[:, 6] = rng.uniform(0.0, 1.0, size=n)
+    return a

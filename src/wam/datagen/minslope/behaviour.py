@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from wam.datagen.minslope.cutting import carry_limits_m3
-from wam.datagen.minslope.env import MinSlopeEnv, admissible_mask, sample_near_anchor
-from wam.geometry.action import ACTION_DIM, to_physical
+from wam.datagen.minslope.env import MinSlopeEnv, admissible_mask
+from wam.geometry.action import ACTION_DIM, sample_near_anchor, to_physical
 
 __all__ = ["N_STRATA", "BehaviourPolicy", "volume_stratum"]
 

@@ -24,11 +24,11 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
-from wam.datagen.minslope.cutting import LoaderSpec, execute_cut, swept_volumes
+from wam.datagen.minslope.cutting import LoaderSpec, execute_cut
 from wam.datagen.minslope.materials import Material
 from wam.datagen.minslope.piles import PileSpec
 from wam.datagen.minslope.relax import BlockLevels, relax, relax_multilevel
-from wam.geometry.action import ACTION_DIM
+from wam.geometry.action import ACTION_DIM, sample_near_anchor
 from wam.geometry.admissibility import (
     AdmissibilityConfig,
     DecisionState,
@@ -38,6 +38,7 @@ from wam.geometry.admissibility import (
     inside_workspace,
 )
 from wam.geometry.bucket import Bucket
+from wam.geometry.edge_strip import swept_volumes
 from wam.geometry.grid import HeightGrid, workspace_grid
 from wam.geometry.scoop_path import (
     DEFAULT_CONFIG,
@@ -407,17 +408,6 @@ def _read_only(z: np.ndarray) -> np.ndarray:
     v = z.view()
     v.flags.writeable = False
     return v
-
-
-def sample_near_anchor(rng: np.random.Generator, n: int) -> np.ndarray:
-    """Random normalized actions for a productive scoop: near-nominal heading, full lateral range,
-    deep-ish long-ish cuts, generous curl."""
-    a = rng.uniform(-1.0, 1.0, size=(n, ACTION_DIM))
-    a[:, 0] = np.clip(rng.normal(0.0, 0.35, size=n), -1.0, 1.0)
-    a[:, 3] = rng.uniform(-0.4, 1.0, size=n)
-    a[:, 4] = rng.uniform(-0.4, 1.0, size=n)
-    a[:, 6] = rng.uniform(0.0, 1.0, size=n)
-    return a
 
 
 def admissible_mask(plans: list[ScoopPlan], env: MinSlopeEnv) -> np.ndarray:

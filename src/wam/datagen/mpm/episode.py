@@ -5,7 +5,7 @@ The pile, its seeded surface roughness, its material and the initial face anchor
 MinSlope episode of the same (pile, material, seed) starts from. The MPM scene simulates only a
 ``section_m`` square around the anchor (the face side gets ``face_margin_m`` of open ground for the
 bucket's approach); walls hold the cut sides. Actions are drawn like MinSlope's heuristic
-(:func:`~wam.datagen.minslope.env.sample_near_anchor`), planned on the *current MPM surface* with
+(:func:`~wam.geometry.action.sample_near_anchor`), planned on the *current MPM surface* with
 the shared :mod:`wam.geometry.scoop_path`, and the one whose swept volume is closest to 85 % of the
 bucket's capacity is executed. Its path is the MPM domain's (:data:`~wam.datagen.mpm.paths.MPM_PATH_STYLE`):
 the same heading, offset, approach, cut length cap, speed and curl as every domain, but the bucket
@@ -19,11 +19,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wam.datagen.minslope.cutting import swept_volumes
-from wam.datagen.minslope.env import MinSlopeEnv, sample_near_anchor
+from wam.datagen.minslope.env import MinSlopeEnv
 from wam.datagen.minslope.materials import Material
 from wam.datagen.minslope.piles import PileSpec
+from wam.geometry.action import sample_near_anchor
 from wam.geometry.bucket import Bucket
+from wam.geometry.edge_strip import swept_volumes
 from wam.geometry.grid import HeightGrid
 from wam.geometry.scoop_path import ScoopPath, ScoopPathConfig, scoop_profiles
 
