@@ -58,3 +58,14 @@ def test_registry_names_and_missing_models():
         make_policy("wam")
     with pytest.raises(InputError, match="unknown policy"):
         make_policy("greedy")
+
+
+def test_minslope_env_is_a_planning_env(small_env_factory):
+    from wam.plan.protocol import PlannedScoop, PlanningEnv, ScoopOutcome
+
+    env, _ = small_env_factory(small=True, max_scoops=2)
+    assert isinstance(env, PlanningEnv)
+    plans = env.plan_batch(np.zeros((2, 7)))
+    assert all(isinstance(p, PlannedScoop) for p in plans)
+    assert isinstance(env.step(plans[0].action), ScoopOutcome)
+    assert not isinstance(object(), PlanningEnv)

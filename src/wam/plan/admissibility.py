@@ -25,6 +25,7 @@ from wam.geometry.admissibility import (
     is_distinct,
     select_distinct,
 )
+from wam.plan.protocol import PlanningEnv
 
 __all__ = [
     "RULES",
@@ -41,9 +42,9 @@ __all__ = [
 ]
 
 
-def config_for_env(env, config: AdmissibilityConfig | None = None) -> AdmissibilityConfig:
+def config_for_env(env: PlanningEnv, config: AdmissibilityConfig | None = None) -> AdmissibilityConfig:
     """``config`` (default thresholds when None) with the environment's bucket capacity C [m^3]."""
-    return (config or AdmissibilityConfig()).with_capacity(getattr(env, "capacity_m3", None))
+    return (config or AdmissibilityConfig()).with_capacity(env.capacity_m3)
 
 
 def check_plans(

@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from wam.plan.policies import STAGES
+from wam.plan.protocol import PlanningEnv
 
 __all__ = ["EpisodeResult", "run_episode", "timing_summary"]
 
@@ -75,7 +76,7 @@ def timing_summary(per_decision: dict[str, list[float]]) -> dict[str, dict[str, 
 
 
 def run_episode(
-    env,
+    env: PlanningEnv,
     policy,
     *,
     episode_seed: int,
@@ -88,7 +89,7 @@ def run_episode(
     or ``max_scoops`` scoops, whichever comes first.
 
     Args:
-        env: A ``MinSlopeEnv``.
+        env: A :class:`~wam.plan.protocol.PlanningEnv` (for example a ``MinSlopeEnv``).
         policy: A policy of :mod:`wam.plan.policies` (``decide(env, *, episode_seed, previous_action)``).
         episode_seed: xi_e, handed to the policy (the proposal seed schedule).
         episode: Index recorded in the result.
@@ -100,7 +101,7 @@ def run_episode(
 
     if reset:
         env.reset()
-    limit = int(getattr(env, "max_scoops", 1600))
+    limit = int(env.max_scoops)
     if max_scoops is not None:
         limit = min(limit, int(max_scoops))
     per_stage: dict[str, list[float]] = {s: [] for s in STAGES}

@@ -34,6 +34,7 @@ from wam.plan.admissibility import (
     entry_displacement_m,
     is_distinct,
 )
+from wam.plan.protocol import PlanningEnv
 from wam.plan.seeding import rng_for
 
 __all__ = [
@@ -186,7 +187,7 @@ def _plan_and_check(planner, actions, state, config, timing):
 
 
 def build_geometric5(
-    planner,
+    planner: PlanningEnv,
     *,
     episode_seed: int,
     state: DecisionState | None = None,
@@ -200,7 +201,7 @@ def build_geometric5(
     """Build the Geometric-5 set on the planner's current terrain.
 
     Args:
-        planner: Anything with ``plan_batch(actions (N, 7)) -> list[ScoopPlan]`` (a ``MinSlopeEnv``);
+        planner: The environment (:class:`~wam.plan.protocol.PlanningEnv`, for example a ``MinSlopeEnv``);
             when ``state`` is None its ``scoop_index``/``prev_entry_xy``/``low_volume_streak`` are read.
         episode_seed: Episode seed xi_e; the pool's perturbations follow the seed schedule.
         state: The decision state (defaults to the planner's).

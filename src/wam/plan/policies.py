@@ -19,7 +19,7 @@ world-model input maps of the candidates), ``inference`` (the world-model batch)
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,6 +29,7 @@ from wam.errors import InputError
 from wam.plan.admissibility import AdmissibilityConfig, DecisionState, config_for_env
 from wam.plan.geometric import TARGET_FILL
 from wam.plan.proposals import CandidateSet, DiffusionProposer, geometric_candidates
+from wam.plan.protocol import PlannedScoop, PlanningEnv
 
 __all__ = [
     "POLICY_NAMES",
@@ -88,14 +89,14 @@ class WorldModelRanker:
         self.spec = roi_spec(int(cells))
         self.bucket = bucket
 
-    def predict(self, env, plans: list, timing: dict[str, float]) -> np.ndarray:
+    def predict(self, env: PlanningEnv, plans: Sequence[PlannedScoop],
+                timing: dict[str, float]) -> np.ndarray:
         """Predicted loaded volume [m^3] of each planned candidate ``(K,)``."""
         from wam.adapters.core import make_inputs_batch
 
-        bucket = self.bucket or getattr(env, "bucket", None)
         t0 = time.perf_counter()
-        kw = {"spec": self.spec} if bucket is None else {"spec": self.spec, "bucket": bucket}
-        inputs = make_inputs_batch(env.terrain, [p.trajectory for p in plans], **kw)
+        inputs = make_inputs_batch(env.terrain, [p.trajectory for p in plans], spec=self.spec,
+                                   bucket=self.bucket or env.bucket)
         inputs["valid"] = inputs.pop("valid_pre")
         t1 = time.perf_counter()
         _, volume = self.world_model.predict(inputs)
@@ -103,6 +104,14 @@ class WorldModelRanker:
         timing["rasterisation"] = timing.get("rasterisation", 0.0) + t1 - t0
         timing["inference"] = timing.get("inference", 0.0) + t2 - t1
         return np.asarray(volume, dtype=np.float64).reshape(-1)
+
+    def choose(self, env: PlanningEnv, cs: CandidateSet) -> Decision:
+        """The candidate of ``cs`` with the largest predicted loaded volume."""
+        pred = self.predict(env, cs.plans, cs.timing)
+        t0 = time.perf_counter()
+        # Ties (and NaN predictions) fall to generation order: argmax returns the first maximum.
+        index = int(np.argmax(np.nan_to_num(pred, nan=-np.inf)))
+        return _finish(cs, index, pred, time.perf_counter() - t0)
 
 
 def _finish(cs: CandidateSet, index: int, predicted: np.ndarray | None, t_sel: float) -> Decision:
@@ -120,7 +129,8 @@ class DiffusionDirectPolicy:
     def __init__(self, proposer: DiffusionProposer):
         self.proposer = proposer
 
-    def decide(self, env, *, episode_seed: int, previous_action: np.ndarray | None = None) -> Decision:
+    def decide(self, env: PlanningEnv, *, episode_seed: int,
+               previous_action: np.ndarray | None = None) -> Decision:
         cs = self.proposer.propose(env, episode_seed=episode_seed, previous_action=previous_action)
         return _finish(cs, 0, None, 0.0)
 
@@ -133,13 +143,10 @@ class WamPolicy:
     def __init__(self, proposer: DiffusionProposer, ranker: WorldModelRanker):
         self.proposer, self.ranker = proposer, ranker
 
-    def decide(self, env, *, episode_seed: int, previous_action: np.ndarray | None = None) -> Decision:
+    def decide(self, env: PlanningEnv, *, episode_seed: int,
+               previous_action: np.ndarray | None = None) -> Decision:
         cs = self.proposer.propose(env, episode_seed=episode_seed, previous_action=previous_action)
-        pred = self.ranker.predict(env, cs.plans, cs.timing)
-        t0 = time.perf_counter()
-        # Ties (and NaN predictions) fall to generation order: argmax returns the first maximum.
-        index = int(np.argmax(np.nan_to_num(pred, nan=-np.inf)))
-        return _finish(cs, index, pred, time.perf_counter() - t0)
+        return self.ranker.choose(env, cs)
 
 
 class GeometricHeuristicPolicy:
@@ -151,7 +158,8 @@ class GeometricHeuristicPolicy:
         self.config = config or AdmissibilityConfig()
         self.target_fill = target_fill
 
-    def candidates(self, env, *, episode_seed: int, previous_action: np.ndarray | None) -> CandidateSet:
+    def candidates(self, env: PlanningEnv, *, episode_seed: int,
+                   previous_action: np.ndarray | None) -> CandidateSet:
         return geometric_candidates(
             env,
             episode_seed=episode_seed,
@@ -162,7 +170,8 @@ class GeometricHeuristicPolicy:
             timing={"proposal": 0.0, "admissibility": 0.0},
         )
 
-    def decide(self, env, *, episode_seed: int, previous_action: np.ndarray | None = None) -> Decision:
+    def decide(self, env: PlanningEnv, *, episode_seed: int,
+               previous_action: np.ndarray | None = None) -> Decision:
         cs = self.candidates(env, episode_seed=episode_seed, previous_action=previous_action)
         t0 = time.perf_counter()
         index = int(np.argmin(cs.j_geom))
@@ -178,12 +187,10 @@ class GeometricWMPolicy(GeometricHeuristicPolicy):
         super().__init__(**kw)
         self.ranker = ranker
 
-    def decide(self, env, *, episode_seed: int, previous_action: np.ndarray | None = None) -> Decision:
+    def decide(self, env: PlanningEnv, *, episode_seed: int,
+               previous_action: np.ndarray | None = None) -> Decision:
         cs = self.candidates(env, episode_seed=episode_seed, previous_action=previous_action)
-        pred = self.ranker.predict(env, cs.plans, cs.timing)
-        t0 = time.perf_counter()
-        index = int(np.argmax(np.nan_to_num(pred, nan=-np.inf)))
-        return _finish(cs, index, pred, time.perf_counter() - t0)
+        return self.ranker.choose(env, cs)
 
 
 class SacPolicy:
@@ -194,7 +201,8 @@ class SacPolicy:
     def __init__(self, actor):
         self.actor = actor
 
-    def decide(self, env, *, episode_seed: int, previous_action: np.ndarray | None = None) -> Decision:
+    def decide(self, env: PlanningEnv, *, episode_seed: int,
+               previous_action: np.ndarray | None = None) -> Decision:
         t0 = time.perf_counter()
         action = self.actor.act(env)
         timing = {s: 0.0 for s in STAGES}

@@ -25,6 +25,7 @@ from wam.plan.admissibility import (
 )
 from wam.plan.diffusion import ProposalModel
 from wam.plan.geometric import TARGET_FILL, build_geometric5
+from wam.plan.protocol import PlanningEnv
 from wam.plan.seeding import proposal_generator
 
 __all__ = ["CandidateSet", "DiffusionProposer"]
@@ -36,7 +37,7 @@ class CandidateSet:
 
     Attributes:
         actions: Candidates ``(K, 7)`` in acceptance (generation) order, or role order for Geometric-5.
-        plans: The environment's ``ScoopPlan`` of each candidate.
+        plans: The environment's plan (:class:`~wam.plan.protocol.PlannedScoop`) of each candidate.
         source: ``"diffusion"``, ``"geometric"`` or ``"geometric-fallback"`` (Diffusion-5 fell short).
         rounds: Diffusion rounds drawn (0 for a purely geometric set).
         examined: Diffusion proposals examined.
@@ -59,7 +60,7 @@ class CandidateSet:
 
 
 def geometric_candidates(
-    env,
+    env: PlanningEnv,
     *,
     episode_seed: int,
     state: DecisionState,
@@ -119,7 +120,7 @@ class DiffusionProposer:
 
     def propose(
         self,
-        env,
+        env: PlanningEnv,
         *,
         episode_seed: int,
         state: DecisionState | None = None,
@@ -130,10 +131,7 @@ class DiffusionProposer:
         config = config_for_env(env, self.config)
         timing = {"proposal": 0.0, "admissibility": 0.0}
         t0 = time.perf_counter()
-        heights = (
-            env.heights if hasattr(env, "heights") else env.terrain.z
-        )  # no copy where the env offers a view
-        cond = self.model.condition(heights, float(env.remaining_ratio), self.target_fill)
+        cond = self.model.condition(env.heights, float(env.remaining_ratio), self.target_fill)
         timing["proposal"] += time.perf_counter() - t0
         accepted: list[np.ndarray] = []
         plans: list = []
