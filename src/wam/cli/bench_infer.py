@@ -27,10 +27,11 @@ def _fmt(lat) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from wam.datasets.torch_dataset import channel_indices
-    from wam.train.checkpoint import load_checkpoint, resolve_device
+    from wam.train.checkpoint import load_checkpoint
+    from wam.train.device import get_device
     from wam.train.latency import device_name, measure_latency_modes
 
-    dev = resolve_device(args.device)
+    dev = get_device(args.device)
     if args.run:
         model, config, _ = load_checkpoint(args.run, device=dev)
         name, channels, roi = config.model, len(channel_indices(config.inputs)), config.roi_cells or args.roi

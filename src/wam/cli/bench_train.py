@@ -27,11 +27,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from wam.train.checkpoint import resolve_device
+    from wam.train.device import get_device
     from wam.train.latency import device_name
     from wam.train.trainer import training_throughput
 
-    dev = resolve_device(args.device)
+    dev = get_device(args.device)
     precision = "fp32" if args.fp32 or dev.type != "cuda" else "bf16"
     print(f"{args.model} train on {device_name(dev)} (batch {args.batch_size}, ROI {args.roi}, {precision}"
           f"{', channels-last' if args.channels_last else ''}, {args.steps} steps):")

@@ -36,13 +36,13 @@ def run(args: argparse.Namespace) -> int:
     if args.png:
         from wam.errors import InputError
         from wam.schemas.store import SampleStore
-        from wam.train.checkpoint import resolve_device
+        from wam.train.device import get_device
         from wam.train.picture import draw_predictions
 
         if args.samples < 1:
             raise InputError(f"--samples must be >= 1, got {args.samples}")
         store = SampleStore.open(args.data or record["store"])
         drawn = draw_predictions(args.run_dir, store, args.split, args.png, samples=args.samples,
-                                 device=resolve_device(args.device))
+                                 device=get_device(args.device))
         print(f"wrote {args.png} (samples {drawn})")
     return 0

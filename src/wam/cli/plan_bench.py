@@ -33,11 +33,12 @@ def run(args: argparse.Namespace) -> int:
     from wam.datagen.minslope import MinSlopeEnv, validation_configurations
     from wam.plan.diffusion import DiffusionConfig, ProposalModel
     from wam.plan.policies import STAGES, make_policy
-    from wam.train.checkpoint import WorldModel, resolve_device
+    from wam.train.checkpoint import WorldModel
+    from wam.train.device import get_device
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    dev = resolve_device(args.device)
+    dev = get_device(args.device)
     proposal = (
         ProposalModel.load(args.proposal, device=str(dev))
         if args.proposal

@@ -204,13 +204,6 @@ def _scheduler(cfg: DiffusionConfig):
     )
 
 
-def _resolve_device(device: str):
-    torch = _torch()
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device)
-
-
 class Conditioning:
     """The per-step conditioning of one decision: block shifts ``(blocks, T, hidden)`` on the model's
     device, and the same as ``per_step[k] = [(1, hidden) per block]`` views for the sampling loop."""
@@ -234,7 +227,9 @@ class ProposalModel:
     def __init__(self, config: DiffusionConfig, *, device: str = "cpu", net=None):
         torch = _torch()
         self.config = config
-        self.device = _resolve_device(device)
+        from wam.train.device import get_device
+
+        self.device = get_device(device)
         self.net = (net if net is not None else _build_net(config)).to(self.device).eval()
         sched = _scheduler(config)
         self.scheduler = sched

@@ -30,6 +30,7 @@ from safetensors.torch import load_file, save_file
 from wam.datasets.torch_dataset import Normalization, channel_indices, normalize_inputs
 from wam.errors import InputError
 from wam.train.config import TrainConfig
+from wam.train.device import get_device
 
 __all__ = [
     "GraphedForward",
@@ -38,7 +39,6 @@ __all__ = [
     "load_checkpoint",
     "load_training_state",
     "read_history",
-    "resolve_device",
     "save_history",
     "save_json",
     "save_training_state",
@@ -308,7 +308,7 @@ class WorldModel:
     def load(cls, run_dir: str | os.PathLike, device: str | torch.device = "cpu", *,
              autocast: bool = False, cuda_graphs: bool = True) -> WorldModel:
         """Load a run folder (see :func:`load_checkpoint`)."""
-        device = resolve_device(device)
+        device = get_device(device)
         model, config, norm = load_checkpoint(run_dir, device=device)
         return cls(model, config, norm, device=device, autocast=autocast, cuda_graphs=cuda_graphs)
 
@@ -383,13 +383,3 @@ class WorldModel:
         vol = vol_n.cpu().numpy() * np.float32(self.norm.s_v_m3)
         dh[~valid.astype(bool)] = np.nan
         return dh, vol
-
-
-def resolve_device(device: str | torch.device | None) -> torch.device:
-    """``"auto"``/None -> CUDA when available, else CPU; anything else as given (checked)."""
-    if device is None or str(device) == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    dev = torch.device(device)
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise InputError(f"device {device!r} requested but CUDA is not available")
-    return dev

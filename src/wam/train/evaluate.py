@@ -17,7 +17,8 @@ import numpy as np
 
 from wam.datasets.torch_dataset import open_split
 from wam.errors import InputError
-from wam.train.checkpoint import load_checkpoint, resolve_device, save_json
+from wam.train.checkpoint import load_checkpoint, save_json
+from wam.train.device import get_device
 from wam.train.latency import device_name, measure_latency
 from wam.train.metrics import reference_baselines, train_mean_volume_m3
 from wam.train.trainer import evaluate_split
@@ -52,7 +53,7 @@ def evaluate_run(run_dir: str | os.PathLike, *, data: str | os.PathLike | None =
     from wam.schemas.store import SampleStore
     from wam.train.models import count_parameters
 
-    dev = resolve_device(device)
+    dev = get_device(device)
     model, config, norm = load_checkpoint(run_dir, device=dev)
     path = os.fspath(data) if data is not None else config.data
     store = store if store is not None else SampleStore.open(path)

@@ -36,13 +36,13 @@ from wam.train.checkpoint import (
     build_run_model,
     load_training_state,
     read_history,
-    resolve_device,
     save_history,
     save_json,
     save_training_state,
     save_weights,
 )
 from wam.train.config import TrainConfig
+from wam.train.device import get_device
 from wam.train.loss import pixel_weights, world_model_loss
 from wam.train.metrics import MetricAccumulator
 
@@ -342,7 +342,7 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
     """
     t_start = time.perf_counter()
     say = log or (lambda _s: None)
-    device = resolve_device(config.device)
+    device = get_device(config.device)
     dist = _Dist.from_env(device)
     if dist.world_size > 1 and device.type == "cuda":
         device = torch.device("cuda", dist.local_rank)
@@ -557,7 +557,7 @@ def training_throughput(model_name: str = "dignet-l", *, device: str = "auto", b
     """
     from wam.train.models import build_model
 
-    dev = resolve_device(device)
+    dev = get_device(device)
     cuda = dev.type == "cuda"
     if cuda:
         torch.backends.cudnn.benchmark = True
