@@ -294,3 +294,27 @@ def test_eager_run_resumes_with_graphs_on_cuda(tiny_store, tmp_path):
     assert done.status == "done" and done.epochs_completed == 3 and done.epochs_this_call == 2
     assert any("captured" in s for s in lines)
     assert done.history[-1]["train_loss"] < done.history[0]["train_loss"]
+
+
+@pytest.mark.gpu
+@cuda
+def test_static_graph_replays_the_eager_result_for_new_inputs():
+    from wam.train.cuda_graph import StaticGraph
+
+    dev = torch.device("cuda")
+    w = torch.randn(16, 16, device=dev)
+
+    def fn(x, b):
+        return torch.tanh(x @ w + b), (x * 2).sum(dim=1)
+
+    gen = torch.Generator(device="cpu").manual_seed(0)
+    x0, b0 = torch.randn(8, 16, generator=gen).to(dev), torch.randn(16, generator=gen).to(dev)
+    graph = StaticGraph(fn, [x0, b0], warmup=2, context=torch.inference_mode)
+    for _ in range(3):
+        x, b = torch.randn(8, 16, generator=gen).to(dev), torch.randn(16, generator=gen).to(dev)
+        with torch.inference_mode():
+            got = [t.clone() for t in graph(x, b)]
+            want = fn(x, b)
+        for g, e in zip(got, want, strict=True):
+            torch.testing.assert_close(g, e)
+    assert graph.fits([x, b]) and not graph.fits([x[:4], b])

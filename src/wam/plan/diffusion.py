@@ -251,7 +251,7 @@ class ProposalModel:
         )
         self._coeff_list = [tuple(float(v) for v in row) for row in coeff]  # (T, 5) as Python floats
         self.use_cuda_graph = True
-        self._graphs: dict[int, tuple] = {}
+        self._graphs: dict[int, object] = {}  # batch size -> StaticGraph
         self.meta: dict = {}
 
     # -- persistence ------------------------------------------------------------------------------
@@ -355,31 +355,22 @@ class ProposalModel:
             )
 
     def _graph_sample(self, noise, conditioning: Conditioning, n: int) -> np.ndarray | None:
+        from wam.train.cuda_graph import StaticGraph
+
         torch = _torch()
         graph = self._graphs.get(n)
         try:
             if graph is None:
-                static_noise = torch.zeros(noise.shape, device=self.device)
-                static_shift = torch.zeros_like(conditioning.tensor)
-                per_step = Conditioning(static_shift).per_step
-                with torch.inference_mode():
-                    side = torch.cuda.Stream()
-                    side.wait_stream(torch.cuda.current_stream())
-                    with torch.cuda.stream(side):
-                        for _ in range(2):  # warm up kernels and allocator outside the capture
-                            self._reverse(static_noise, per_step)
-                    torch.cuda.current_stream().wait_stream(side)
-                    g = torch.cuda.CUDAGraph()
-                    with torch.cuda.graph(g):
-                        static_out = self._reverse(static_noise, per_step)
-                graph = (g, static_noise, static_shift, static_out)
+                graph = StaticGraph(
+                    lambda x, shift: self._reverse(x, Conditioning(shift).per_step),
+                    [torch.zeros(noise.shape, device=self.device), torch.zeros_like(conditioning.tensor)],
+                    warmup=2,  # kernels and allocator warm outside the capture
+                    context=torch.inference_mode,
+                    non_blocking=True,
+                )
                 self._graphs[n] = graph
-            g, static_noise, static_shift, static_out = graph
             with torch.inference_mode():
-                static_noise.copy_(noise, non_blocking=True)
-                static_shift.copy_(conditioning.tensor)
-                g.replay()
-                return static_out.cpu().numpy().astype(np.float64)
+                return graph(noise, conditioning.tensor).cpu().numpy().astype(np.float64)
         except RuntimeError as err:  # capture unsupported here: run eagerly from now on
             import warnings
 

@@ -30,6 +30,7 @@ from safetensors.torch import load_file, save_file
 from wam.datasets.torch_dataset import Normalization, channel_indices, normalize_inputs
 from wam.errors import InputError
 from wam.train.config import TrainConfig
+from wam.train.cuda_graph import StaticGraph
 from wam.train.device import get_device
 
 __all__ = [
@@ -202,7 +203,7 @@ class GraphedForward:
         self.autocast = bool(autocast)
         self.warmup = int(warmup)
         self.failure: str | None = None
-        self._graphs: dict[tuple, tuple[Any, torch.Tensor, torch.Tensor, torch.Tensor]] = {}
+        self._graphs: dict[tuple, StaticGraph] = {}
         self._pool: Any = None
 
     @property
@@ -224,24 +225,17 @@ class GraphedForward:
             dh, vol = self.model(x)
         return dh.float(), vol.float().reshape(-1)
 
-    def _capture(self, x: torch.Tensor) -> tuple[Any, torch.Tensor, torch.Tensor, torch.Tensor]:
-        dev = x.device
-        static_x = torch.empty_like(x)  # keeps x's memory format
-        static_x.copy_(x)
-        side = torch.cuda.Stream(dev)
-        side.wait_stream(torch.cuda.current_stream(dev))
-        with torch.cuda.stream(side), self._context("cuda", cache=False):
-            for _ in range(self.warmup):
-                self.model(static_x)
-        torch.cuda.current_stream(dev).wait_stream(side)
+    def _capture(self, x: torch.Tensor) -> StaticGraph:
         if self._pool is None:
             self._pool = torch.cuda.graph_pool_handle()
-        graph = torch.cuda.CUDAGraph()
-        with self._context("cuda", cache=False), torch.cuda.graph(graph, pool=self._pool):
+
+        def forward(static_x):
             dh, vol = self.model(static_x)
             # The float casts belong in the graph too, so replay leaves fp32 outputs in place.
-            dh, vol = dh.float(), vol.float().reshape(-1)
-        return graph, static_x, dh, vol
+            return dh.float(), vol.float().reshape(-1)
+
+        return StaticGraph(forward, [x], warmup=self.warmup, pool=self._pool,
+                           context=lambda: self._context("cuda", cache=False))
 
     def __call__(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(delta_h_n [B,R,R], volume_n [B])`` fp32: a graph replay, or eager where no graph can be."""
@@ -263,10 +257,7 @@ class GraphedForward:
                 torch.cuda.synchronize(x.device)
                 return self.eager(x)
             self._graphs[key] = entry
-        graph, static_x, dh, vol = entry
-        static_x.copy_(x)
-        graph.replay()
-        return dh, vol
+        return entry(x)
 
 
 class WorldModel:

@@ -42,6 +42,7 @@ from wam.train.checkpoint import (
     save_weights,
 )
 from wam.train.config import TrainConfig
+from wam.train.cuda_graph import StaticGraph, on_side_stream
 from wam.train.device import get_device
 from wam.train.loss import pixel_weights, world_model_loss
 from wam.train.metrics import MetricAccumulator
@@ -144,20 +145,12 @@ class CapturedStep:
         self.failure: str | None = None
         self.eager_steps = 0
         self.replays = 0
-        self._graph: Any = None
-        self._static_in: list[torch.Tensor] | None = None
-        self._static_out: torch.Tensor | None = None
+        self._graph: StaticGraph | None = None
 
     @property
     def captured(self) -> bool:
         """Whether the step has been captured (later steps replay it)."""
         return self._graph is not None
-
-    def _fits(self, tensors: tuple[torch.Tensor, ...]) -> bool:
-        static = self._static_in
-        return static is not None and len(static) == len(tensors) and all(
-            a.shape == b.shape and a.dtype == b.dtype and a.device == b.device
-            for a, b in zip(static, tensors, strict=True))
 
     def _eager(self, tensors: tuple[torch.Tensor, ...]) -> torch.Tensor:
         self.eager_steps += 1
@@ -168,44 +161,27 @@ class CapturedStep:
         dev = tensors[0].device
         if dev.type != "cuda":
             return self.step(*tensors)
-        side = torch.cuda.Stream(dev)
-        side.wait_stream(torch.cuda.current_stream(dev))
-        with torch.cuda.stream(side):
-            out = self.step(*tensors)
-        torch.cuda.current_stream(dev).wait_stream(side)
-        return out
+        return on_side_stream(lambda: self.step(*tensors), dev)
 
     def _capture(self, tensors: tuple[torch.Tensor, ...]) -> torch.Tensor:
-        self._static_in = [torch.empty_like(t) for t in tensors]
-        for static, t in zip(self._static_in, tensors, strict=True):
-            static.copy_(t)
-        if self.before_capture is not None:
-            self.before_capture()
-        graph = torch.cuda.CUDAGraph()
-        with torch.cuda.graph(graph):
-            out = self.step(*self._static_in)
-        self._graph, self._static_out = graph, out
+        self._graph = StaticGraph(self.step, tensors, before_capture=self.before_capture)
         # Capture records without computing: replay once for this batch.
-        graph.replay()
         self.replays += 1
-        return out
+        return self._graph(*tensors)
 
     def __call__(self, *tensors: torch.Tensor) -> torch.Tensor:
         if self._graph is not None:
-            if not self._fits(tensors):
+            if not self._graph.fits(tensors):
                 return self._eager(tensors)
-            for static, t in zip(self._static_in, tensors, strict=True):
-                static.copy_(t)
-            self._graph.replay()
             self.replays += 1
-            return self._static_out
+            return self._graph(*tensors)
         if self.failure is not None or self.eager_steps < self.warmup:
             return self._warm(tensors) if self.failure is None else self._eager(tensors)
         try:
             return self._capture(tensors)
         except Exception as err:  # any capture failure (op, driver, memory) falls back to eager
             self.failure = f"{type(err).__name__}: {err}"
-            self._graph, self._static_in, self._static_out = None, None, None
+            self._graph = None
             message = f"CUDA graph capture of the training step failed, training eagerly: {self.failure}"
             (self.log or logging.getLogger(__name__).warning)(message)
             if tensors[0].device.type == "cuda":
