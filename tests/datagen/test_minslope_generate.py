@@ -96,7 +96,7 @@ def test_rerunning_the_same_command_simulates_nothing(serial_store):
 def test_splits_follow_the_geometry(serial_store):
     specs = episode_specs(GenerateConfig(episodes=40, seed=0))
     for s in specs:
-        assert geometries(s.split)[s.pile_index].split == s.split
+        assert s.pile.split == s.split and geometries(s.split)[s.pile.index] == s.pile
     counts = {k: sum(s.split == k for s in specs) for k in ("train", "val", "test")}
     assert counts == {"train": 28, "val": 6, "test": 6}
     out, _ = serial_store

@@ -23,6 +23,7 @@ import numpy as np
 
 import wam
 from wam.adapters.minslope import MINSLOPE_TAU_H_M, record_samples, scoop_record
+from wam.datagen.episodes import EpisodeSpec
 from wam.datagen.minslope.behaviour import BehaviourPolicy, volume_stratum
 from wam.datagen.minslope.env import MinSlopeEnv
 from wam.datagen.minslope.materials import MATERIALS
@@ -31,7 +32,7 @@ from wam.errors import InputError
 from wam.geometry.bucket import Bucket
 from wam.geometry.roi import roi_spec
 
-__all__ = ["EpisodeSpec", "GenerateConfig", "episode_specs", "generate", "simulate_episode"]
+__all__ = ["GenerateConfig", "episode_specs", "generate", "simulate_episode"]
 
 # Split of episode i: 14 of every 20 train, 3 val, 3 test.
 _SPLIT_PATTERN = tuple(
@@ -75,17 +76,6 @@ def _roi_name(roi) -> str:
     return key
 
 
-@dataclass(frozen=True)
-class EpisodeSpec:
-    """One planned episode: id, split, pile index in the split, material name, seed."""
-
-    episode: int
-    split: str
-    pile_index: int
-    material: str
-    seed: int
-
-
 def episode_specs(config: GenerateConfig) -> list[EpisodeSpec]:
     """The deterministic episode plan of ``config``."""
     counters = {"train": 0, "val": 0, "test": 0}
@@ -98,7 +88,8 @@ def episode_specs(config: GenerateConfig) -> list[EpisodeSpec]:
         n_geo = len(geometries(split))
         seed = int(np.random.SeedSequence([config.seed, i]).generate_state(1)[0])
         # Materials advance once per sweep over the split's geometries: every pair gets covered.
-        out.append(EpisodeSpec(i, split, k % n_geo, mats[(k + k // n_geo) % len(mats)], seed))
+        pile = geometries(split)[k % n_geo]
+        out.append(EpisodeSpec(i, split, pile, MATERIALS[mats[(k + k // n_geo) % len(mats)]], seed))
     return out
 
 
@@ -113,8 +104,7 @@ def simulate_episode(
     """
     clock = time.process_time
     t0 = clock()
-    pile = geometries(spec.split)[spec.pile_index]
-    material = MATERIALS[spec.material]
+    pile, material = spec.pile, spec.material
     bucket = Bucket()
     env = MinSlopeEnv(pile, material, seed=spec.seed, bucket=bucket, max_scoops=config.max_scoops)
     policy = BehaviourPolicy(uniform_fraction=config.policy_mix)

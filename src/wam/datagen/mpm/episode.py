@@ -15,13 +15,10 @@ bucket to only 0.70, docs/mpm.md).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from wam.datagen.episodes import EpisodeSpec
 from wam.datagen.minslope.env import MinSlopeEnv
-from wam.datagen.minslope.materials import Material
-from wam.datagen.minslope.piles import PileSpec
 from wam.geometry.action import sample_near_anchor
 from wam.geometry.bucket import Bucket
 from wam.geometry.edge_strip import swept_volumes
@@ -30,22 +27,7 @@ from wam.geometry.scoop_path import ScoopPath, ScoopPathConfig, scoop_profiles
 
 from .paths import MPM_PATH_STYLE, MpmPathStyle, mpm_scoop_path
 
-__all__ = ["EpisodeSpec", "choose_action", "pile_section"]
-
-
-@dataclass(frozen=True)
-class EpisodeSpec:
-    """One MPM episode: a MinSlope pile, material and seed, and its split."""
-
-    episode_id: int
-    pile: PileSpec
-    material: Material
-    seed: int
-    split: str
-
-    def context(self) -> dict:
-        return {"pile": self.pile.name, "family": self.pile.family, "material": self.material.name,
-                "seed": int(self.seed)}
+__all__ = ["choose_action", "pile_section"]
 
 
 def pile_section(spec: EpisodeSpec, *, section_m: float = 12.0, face_margin_m: float = 4.0,

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from wam.adapters.mpm import MPM_TAU_H_M, outcome_sample
+from wam.datagen.episodes import EpisodeSpec
 from wam.datagen.minslope.materials import MATERIALS
 from wam.datagen.minslope.piles import geometries
 from wam.errors import StoreError
@@ -31,7 +32,7 @@ from wam.geometry.roi import roi_spec
 from wam.geometry.trajectory import PHASE_APPROACH, BucketTrajectory
 from wam.schemas.store import StoreWriter
 
-from .episode import EpisodeSpec, choose_action, pile_section
+from .episode import choose_action, pile_section
 from .materials import REPOSE_CALIBRATION_BY_COHESION, mpm_material
 from .paths import MPM_PATH_STYLE
 from .scene import WALL_BELOW_GROUND_M, MpmScene
@@ -57,7 +58,7 @@ def episode_specs(n: int, *, seed: int) -> list[EpisodeSpec]:
         k = counters[split]
         counters[split] += 1
         mat = mats[(i + i // 5) % len(mats)]
-        out.append(EpisodeSpec(i, geoms[k % len(geoms)], mat, seed * 100_003 + i, split))
+        out.append(EpisodeSpec(i, split, geoms[k % len(geoms)], mat, seed * 100_003 + i))
     return out
 
 
@@ -151,14 +152,14 @@ def generate_mpm(
                                                 section_m=section_m))
     specs = episode_specs(episodes, seed=seed)
     done = writer.committed_episodes
-    todo = [s for s in specs if s.episode_id not in done]
+    todo = [s for s in specs if s.episode not in done]
     t_wall = time.time()
     written = 0
     particles: list[int] = []
     with writer:
         for b0 in range(0, len(todo), envs):
             batch = todo[b0:b0 + envs]
-            ids = [s.episode_id for s in batch]
+            ids = [s.episode for s in batch]
             sections = [pile_section(s, section_m=section_m, bucket=bucket) for s in batch]
             mats = [mpm_material(s.material) for s in batch]
             scene = MpmScene([g for g, _ in sections], material=mats, settings=settings, bucket=bucket,
@@ -179,7 +180,7 @@ def generate_mpm(
             else:
                 samples = [[] for _ in batch]
                 anchors = [a for _, a in sections]
-                rngs = [np.random.default_rng([seed, s.episode_id]) for s in batch]
+                rngs = [np.random.default_rng([seed, s.episode]) for s in batch]
                 scene.settle()
                 k0 = 0
                 ended = set()
@@ -229,10 +230,10 @@ def generate_mpm(
                 _save_batch(path, scene, meta, samples)
             for s, rows in zip(batch, samples, strict=True):
                 if not rows:
-                    log(f"mpm: episode {s.episode_id} has no good scoop and is not written")
+                    log(f"mpm: episode {s.episode} has no good scoop and is not written")
                     continue
                 stacked = {name: np.stack([r[name] for r in rows]) for name in rows[0]}
-                writer.append_episode(s.episode_id, stacked, context=s.context(), split=s.split)
+                writer.append_episode(s.episode, stacked, context=s.context(), split=s.split)
                 written += len(rows)
             shutil.rmtree(path, ignore_errors=True)
     if ckpt_root.exists() and not any(ckpt_root.iterdir()):
