@@ -8,7 +8,7 @@ from wam.plan.diffusion import (
     N_STRATA,
     ProposalData,
     ProposalModel,
-    TrainConfig,
+    ProposalTrainConfig,
     downsample_height,
     stage_weights,
     strata,
@@ -76,7 +76,7 @@ def test_short_training_covers_action_ranges_and_follows_condition(tmp_path):
     data, _ = _synthetic()
     model = train_proposal(
         data,
-        train=TrainConfig(coverage_steps=200, finetune_steps=40, batch_size=64),
+        train=ProposalTrainConfig(coverage_steps=200, finetune_steps=40, batch_size=64),
         device="cpu",
         progress=False,
     )

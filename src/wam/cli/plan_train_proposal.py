@@ -35,7 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from wam.plan.diffusion import ProposalData, TrainConfig, train_proposal
+    from wam.plan.diffusion import ProposalData, ProposalTrainConfig, train_proposal
     from wam.plan.proposal_data import load_transitions, save_transitions, simulate_training_data
 
     out = Path(args.out)
@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"train-proposal: simulated {len(data)} transitions -> {cache}")
     else:
         data = ProposalData.from_store(args.data)
-    cfg = TrainConfig(
+    cfg = ProposalTrainConfig(
         coverage_steps=args.coverage_steps,
         finetune_steps=args.finetune_steps,
         batch_size=args.batch_size,

@@ -42,7 +42,7 @@ __all__ = [
     "DiffusionConfig",
     "ProposalData",
     "ProposalModel",
-    "TrainConfig",
+    "ProposalTrainConfig",
     "downsample_height",
     "strata",
     "train_proposal",
@@ -486,7 +486,7 @@ class ProposalData:
 
 
 @dataclass(frozen=True)
-class TrainConfig:
+class ProposalTrainConfig:
     """Two-stage training schedule.
 
     Attributes:
@@ -538,7 +538,7 @@ def stage_weights(data: ProposalData, *, stage: str, boost: float = 1.6) -> tupl
 def train_proposal(
     data: ProposalData,
     *,
-    train: TrainConfig = TrainConfig(),
+    train: ProposalTrainConfig = ProposalTrainConfig(),
     config: DiffusionConfig | None = None,
     device: str = "auto",
     progress: bool | None = None,
