@@ -107,3 +107,12 @@ def test_dignet_l_training_and_inference_capture_cuda_graphs():
     assert graph["cuda_graphs"], graph["graph_failure"]
     assert graph["samples_per_s"] > 0
     assert isinstance(lat["graph"], dict) and lat["graph"][5] > 0, lat["graph"]
+
+
+def test_train_leaves_the_callers_config_alone(tiny_store, tmp_path):
+    cfg = config(tiny_store, epochs=1, batch_size=8)
+    before = TrainConfig(**vars(cfg))
+    train(cfg, out=tmp_path / "run", log=None)
+    assert cfg == before and cfg.roi_cells is None and cfg.domain is None
+    saved, _ = TrainConfig.load(tmp_path / "run" / "config.json")
+    assert saved.roi_cells == tiny_store.roi_cells

@@ -13,6 +13,7 @@ draws the same balanced epoch order and takes a strided share of it (Distributed
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import os
@@ -302,12 +303,224 @@ def _set_rng_state(state: dict[str, Any]) -> None:
         torch.cuda.set_rng_state_all([s.cpu() for s in state["cuda"]])
 
 
+def _silent(_line: str) -> None:
+    pass
+
+
+@dataclass(frozen=True)
+class _Modes:
+    """What the device allows of the config's speed options."""
+
+    cuda: bool
+    amp: bool
+    channels_last: bool
+    graphs: bool
+
+    @classmethod
+    def of(cls, config: TrainConfig, device: torch.device, dist: _Dist, say: Callable[[str], None]) -> _Modes:
+        cuda = device.type == "cuda"
+        if cuda:
+            torch.backends.cudnn.benchmark = True
+            torch.backends.cuda.matmul.allow_tf32 = True
+            torch.backends.cudnn.allow_tf32 = True
+        graphs = config.cuda_graphs and cuda
+        if graphs and (dist.world_size > 1 or config.compile):
+            # DDP's bucketed all-reduce needs its own capture recipe; torch.compile's "reduce-overhead"
+            # mode has its own graphs.
+            say(f"CUDA graphs off: not combined with {'DDP' if dist.world_size > 1 else 'torch.compile'}")
+            graphs = False
+        return cls(cuda, config.amp and cuda, config.channels_last and cuda, graphs)
+
+
+@dataclass
+class _Progress:
+    """Where the run stands: the next epoch, the best validation loss so far and the history."""
+
+    start_epoch: int = 0
+    best: float = math.inf
+    best_epoch: int = 0
+    bad: int = 0
+    history: list[dict[str, Any]] = field(default_factory=list)
+
+    def record(self, val_loss: float, epoch: int) -> bool:
+        """Count epoch ``epoch`` (1-based) for early stopping; whether it improved on the best."""
+        if val_loss < self.best:
+            self.best, self.best_epoch, self.bad = val_loss, epoch, 0
+            return True
+        self.bad += 1
+        return False
+
+
+def _place(config: TrainConfig) -> tuple[torch.device, _Dist]:
+    """The device of this rank and the DDP layout (``torchrun`` sets ``WORLD_SIZE``)."""
+    device = get_device(config.device)
+    dist = _Dist.from_env(device)
+    if dist.world_size > 1 and device.type == "cuda":
+        device = torch.device("cuda", dist.local_rank)
+        torch.cuda.set_device(device)
+    return device, dist
+
+
+def _bind_store(config: TrainConfig, store: Any) -> TrainConfig:
+    """A copy of ``config`` with the store's ROI size and domain (the caller's config is not changed)."""
+    domain = str(getattr(store, "domain", None) or dict(store.attrs).get("domain", "unknown"))
+    return dataclasses.replace(config, roi_cells=int(store.roi_cells), domain=domain)
+
+
+def _finished(prior: dict[str, Any], config: TrainConfig) -> bool:
+    # "done" means the epoch limit was reached: a larger --epochs extends the run; early stopping is final.
+    return prior.get("status") == "early-stopped" or (
+        prior.get("status") == "done" and int(prior.get("epoch", 0)) >= config.epochs)
+
+
+def _open_splits(store: Any, config: TrainConfig, device: torch.device, norm: Normalization,
+                 say: Callable[[str], None]):
+    train_split = open_split(store, "train", inputs=config.inputs, device=device, norm=norm,
+                             mode=config.data_mode)
+    val_split = open_split(store, "val", inputs=config.inputs, device=device, norm=norm,
+                           mode=config.data_mode)
+    if len(val_split) == 0:
+        say(f"{config.data}: no validation samples; early stopping watches the training split")
+        val_split = train_split
+    return train_split, val_split
+
+
+def _build(config: TrainConfig, device: torch.device, modes: _Modes):
+    """The model, AdamW and the plateau scheduler of the config."""
+    model = build_run_model(config).to(device)
+    if modes.channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    # The fused CUDA kernel updates every parameter in a few launches instead of several per tensor.
+    opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay,
+                            fused=True if device.type == "cuda" else None, capturable=modes.graphs)
+    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, mode="min", factor=config.plateau_factor,
+                                                       patience=config.plateau_patience, min_lr=config.min_lr)
+    return model, opt, sched
+
+
+def _resume(run: Path, model, opt, sched, *, device: torch.device, modes: _Modes,
+            say: Callable[[str], None]) -> _Progress:
+    """Load the run folder's training state into model, optimizer and scheduler, if it has one."""
+    progress = _Progress()
+    state = load_training_state(run, map_location=device)
+    if state is not None:
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["scheduler"])
+        _set_rng_state(state["rng"])
+        progress = _Progress(int(state["epoch"]), float(state["best_val_loss"]), int(state["best_epoch"]),
+                             int(state["bad_epochs"]), read_history(run)[:int(state["epoch"])])
+        say(f"{run}: resuming after epoch {progress.start_epoch} "
+            f"(best {progress.best:.5f} at epoch {progress.best_epoch})")
+    if modes.cuda or state is not None:
+        # A loaded state brings its own flags and learning-rate type (it may come from the other mode).
+        _optimizer_mode(opt, device=device, capturable=modes.graphs)
+    return progress
+
+
+def _step_functions(model, opt, config: TrainConfig, norm: Normalization, *, device: torch.device,
+                    dist: _Dist, modes: _Modes, say: Callable[[str], None]):
+    """The network the step runs (DDP, compiled), the eager step and its CUDA graph (or None)."""
+    net: torch.nn.Module = model
+    has_aux = callable(getattr(model, "auxiliary_loss", None))
+    if dist.world_size > 1:
+        net = torch.nn.parallel.DistributedDataParallel(
+            model, device_ids=[device.index] if modes.cuda else None, find_unused_parameters=has_aux)
+    if config.compile:
+        net = torch.compile(net, mode=None if config.compile_mode == "default" else config.compile_mode)
+    step_fn = _make_step(net, model, opt, amp=modes.amp, channels_last=modes.channels_last, tau_n=norm.tau_n,
+                         lambda_v=config.lambda_v, autocast_cache=not modes.graphs)
+    graphed = (CapturedStep(step_fn, before_capture=lambda: opt.zero_grad(set_to_none=True), log=say)
+               if modes.graphs else None)
+    return net, step_fn, graphed
+
+
+@dataclass
+class _EpochSums:
+    sums: torch.Tensor  # [total, terrain, volume, auxiliary] summed over steps
+    steps: int
+    seen: int
+    aborted: bool  # the time budget ran out mid-epoch
+
+
+def _train_epoch(net, train_split, step_fn, graphed: CapturedStep | None, *, epoch: int, config: TrainConfig,
+                 device: torch.device, dist: _Dist, show: bool, t_start: float,
+                 say: Callable[[str], None]) -> _EpochSums:
+    """One pass over the epoch's balanced order (this rank's share)."""
+    from tqdm.auto import tqdm
+
+    budget = config.time_budget_s
+    rng = np.random.default_rng([config.seed, epoch])
+    order = train_split.epoch_order(rng=rng, balanced=config.balanced)
+    order = shard_indices(order, rank=dist.rank, world_size=dist.world_size)
+    drop_last = len(order) >= config.batch_size
+    steps = len(order) // config.batch_size if drop_last else math.ceil(len(order) / config.batch_size)
+    net.train()
+    out = _EpochSums(torch.zeros(4, device=device), steps, 0, False)
+    bar = tqdm(total=steps, desc=f"epoch {epoch + 1}/{config.epochs}", disable=not show, leave=False,
+               unit="step")
+    for step, batch in enumerate(train_split.batches(order, batch_size=config.batch_size,
+                                                     drop_last=drop_last, rng=rng)):
+        tensors = (batch.x, batch.delta_h, batch.valid, batch.volume, batch.volume_valid)
+        # A graph needs the same shapes every step: epochs without drop_last run eagerly.
+        captured_before = graphed is not None and graphed.captured
+        out.sums += graphed(*tensors) if graphed is not None and drop_last else step_fn(*tensors)
+        if graphed is not None and graphed.captured and not captured_before:
+            say(f"CUDA graph: training step captured after {graphed.warmup} eager steps")
+        out.seen += len(batch.index)
+        bar.update(1)
+        if show and step % 50 == 0:
+            bar.set_postfix(loss=f"{out.sums[0].item() / (step + 1):.4f}")
+        # A hard stop inside an epoch keeps a time-boxed command from being killed mid-save.
+        if budget is not None and step % 50 == 49 and time.perf_counter() - t_start > budget:
+            out.aborted = True
+            break
+    bar.close()
+    return out
+
+
+def _history_row(epoch: int, opt, tr: list[float], val: dict[str, float], *, samples_per_s: float,
+                 epoch_s: float, elapsed_s: float) -> dict[str, Any]:
+    return {"epoch": epoch + 1, "lr": float(opt.param_groups[0]["lr"]), "train_loss": tr[0],
+            "train_terrain_loss": tr[1], "train_volume_loss": tr[2], "train_aux_loss": tr[3],
+            "val_loss": val["loss"], "val_terrain_loss": val["terrain_loss"],
+            "val_volume_loss": val["volume_loss"], "val_terrain_mae_m": val["terrain_mae_m"],
+            "val_changed_mae_m": val["changed_mae_m"], "val_changed_iou": val["changed_iou"],
+            "val_volume_mae_m3": val["volume_mae_m3"], "samples_per_s": samples_per_s, "epoch_s": epoch_s,
+            "elapsed_s": elapsed_s}
+
+
+def _epoch_line(row: dict[str, Any], epochs: int, *, improved: bool) -> str:
+    return (f"epoch {row['epoch']:3d}/{epochs} train {row['train_loss']:.4f} val {row['val_loss']:.4f} "
+            f"terrain MAE {row['val_terrain_mae_m'] * 1e3:.2f} mm "
+            f"changed MAE {row['val_changed_mae_m'] * 1e3:.2f} mm "
+            f"IoU {row['val_changed_iou']:.3f} vol MAE {row['val_volume_mae_m3']:.3f} m3 "
+            f"lr {row['lr']:.2e} {row['samples_per_s']:.0f} samples/s{' *' if improved else ''}")
+
+
+def _save_epoch(run: Path, config: TrainConfig, model, opt, sched, progress: _Progress, *, epoch: int,
+                improved: bool, status: str, n_params: int) -> None:
+    """The run folder after epoch ``epoch`` (0-based): weights if best, resume state, history, config."""
+    if improved:
+        save_weights(model, run / WEIGHTS)
+    save_training_state({"model": model.state_dict(), "optimizer": opt.state_dict(),
+                         "scheduler": sched.state_dict(), "rng": _rng_state(), "epoch": epoch + 1,
+                         "best_val_loss": progress.best, "best_epoch": progress.best_epoch,
+                         "bad_epochs": progress.bad}, run)
+    save_history(progress.history, run / HISTORY)
+    finished = status == "early-stopped" or epoch + 1 >= config.epochs
+    config.save(run / CONFIG, extra={
+        "status": status if finished else "running", "epoch": epoch + 1, "best_epoch": progress.best_epoch,
+        "best_val_loss": progress.best, "parameters": n_params})
+
+
 def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, progress: bool = True,
           log: Callable[[str], None] | None = print) -> TrainResult:
     """Train (or resume) a world model into the run folder ``out``.
 
     Args:
-        config: The run's settings; ``config.data`` is the store path.
+        config: The run's settings; ``config.data`` is the store path. Not modified: the run's
+            config (with the store's ROI size and domain) is saved in ``out``.
         out: Run folder; created, or resumed when it holds a run with the same settings.
         store: An already open ``SampleStore`` (default: open ``config.data``).
         progress: Show a tqdm bar (only when stderr is a terminal).
@@ -317,25 +530,16 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
         InputError: Bad settings, an empty training split, or a run folder of another config.
     """
     t_start = time.perf_counter()
-    say = log or (lambda _s: None)
-    device = get_device(config.device)
-    dist = _Dist.from_env(device)
-    if dist.world_size > 1 and device.type == "cuda":
-        device = torch.device("cuda", dist.local_rank)
-        torch.cuda.set_device(device)
-    if not dist.main:
-        say = lambda _s: None  # noqa: E731
+    device, dist = _place(config)
+    say = (log or _silent) if dist.main else _silent
     store = store if store is not None else _open_store(config.data)
-    config.roi_cells = int(store.roi_cells)
-    config.domain = str(getattr(store, "domain", None) or dict(store.attrs).get("domain", "unknown"))
+    config = _bind_store(config, store)
     if len(np.asarray(store.split_indices("train"))) == 0:
         raise InputError(f"{config.data or store.path}: the train split is empty")
     norm = Normalization.from_store(store)
     run = Path(out)
     prior = _check_resume(run, config)
-    # "done" means the epoch limit was reached: a larger --epochs extends the run; early stopping is final.
-    if prior.get("status") == "early-stopped" or (
-            prior.get("status") == "done" and int(prior.get("epoch", 0)) >= config.epochs):
+    if _finished(prior, config):
         history = read_history(run)
         say(f"{run}: already finished ({prior['status']}, {len(history)} epochs)")
         return TrainResult(run, "already-finished", len(history), 0, int(prior.get("best_epoch", 0)),
@@ -344,173 +548,71 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
         run.mkdir(parents=True, exist_ok=True)
 
     torch.manual_seed(config.seed)
-    cuda = device.type == "cuda"
-    if cuda:
-        torch.backends.cudnn.benchmark = True
-        torch.backends.cuda.matmul.allow_tf32 = True
-        torch.backends.cudnn.allow_tf32 = True
-    amp = config.amp and cuda
-    channels_last = config.channels_last and cuda
-    graphs = config.cuda_graphs and cuda
-    if graphs and (dist.world_size > 1 or config.compile):
-        # DDP's bucketed all-reduce needs its own capture recipe; torch.compile's "reduce-overhead"
-        # mode has its own graphs.
-        say(f"CUDA graphs off: not combined with {'DDP' if dist.world_size > 1 else 'torch.compile'}")
-        graphs = False
-
-    train_split = open_split(store, "train", inputs=config.inputs, device=device, norm=norm,
-                             mode=config.data_mode)
-    val_split = open_split(store, "val", inputs=config.inputs, device=device, norm=norm,
-                           mode=config.data_mode)
-    if len(val_split) == 0:
-        say(f"{config.data}: no validation samples; early stopping watches the training split")
-        val_split = train_split
-
-    model = build_run_model(config).to(device)
-    if channels_last:
-        model = model.to(memory_format=torch.channels_last)
-    # The fused CUDA kernel updates every parameter in a few launches instead of several per tensor.
-    opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay,
-                            fused=True if device.type == "cuda" else None, capturable=graphs)
-    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, mode="min", factor=config.plateau_factor,
-                                                       patience=config.plateau_patience, min_lr=config.min_lr)
-    start_epoch, best, best_epoch, bad = 0, math.inf, 0, 0
-    history: list[dict[str, Any]] = []
-    state = load_training_state(run, map_location=device)
-    if state is not None:
-        model.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        sched.load_state_dict(state["scheduler"])
-        _set_rng_state(state["rng"])
-        start_epoch, best, best_epoch, bad = (int(state["epoch"]), float(state["best_val_loss"]),
-                                              int(state["best_epoch"]), int(state["bad_epochs"]))
-        history = read_history(run)[:start_epoch]
-        say(f"{run}: resuming after epoch {start_epoch} (best {best:.5f} at epoch {best_epoch})")
-    if cuda or state is not None:
-        # A loaded state brings its own flags and learning-rate type (it may come from the other mode).
-        _optimizer_mode(opt, device=device, capturable=graphs)
+    modes = _Modes.of(config, device, dist, say)
+    train_split, val_split = _open_splits(store, config, device, norm, say)
+    model, opt, sched = _build(config, device, modes)
+    state = _resume(run, model, opt, sched, device=device, modes=modes, say=say)
     if dist.main:
         save_json(norm.to_dict(), run / NORM)
-
-    net: torch.nn.Module = model
-    has_aux = callable(getattr(model, "auxiliary_loss", None))
-    if dist.world_size > 1:
-        net = torch.nn.parallel.DistributedDataParallel(
-            model, device_ids=[device.index] if cuda else None, find_unused_parameters=has_aux)
-    if config.compile:
-        net = torch.compile(net, mode=None if config.compile_mode == "default" else config.compile_mode)
-    step_fn = _make_step(net, model, opt, amp=amp, channels_last=channels_last, tau_n=norm.tau_n,
-                         lambda_v=config.lambda_v, autocast_cache=not graphs)
-    graphed = (CapturedStep(step_fn, before_capture=lambda: opt.zero_grad(set_to_none=True), log=say)
-               if graphs else None)
-    announced = False
+    net, step_fn, graphed = _step_functions(model, opt, config, norm, device=device, dist=dist, modes=modes,
+                                            say=say)
     n_params = sum(p.numel() for p in model.parameters())
     say(f"train {config.model} inputs={config.inputs} roi={config.roi_cells} on {device}: "
         f"{len(train_split)} train / {len(val_split)} val samples "
         f"({type(train_split).__name__}), {n_params / 1e6:.2f} M parameters")
 
-    from tqdm.auto import tqdm
-
     show = progress and dist.main and sys.stderr.isatty()
     status = "done"
+    history = state.history
     epoch_estimate = float(history[-1]["epoch_s"]) if history and "epoch_s" in history[-1] else None
     budget = config.time_budget_s
     epochs_this_call = 0
-    for epoch in range(start_epoch, config.epochs):
+    for epoch in range(state.start_epoch, config.epochs):
         elapsed = time.perf_counter() - t_start
         if budget is not None and epoch_estimate is not None and elapsed + epoch_estimate > budget:
             status = "time-budget"
             break
         t_epoch = time.perf_counter()
-        rng = np.random.default_rng([config.seed, epoch])
-        order = train_split.epoch_order(rng=rng, balanced=config.balanced)
-        order = shard_indices(order, rank=dist.rank, world_size=dist.world_size)
-        drop_last = len(order) >= config.batch_size
-        steps = len(order) // config.batch_size if drop_last else math.ceil(len(order) / config.batch_size)
-        net.train()
-        sums = torch.zeros(4, device=device)
-        seen = 0
-        bar = tqdm(total=steps, desc=f"epoch {epoch + 1}/{config.epochs}", disable=not show, leave=False,
-                   unit="step")
-        aborted = False
-        for step, batch in enumerate(train_split.batches(order, batch_size=config.batch_size,
-                                                         drop_last=drop_last, rng=rng)):
-            tensors = (batch.x, batch.delta_h, batch.valid, batch.volume, batch.volume_valid)
-            # A graph needs the same shapes every step: epochs without drop_last run eagerly.
-            sums += graphed(*tensors) if graphed is not None and drop_last else step_fn(*tensors)
-            if graphed is not None and graphed.captured and not announced:
-                say(f"CUDA graph: training step captured after {graphed.warmup} eager steps")
-                announced = True
-            seen += len(batch.index)
-            bar.update(1)
-            if show and step % 50 == 0:
-                bar.set_postfix(loss=f"{sums[0].item() / (step + 1):.4f}")
-            # A hard stop inside an epoch keeps a time-boxed command from being killed mid-save.
-            if budget is not None and step % 50 == 49 and time.perf_counter() - t_start > budget:
-                aborted = True
-                break
-        bar.close()
-        if aborted:
+        sums = _train_epoch(net, train_split, step_fn, graphed, epoch=epoch, config=config, device=device,
+                            dist=dist, show=show, t_start=t_start, say=say)
+        if sums.aborted:
             status = "time-budget"
             say(f"epoch {epoch + 1}: time budget reached mid-epoch; resuming will redo this epoch")
             break
-        if cuda:
+        if modes.cuda:
             torch.cuda.synchronize(device)
         train_s = time.perf_counter() - t_epoch
-        n_steps = max(steps, 1)
-        tr = (sums / n_steps).tolist()
-        val = evaluate_split(model, val_split, norm=norm, amp=amp, channels_last=channels_last,
+        tr = (sums.sums / max(sums.steps, 1)).tolist()
+        val = evaluate_split(model, val_split, norm=norm, amp=modes.amp, channels_last=modes.channels_last,
                              lambda_v=config.lambda_v, batch_size=max(256, config.batch_size))
         sched.step(val["loss"])
-        improved = val["loss"] < best
-        if improved:
-            best, best_epoch, bad = val["loss"], epoch + 1, 0
-        else:
-            bad += 1
-        epoch_s = time.perf_counter() - t_epoch
-        epoch_estimate = epoch_s
-        row = {"epoch": epoch + 1, "lr": float(opt.param_groups[0]["lr"]), "train_loss": tr[0],
-               "train_terrain_loss": tr[1], "train_volume_loss": tr[2], "train_aux_loss": tr[3],
-               "val_loss": val["loss"], "val_terrain_loss": val["terrain_loss"],
-               "val_volume_loss": val["volume_loss"], "val_terrain_mae_m": val["terrain_mae_m"],
-               "val_changed_mae_m": val["changed_mae_m"], "val_changed_iou": val["changed_iou"],
-               "val_volume_mae_m3": val["volume_mae_m3"],
-               "samples_per_s": seen * dist.world_size / max(train_s, 1e-9), "epoch_s": epoch_s,
-               "elapsed_s": time.perf_counter() - t_start}
+        improved = state.record(val["loss"], epoch + 1)
+        epoch_estimate = epoch_s = time.perf_counter() - t_epoch
+        rate = sums.seen * dist.world_size / max(train_s, 1e-9)
+        row = _history_row(epoch, opt, tr, val, samples_per_s=rate, epoch_s=epoch_s,
+                           elapsed_s=time.perf_counter() - t_start)
         history.append(row)
         epochs_this_call += 1
-        stop = bad >= config.early_stop_patience
+        stop = state.bad >= config.early_stop_patience
         if stop:
             status = "early-stopped"
         if dist.main:
-            if improved:
-                save_weights(model, run / WEIGHTS)
-            save_training_state({"model": model.state_dict(), "optimizer": opt.state_dict(),
-                                 "scheduler": sched.state_dict(), "rng": _rng_state(), "epoch": epoch + 1,
-                                 "best_val_loss": best, "best_epoch": best_epoch, "bad_epochs": bad}, run)
-            save_history(history, run / HISTORY)
-            finished = stop or epoch + 1 >= config.epochs
-            config.save(run / CONFIG, extra={
-                "status": status if finished else "running", "epoch": epoch + 1, "best_epoch": best_epoch,
-                "best_val_loss": best, "parameters": n_params})
-        say(f"epoch {epoch + 1:3d}/{config.epochs} train {tr[0]:.4f} val {val['loss']:.4f} "
-            f"terrain MAE {val['terrain_mae_m'] * 1e3:.2f} mm "
-            f"changed MAE {val['changed_mae_m'] * 1e3:.2f} mm "
-            f"IoU {val['changed_iou']:.3f} vol MAE {val['volume_mae_m3']:.3f} m3 "
-            f"lr {row['lr']:.2e} {row['samples_per_s']:.0f} samples/s{' *' if improved else ''}")
+            _save_epoch(run, config, model, opt, sched, state, epoch=epoch, improved=improved, status=status,
+                        n_params=n_params)
+        say(_epoch_line(row, config.epochs, improved=improved))
         if stop:
             break
-    if dist.main:
-        if status == "time-budget" or not history:
-            config.save(run / CONFIG, extra={"status": "time-budget" if history else "running",
-                                             "epoch": len(history), "best_epoch": best_epoch,
-                                             "best_val_loss": best, "parameters": n_params})
+    if dist.main and (status == "time-budget" or not history):
+        config.save(run / CONFIG, extra={"status": "time-budget" if history else "running",
+                                         "epoch": len(history), "best_epoch": state.best_epoch,
+                                         "best_val_loss": state.best, "parameters": n_params})
     if dist.world_size > 1:
         import torch.distributed as tdist
 
         tdist.barrier()
-    say(f"{run}: {status} after {len(history)} epochs (best val loss {best:.5f} at epoch {best_epoch})")
-    return TrainResult(run, status, len(history), epochs_this_call, best_epoch, best, history)
+    say(f"{run}: {status} after {len(history)} epochs (best val loss {state.best:.5f} at epoch "
+        f"{state.best_epoch})")
+    return TrainResult(run, status, len(history), epochs_this_call, state.best_epoch, state.best, history)
 
 
 def training_throughput(model_name: str = "dignet-l", *, device: str = "auto", batch_size: int = 32,
