@@ -9,7 +9,7 @@ import pytest
 
 from wam.cli.main import main
 from wam.plan.closed_loop import EpisodeResult
-from wam.plan.evaluate import paired_n10, table_v, write_outputs
+from wam.plan.table_v import paired_n10, table_v, write_outputs
 
 
 def _ep(policy, episode, n, success, residual, load):
