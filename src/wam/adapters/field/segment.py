@@ -10,6 +10,7 @@ like a scoop but misses a stage is reported as skipped with the stage it lacks.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -66,6 +67,101 @@ def dwells(t_s: np.ndarray, still: np.ndarray, *, min_s: float) -> list[tuple[in
     return out
 
 
+class _Log(NamedTuple):
+    """The segmentation's signals on one clock (see :func:`find_events`), with the sample spacing."""
+
+    t_s: np.ndarray
+    speed_mps: np.ndarray
+    boom_rad: np.ndarray
+    bucket_rad: np.ndarray
+    dt_s: np.ndarray
+
+
+class _Verdict(NamedTuple):
+    """What the stretch between two dwells is.
+
+    ``status``: ``"none"`` (no scoop candidate: travel, dumping), ``"skip"`` (looked like a scoop but
+    is not one; ``reason`` says why), ``"short"`` (a stage is missing before this stop, but a later
+    stop may complete it) or ``"ok"``; ``retreat`` is the log index where the retreat starts.
+    """
+
+    status: str
+    reason: str = ""
+    retreat: int = -1
+
+
+def _gain(x: np.ndarray) -> np.ndarray:
+    """The rise of ``x`` above its lowest value so far."""
+    return x - np.minimum.accumulate(x) if x.size else x
+
+
+def _last_reverse_run(v: np.ndarray, after: int, *, speed_mps: float) -> int:
+    """Start of the last run of reverse motion after index ``after`` (-1: none).
+
+    A lift may back the machine off a little earlier; that is not the retreat.
+    """
+    rev = (v < -speed_mps) & (np.arange(v.size) > after)
+    if not rev.any():
+        return -1
+    r0 = int(np.flatnonzero(rev)[-1])
+    while r0 > 0 and rev[r0 - 1]:
+        r0 -= 1
+    return r0
+
+
+def _no_curl(log: _Log, o: SegmentationOptions, *, start: int, close_end: int, has_retreat: bool,
+             retreat_m: float, curl_gain: np.ndarray) -> _Verdict:
+    """The verdict on a stretch that drives in with the boom low but does not curl enough."""
+    # The loader often stands in the pile while it curls: the stop that closes the stretch is then a
+    # pause inside the scoop, not the post-scoop dwell. Without a retreat, look at the curl through
+    # the end of that stop; if it curls there, look past the stop.
+    if not has_retreat:
+        through = log.boom_rad[start:close_end + 1] + log.bucket_rad[start:close_end + 1]
+        if _gain(through).max() >= o.min_curl_rad:
+            return _Verdict("short", "no curl: the bucket curls only while the loader stands")
+    got = float(np.rad2deg(curl_gain.max())) if curl_gain.size else 0.0
+    # Driving in with the boom low and no curl is repositioning, unless the loader then backs out as
+    # after a scoop: only then is it a scoop that went wrong.
+    if retreat_m >= o.min_retreat_m:
+        return _Verdict("skip", f"no curl: the bucket curls {got:.0f} deg, less than "
+                                f"{np.rad2deg(o.min_curl_rad):.0f} deg")
+    # Not a scoop, but it moved like the start of one: reported, never dropped silently.
+    return _Verdict("skip", f"not a scoop (repositioning?): drives in with the boom low but curls "
+                            f"{got:.0f} deg (less than {np.rad2deg(o.min_curl_rad):.0f} deg) and backs off "
+                            f"{retreat_m:.1f} m (less than {o.min_retreat_m:.1f} m)")
+
+
+def _analyse(log: _Log, o: SegmentationOptions, a1: int, b0: int, b1: int) -> _Verdict:
+    """The stretch after the dwell ending at ``a1`` up to the stop ``[b0, b1]``: approach, curl,
+    lift and retreat, in that order."""
+    seg = slice(a1 + 1, b0)
+    v, boom, bucket, dt = log.speed_mps[seg], log.boom_rad[seg], log.bucket_rad[seg], log.dt_s[seg]
+    fwd_low = np.flatnonzero((v > o.move_speed_mps) & (boom < o.boom_low_rad))
+    # Travel, dumping, or a creep into a dwell while the boom comes down: not a scoop candidate.
+    if fwd_low.size == 0 or float((v[fwd_low] * dt[fwd_low]).sum()) < o.min_approach_m:
+        return _Verdict("none")
+    i_f = int(fwd_low[0])
+    r0 = _last_reverse_run(v, i_f, speed_mps=o.move_speed_mps)
+    retreat_m = float(-(v[r0:] * dt[r0:]).sum()) if r0 >= 0 else 0.0
+    end = r0 if r0 >= 0 else v.size
+    # Curl is the bucket turning in the world (boom + bucket angle), lip up: the relative bucket
+    # angle alone falls while the boom rises through the cut.
+    curl_gain = _gain(boom[i_f:end] + bucket[i_f:end])
+    if curl_gain.size == 0 or curl_gain.max() < o.min_curl_rad:
+        return _no_curl(log, o, start=a1 + 1 + i_f, close_end=b1, has_retreat=r0 >= 0, retreat_m=retreat_m,
+                        curl_gain=curl_gain)
+    i_c = i_f + int(np.argmax(curl_gain >= o.min_curl_rad))
+    # A rise of the boom above its lowest point so far (lowering it is no lift).
+    lift_gain = _gain(boom[i_c:end])
+    if lift_gain.size == 0 or lift_gain.max() < o.min_lift_rad:
+        # The loader often stands while it lifts: a later stop may still complete the scoop.
+        return _Verdict("short", "no lift: the boom does not rise after the curl")
+    if r0 < 0 or retreat_m < o.min_retreat_m:
+        return _Verdict("short", f"no retreat: the loader backs off {retreat_m:.1f} m before it stops "
+                                 f"(at least {o.min_retreat_m:.1f} m)")
+    return _Verdict("ok", retreat=a1 + 1 + r0)
+
+
 def find_events(
     t_s: np.ndarray,
     speed_mps: np.ndarray,
@@ -80,112 +176,29 @@ def find_events(
         The complete events in time order, and the stretches that looked like a scoop but were not.
     """
     o = options
-    still = np.abs(speed_mps) < o.move_speed_mps
-    stops = dwells(t_s, still, min_s=o.dwell_s)
-    dt = np.gradient(t_s) if t_s.size > 1 else np.ones_like(t_s)
+    stops = dwells(t_s, np.abs(speed_mps) < o.move_speed_mps, min_s=o.dwell_s)
+    log = _Log(t_s, speed_mps, boom_rad, bucket_rad, np.gradient(t_s) if t_s.size > 1 else np.ones_like(t_s))
     events: list[LoadingEvent] = []
     skipped: list[Skipped] = []
-
-    def analyse(a1: int, b0: int, b1: int):
-        """('none'|'skip'|'short'|'ok', reason, retreat index) of the stretch between two dwells.
-
-        ``b0``/``b1`` are the first/last index of the closing stop.
-        """
-        seg = slice(a1 + 1, b0)
-        v, boom, bucket = speed_mps[seg], boom_rad[seg], bucket_rad[seg]
-        fwd_low = np.flatnonzero((v > o.move_speed_mps) & (boom < o.boom_low_rad))
-        # Travel, dumping, or a creep into a dwell while the boom comes down: not a scoop candidate.
-        if fwd_low.size == 0 or float((v[fwd_low] * dt[seg][fwd_low]).sum()) < o.min_approach_m:
-            return "none", "", -1
-        i_f = int(fwd_low[0])
-        # The retreat is the last run of reverse motion before the stop (a lift may back the
-        # machine off a little earlier; that is not the retreat).
-        rev = (v < -o.move_speed_mps) & (np.arange(v.size) > i_f)
-        r0 = -1
-        if rev.any():
-            last = int(np.flatnonzero(rev)[-1])
-            r0 = last
-            while r0 > 0 and rev[r0 - 1]:
-                r0 -= 1
-        retreat_m = float(-(v[r0:] * dt[seg][r0:]).sum()) if r0 >= 0 else 0.0
-        end = r0 if r0 >= 0 else v.size
-        # Curl is the bucket turning in the world (boom + bucket angle), lip up: the relative bucket
-        # angle alone falls while the boom rises through the cut. A rise above its lowest value so far.
-        absolute = boom[i_f:end] + bucket[i_f:end]
-        curl_gain = absolute - np.minimum.accumulate(absolute) if absolute.size else absolute
-        if curl_gain.size == 0 or curl_gain.max() < o.min_curl_rad:
-            # The loader often stands in the pile while it curls: the stop that closes the stretch
-            # is then a pause inside the scoop, not the post-scoop dwell. Without a retreat, look
-            # at the curl through the end of that stop; if it curls there, look past the stop.
-            if r0 < 0:
-                through = boom_rad[a1 + 1 + i_f : b1 + 1] + bucket_rad[a1 + 1 + i_f : b1 + 1]
-                if (through - np.minimum.accumulate(through)).max() >= o.min_curl_rad:
-                    return "short", "no curl: the bucket curls only while the loader stands", -1
-            # Driving in with the boom low and no curl is repositioning, unless the loader then
-            # backs out as after a scoop: only then is it a scoop that went wrong.
-            if retreat_m >= o.min_retreat_m:
-                got = float(np.rad2deg(curl_gain.max())) if curl_gain.size else 0.0
-                return (
-                    "skip",
-                    (
-                        f"no curl: the bucket curls {got:.0f} deg, less than "
-                        f"{np.rad2deg(o.min_curl_rad):.0f} deg"
-                    ),
-                    -1,
-                )
-            # Not a scoop, but it moved like the start of one: reported, never dropped silently.
-            got = float(np.rad2deg(curl_gain.max())) if curl_gain.size else 0.0
-            return (
-                "skip",
-                (
-                    f"not a scoop (repositioning?): drives in with the boom low but curls {got:.0f} deg "
-                    f"(less than {np.rad2deg(o.min_curl_rad):.0f} deg) and backs off {retreat_m:.1f} m "
-                    f"(less than {o.min_retreat_m:.1f} m)"
-                ),
-                -1,
-            )
-        i_c = i_f + int(np.argmax(curl_gain >= o.min_curl_rad))
-        # A rise of the boom above its lowest point so far (lowering it is no lift).
-        after = boom[i_c:end]
-        lift_gain = after - np.minimum.accumulate(after) if after.size else after
-        if lift_gain.size == 0 or lift_gain.max() < o.min_lift_rad:
-            # The loader often stands while it lifts: a later stop may still complete the scoop.
-            return "short", "no lift: the boom does not rise after the curl", -1
-        if r0 < 0 or retreat_m < o.min_retreat_m:
-            return (
-                "short",
-                (
-                    f"no retreat: the loader backs off {retreat_m:.1f} m before it stops "
-                    f"(at least {o.min_retreat_m:.1f} m)"
-                ),
-                -1,
-            )
-        return "ok", "", a1 + 1 + r0
-
     i = 0
     while i < len(stops) - 1:
         a0, a1 = stops[i]
         j = i + 1
-        status, reason, r = analyse(a1, *stops[j])
+        verdict = _analyse(log, o, a1, *stops[j])
         # A pause inside the scoop (the loader stands while it curls or lifts) is no post-scoop
         # stop: look past it, a few stops at most.
-        while status == "short" and j + 1 < len(stops) and j - i < 4:
+        while verdict.status == "short" and j + 1 < len(stops) and j - i < 4:
             j += 1
-            status, reason, r = analyse(a1, *stops[j])
+            verdict = _analyse(log, o, a1, *stops[j])
         b0, b1 = stops[j]
-        if status == "none":
+        if verdict.status == "none":
             i += 1
             continue
-        if status == "ok":
-            events.append(
-                LoadingEvent(
-                    pre_dwell=(float(t_s[a0]), float(t_s[a1])),
-                    start_s=float(t_s[a1]),
-                    retreat_s=float(t_s[r]),
-                    post_dwell=(float(t_s[b0]), float(t_s[b1])),
-                )
-            )
+        if verdict.status == "ok":
+            events.append(LoadingEvent(pre_dwell=(float(t_s[a0]), float(t_s[a1])), start_s=float(t_s[a1]),
+                                       retreat_s=float(t_s[verdict.retreat]),
+                                       post_dwell=(float(t_s[b0]), float(t_s[b1]))))
         else:
-            skipped.append(Skipped(float(t_s[a1]), float(t_s[b0]), reason))
+            skipped.append(Skipped(float(t_s[a1]), float(t_s[b0]), verdict.reason))
         i = j
     return events, skipped
