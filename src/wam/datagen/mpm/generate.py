@@ -16,7 +16,7 @@ import shutil
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +28,7 @@ from wam.datagen.minslope.materials import MATERIALS
 from wam.datagen.minslope.piles import geometries
 from wam.errors import StoreError
 from wam.geometry.bucket import DEFAULT_BUCKET, Bucket
+from wam.geometry.grid import HeightGrid
 from wam.geometry.roi import roi_spec
 from wam.geometry.trajectory import PHASE_APPROACH, BucketTrajectory
 from wam.schemas.store import StoreWriter
@@ -121,6 +122,104 @@ def _load_batch(path: Path, n_envs: int) -> tuple[dict, list[list[dict]]] | None
     return meta, samples
 
 
+@dataclass
+class _BatchState:
+    """Where a batch of episodes (one per scene environment) stands; saved after every scoop."""
+
+    ids: list[int]
+    grids: list[HeightGrid]  # the section grid of each pile (the maps are read on it)
+    samples: list[list[dict]]  # the written-to-be samples of each episode
+    anchors: list[np.ndarray]  # the face anchor of each pile (world, m)
+    rngs: list[np.random.Generator]
+    next_scoop: int
+    ended: set[int]  # environments whose episode has ended (particles through the ground)
+    meta: dict
+
+    def save(self, path: Path, scene: MpmScene) -> None:
+        self.meta.update(scoop=self.next_scoop, anchors=[a.tolist() for a in self.anchors],
+                         rng=[r.bit_generator.state for r in self.rngs], ended=sorted(self.ended))
+        _save_batch(path, scene, self.meta, self.samples)
+
+
+def _start_batch(batch: list[EpisodeSpec], scene: MpmScene, sections: list[tuple[HeightGrid, np.ndarray]],
+                 path: Path, *, seed: int, log: Callable[[str], None]) -> _BatchState:
+    """The batch resumed from its checkpoint at ``path``, or its piles settled for a fresh start."""
+    ids = [s.episode for s in batch]
+    grids = [g for g, _ in sections]
+    saved = _load_batch(path, len(batch))
+    if saved is not None and saved[0].get("ids") == ids:
+        meta, samples = saved
+        scene.load_checkpoint(path / "scene.npz")
+        rngs = [np.random.default_rng() for _ in batch]
+        for r, st in zip(rngs, meta["rng"], strict=True):
+            r.bit_generator.state = st
+        log(f"mpm: resuming episodes {ids} at scoop {int(meta['scoop'])}")
+        anchors = [np.array(a) for a in meta["anchors"]]
+        return _BatchState(ids, grids, samples, anchors, rngs, int(meta["scoop"]), set(meta.get("ended", [])),
+                           meta)
+    scene.settle()
+    return _BatchState(ids, grids, [[] for _ in batch], [a for _, a in sections],
+                       [np.random.default_rng([seed, s.episode]) for s in batch], 0, set(), {"ids": ids})
+
+
+def _scoop_batch(scene: MpmScene, st: _BatchState, k: int, *, scoops: int, bucket: Bucket,
+                 settings: SolverSettings, roi: str, show: bool, t_wall: float,
+                 log: Callable[[str], None]) -> None:
+    """Scoop ``k`` of every running episode of the batch, simulated together; samples kept in ``st``."""
+    from tqdm import tqdm
+
+    # A pile cannot leave a finalized Newton model: an ended episode's pile only settles.
+    plans = [None if e in st.ended else
+             choose_action(surface(scene, e, st.grids[e]), st.anchors[e], st.rngs[e], bucket=bucket)
+             for e in range(len(st.ids))]
+    trimmed = [None if p is None else trim_approach(p[1].trajectory) for p in plans]
+    steps = max(math.ceil((tr.t_s[-1] - tr.t_s[0]) / settings.dt_s) for tr in trimmed if tr is not None)
+    # The remaining ratio is MinSlope's "initial minus loaded" over the initial: only a load removes
+    # particles, so it is the active share of the pile's particles. (A ratio of top-surface volumes is
+    # not: the bucket loosens the surface, which then stands higher, and one CPU episode read 1.01
+    # after its first scoop.)
+    remaining = scene.remaining_fractions()
+    with tqdm(total=steps, disable=not show, desc=f"episodes {st.ids} scoop {k + 1}/{scoops}",
+              leave=False) as bar:
+        outcomes = run_scoops(scene, trimmed, st.grids, progress=bar.update)
+    for e, (plan, oc) in enumerate(zip(plans, outcomes, strict=True)):
+        if plan is None:
+            continue
+        action, scoop = plan
+        if oc.leaked_particles:
+            # Particles fell through the ground plane: the post-scoop map is wrong, and so would every
+            # later scoop of this pile be. The episode ends with its last good scoop; the leaked
+            # particles leave the model.
+            scene.remove(e, np.flatnonzero(below_ground_mask(scene, e)))
+            st.ended.add(e)
+            log(f"mpm: episode {st.ids[e]} scoop {k + 1}/{scoops}: {oc.leaked_particles} particles "
+                f"fell through the ground; the episode ends with {len(st.samples[e])} scoops")
+            continue
+        oc.trajectory = scoop.trajectory  # the full path (ROI frame, sweep) goes in the sample
+        st.samples[e].append(outcome_sample(oc, bucket=bucket, action=action, episode=st.ids[e], step=k,
+                                            remaining_ratio=remaining[e], spec=roi))
+        if scoop.face_found:
+            st.anchors[e] = scoop.b_xy.copy()
+        log(f"mpm: episode {st.ids[e]} scoop {k + 1}/{scoops}: loaded {oc.loaded_volume_m3:.2f} m^3 "
+            f"({oc.removed_particles} particles), sim {oc.sim_time_s:.1f} s, "
+            f"wall {time.time() - t_wall:.0f} s")
+    st.next_scoop = k + 1
+
+
+def _write_batch(writer: StoreWriter, batch: list[EpisodeSpec], st: _BatchState,
+                 log: Callable[[str], None]) -> int:
+    """Append the batch's episodes to the store; returns the samples written."""
+    written = 0
+    for s, rows in zip(batch, st.samples, strict=True):
+        if not rows:
+            log(f"mpm: episode {s.episode} has no good scoop and is not written")
+            continue
+        stacked = {name: np.stack([r[name] for r in rows]) for name in rows[0]}
+        writer.append_episode(s.episode, stacked, context=s.context(), split=s.split)
+        written += len(rows)
+    return written
+
+
 def generate_mpm(
     out: str | Path,
     *,
@@ -138,10 +237,10 @@ def generate_mpm(
 ) -> dict[str, Any]:
     """Simulate ``episodes`` x ``scoops`` MPM scoops and write them to the store at ``out``.
 
-    Returns a summary: samples written, simulated and wall seconds, particles per pile.
+    Episodes run ``envs`` at a time in one scene; a batch is checkpointed after every scoop beside
+    the store (``<out>.ckpt``), so a killed run resumes at its last scoop. Returns a summary: samples
+    written, simulated and wall seconds, particles per pile.
     """
-    from tqdm import tqdm
-
     out = Path(out)
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     show = sys.stderr.isatty() if progress is None else progress
@@ -150,9 +249,8 @@ def generate_mpm(
                          bucket_capacity_m3=bucket.heaped_capacity_m3, tau_h_m=MPM_TAU_H_M,
                          provenance=_provenance(settings, seed=seed, scoops=scoops, envs=envs, device=device,
                                                 section_m=section_m))
-    specs = episode_specs(episodes, seed=seed)
     done = writer.committed_episodes
-    todo = [s for s in specs if s.episode not in done]
+    todo = [s for s in episode_specs(episodes, seed=seed) if s.episode not in done]
     t_wall = time.time()
     written = 0
     particles: list[int] = []
@@ -161,80 +259,18 @@ def generate_mpm(
             batch = todo[b0:b0 + envs]
             ids = [s.episode for s in batch]
             sections = [pile_section(s, section_m=section_m, bucket=bucket) for s in batch]
-            mats = [mpm_material(s.material) for s in batch]
-            scene = MpmScene([g for g, _ in sections], material=mats, settings=settings, bucket=bucket,
-                             device=device, seed=seed + ids[0], walls=True)
+            scene = MpmScene([g for g, _ in sections], material=[mpm_material(s.material) for s in batch],
+                             settings=settings, bucket=bucket, device=device, seed=seed + ids[0], walls=True)
             particles += [scene.envs[e].count for e in range(len(batch))]
             path = ckpt_root / ("batch_" + "_".join(map(str, ids)))
-            state = _load_batch(path, len(batch))
-            if state is not None and state[0].get("ids") == ids:
-                meta, samples = state
-                scene.load_checkpoint(path / "scene.npz")
-                anchors = [np.array(a) for a in meta["anchors"]]
-                rngs = [np.random.default_rng() for _ in batch]
-                for r, st in zip(rngs, meta["rng"], strict=True):
-                    r.bit_generator.state = st
-                k0 = int(meta["scoop"])
-                ended = set(meta.get("ended", []))
-                log(f"mpm: resuming episodes {ids} at scoop {k0}")
-            else:
-                samples = [[] for _ in batch]
-                anchors = [a for _, a in sections]
-                rngs = [np.random.default_rng([seed, s.episode]) for s in batch]
-                scene.settle()
-                k0 = 0
-                ended = set()
-                meta = {"ids": ids}
-            grids = [g for g, _ in sections]
-            for k in range(k0, scoops):
-                if len(ended) == len(batch):
+            st = _start_batch(batch, scene, sections, path, seed=seed, log=log)
+            for k in range(st.next_scoop, scoops):
+                if len(st.ended) == len(batch):
                     break
-                # A pile cannot leave a finalized Newton model: an ended episode's pile only settles.
-                plans = [None if e in ended else
-                         choose_action(surface(scene, e, grids[e]), anchors[e], rngs[e], bucket=bucket)
-                         for e in range(len(batch))]
-                trimmed = [None if p is None else trim_approach(p[1].trajectory) for p in plans]
-                steps = max(math.ceil((tr.t_s[-1] - tr.t_s[0]) / settings.dt_s)
-                            for tr in trimmed if tr is not None)
-                # The remaining ratio is MinSlope's "initial minus loaded" over the initial: only a
-                # load removes particles, so it is the active share of the pile's particles. (A ratio
-                # of top-surface volumes is not: the bucket loosens the surface, which then stands
-                # higher, and one CPU episode read 1.01 after its first scoop.)
-                remaining = scene.remaining_fractions()
-                with tqdm(total=steps, disable=not show, desc=f"episodes {ids} scoop {k + 1}/{scoops}",
-                          leave=False) as bar:
-                    outcomes = run_scoops(scene, trimmed, grids, progress=bar.update)
-                for e, (plan, oc) in enumerate(zip(plans, outcomes, strict=True)):
-                    if plan is None:
-                        continue
-                    action, scoop = plan
-                    if oc.leaked_particles:
-                        # Particles fell through the ground plane: the post-scoop map is wrong, and so
-                        # would every later scoop of this pile be. The episode ends with its last good
-                        # scoop; the leaked particles leave the model.
-                        scene.remove(e, np.flatnonzero(below_ground_mask(scene, e)))
-                        ended.add(e)
-                        log(f"mpm: episode {ids[e]} scoop {k + 1}/{scoops}: {oc.leaked_particles} particles "
-                            f"fell through the ground; the episode ends with {len(samples[e])} scoops")
-                        continue
-                    oc.trajectory = scoop.trajectory  # the full path (ROI frame, sweep) goes in the sample
-                    samples[e].append(outcome_sample(oc, bucket=bucket, action=action, episode=ids[e], step=k,
-                                                     remaining_ratio=remaining[e], spec=roi))
-                    if scoop.face_found:
-                        anchors[e] = scoop.b_xy.copy()
-                    log(f"mpm: episode {ids[e]} scoop {k + 1}/{scoops}: loaded {oc.loaded_volume_m3:.2f} m^3 "
-                        f"({oc.removed_particles} particles), sim {oc.sim_time_s:.1f} s, "
-                        f"wall {time.time() - t_wall:.0f} s")
-                meta.update(scoop=k + 1, anchors=[a.tolist() for a in anchors],
-                            rng=[r.bit_generator.state for r in rngs], ended=sorted(ended))
-                _save_batch(path, scene, meta, samples)
-            for s, rows in zip(batch, samples, strict=True):
-                if not rows:
-                    log(f"mpm: episode {s.episode} has no good scoop and is not written")
-                    continue
-                stacked = {name: np.stack([r[name] for r in rows]) for name in rows[0]}
-                writer.append_episode(s.episode, stacked, context=s.context(), split=s.split)
-                written += len(rows)
+                _scoop_batch(scene, st, k, scoops=scoops, bucket=bucket, settings=settings, roi=roi,
+                             show=show, t_wall=t_wall, log=log)
+                st.save(path, scene)
+            written += _write_batch(writer, batch, st, log)
             shutil.rmtree(path, ignore_errors=True)
     if ckpt_root.exists() and not any(ckpt_root.iterdir()):
         ckpt_root.rmdir()

@@ -172,63 +172,28 @@ class MpmScene:
         self.bucket = bucket
         self.device = device
         self.seed = seed
-        rng = np.random.default_rng(seed)
-        s = settings.spacing_m
-        if particles is None:
-            particles = [particles_from_heights(p, spacing_m=s, jitter=jitter, rng=rng) for p in piles]
-        extents = [
-            (p.x0_m, p.x0_m + p.shape[0] * p.resolution_m) for p in piles
-        ]
-        width = max(hi - lo for lo, hi in extents)
-        stride = env_stride_m if env_stride_m is not None else width + 16.0 * settings.voxel_size_m + 10.0
         self.piles = list(piles)
+        if particles is None:
+            rng = np.random.default_rng(seed)
+            particles = [particles_from_heights(p, spacing_m=settings.spacing_m, jitter=jitter, rng=rng)
+                         for p in piles]
 
         builder = newton.ModelBuilder(up_axis=newton.Axis.Z, gravity=(0.0, 0.0, -9.81))
         SolverImplicitMPM.register_custom_attributes(builder)
-        # Newton's MPM rasterises an "infinite" plane as a 1000 m square mesh centred on the origin
-        # (implicit_mpm_model._get_shape_mesh): piles laid out past x = 500 m fell through the ground.
-        # The ground is a finite plane, then, centred on the origin and covering every pile.
-        x_far = max(abs(extents[0][0]), abs(extents[0][0] + (len(piles) - 1) * stride + width))
-        y_far = max(max(abs(p.y0_m), abs(p.y0_m + p.shape[1] * p.resolution_m)) for p in piles)
-        margin = 50.0
-        builder.add_shape_plane(plane=(0.0, 0.0, 1.0, 0.0), width=2.0 * (x_far + margin),
-                                length=2.0 * (y_far + margin), label="ground_plane",
-                                cfg=newton.ModelBuilder.ShapeConfig(mu=self.material.ground_friction))
-        self.envs: list[_Env] = []
+        offsets, x_far = self._layout(self.piles, settings, env_stride_m)
+        self._add_ground(builder, self.piles, x_far)
         mesh = None
         if bucket is not None:
             tm = collider_bucket_mesh(bucket, margin_m=settings.collider_margin_m,
                                       keep_cavity=settings.collider_keep_cavity)
             mesh = newton.Mesh(np.asarray(tm.vertices, np.float32), np.asarray(tm.faces, np.int32).ravel())
-        for e, (pts, (lo, _), mat) in enumerate(zip(particles, extents, materials, strict=True)):
-            mass = mat.bulk_density_kg_m3 * s**3
-            pts = np.asarray(pts, float)
-            if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
-                raise InputError(f"pile {e}: no particles (empty or flat terrain?)")
-            offset = np.array([e * stride - lo + extents[0][0], 0.0, 0.0])
-            first = builder.particle_count
-            builder.add_particles(
-                pos=[tuple(p) for p in (pts + offset)],
-                vel=[(0.0, 0.0, 0.0)] * len(pts),
-                mass=[mass] * len(pts),
-                radius=[0.5 * s] * len(pts),
-            )
-            body = -1
-            if mesh is not None:
-                body = builder.add_body(is_kinematic=True, label=f"bucket_{e}")
-                builder.add_shape_mesh(
-                    body, mesh=mesh,
-                    cfg=newton.ModelBuilder.ShapeConfig(mu=mat.bucket_friction, density=0.0,
-                                                        margin=settings.collider_margin_m),
-                )
-            self.envs.append(_Env(first, len(pts), offset, body))
+        self.envs: list[_Env] = []
+        for e, (pts, offset, mat) in enumerate(zip(particles, offsets, materials, strict=True)):
+            self.envs.append(self._add_env(builder, e, pts, offset, mat, mesh=mesh))
             if walls:
                 self._add_walls(builder, self.piles[e], offset, mat)
         self.model = builder.finalize(device=device)
-        for key in materials[0].newton_parameters():
-            values = np.concatenate([np.full(env.count, m.newton_parameters()[key], np.float32)
-                                     for env, m in zip(self.envs, materials, strict=True)])
-            getattr(self.model.mpm, key).assign(values)
+        self._assign_materials()
         self.state = self.model.state()
         self._wp = wp
         self._newton = newton
@@ -240,6 +205,64 @@ class MpmScene:
         self._write_bodies({e: (None, None, None) for e in range(len(self.envs))})
         self.solver = SolverImplicitMPM(self.model, settings.newton_config())
         self.solver.reset(self.state)
+
+    @staticmethod
+    def _layout(piles: Sequence[HeightGrid], settings: SolverSettings,
+                env_stride_m: float | None) -> tuple[list[np.ndarray], float]:
+        """Model-frame offset of each pile (side by side along x, ``env_stride_m`` apart) and the
+        half-extent in x of the ground that covers them all [m]."""
+        extents = [(p.x0_m, p.x0_m + p.shape[0] * p.resolution_m) for p in piles]
+        width = max(hi - lo for lo, hi in extents)
+        stride = env_stride_m if env_stride_m is not None else width + 16.0 * settings.voxel_size_m + 10.0
+        offsets = [np.array([e * stride - lo + extents[0][0], 0.0, 0.0]) for e, (lo, _) in enumerate(extents)]
+        x_far = max(abs(extents[0][0]), abs(extents[0][0] + (len(piles) - 1) * stride + width))
+        return offsets, x_far
+
+    def _add_ground(self, builder, piles: Sequence[HeightGrid], x_far: float) -> None:
+        import newton
+
+        # Newton's MPM rasterises an "infinite" plane as a 1000 m square mesh centred on the origin
+        # (implicit_mpm_model._get_shape_mesh): piles laid out past x = 500 m fell through the ground.
+        # The ground is a finite plane, then, centred on the origin and covering every pile.
+        y_far = max(max(abs(p.y0_m), abs(p.y0_m + p.shape[1] * p.resolution_m)) for p in piles)
+        margin = 50.0
+        builder.add_shape_plane(plane=(0.0, 0.0, 1.0, 0.0), width=2.0 * (x_far + margin),
+                                length=2.0 * (y_far + margin), label="ground_plane",
+                                cfg=newton.ModelBuilder.ShapeConfig(mu=self.material.ground_friction))
+
+    def _add_env(self, builder, e: int, pts: np.ndarray, offset: np.ndarray, mat: MpmMaterial, *,
+                 mesh) -> _Env:
+        """Pile ``e``'s particles (world frame ``pts``, moved by ``offset``) and its kinematic bucket."""
+        import newton
+
+        s = self.settings.spacing_m
+        mass = mat.bulk_density_kg_m3 * s**3
+        pts = np.asarray(pts, float)
+        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
+            raise InputError(f"pile {e}: no particles (empty or flat terrain?)")
+        first = builder.particle_count
+        builder.add_particles(
+            pos=[tuple(p) for p in (pts + offset)],
+            vel=[(0.0, 0.0, 0.0)] * len(pts),
+            mass=[mass] * len(pts),
+            radius=[0.5 * s] * len(pts),
+        )
+        body = -1
+        if mesh is not None:
+            body = builder.add_body(is_kinematic=True, label=f"bucket_{e}")
+            builder.add_shape_mesh(
+                body, mesh=mesh,
+                cfg=newton.ModelBuilder.ShapeConfig(mu=mat.bucket_friction, density=0.0,
+                                                    margin=self.settings.collider_margin_m),
+            )
+        return _Env(first, len(pts), offset, body)
+
+    def _assign_materials(self) -> None:
+        """Each particle's Newton material parameters, from its pile's material."""
+        for key in self.materials[0].newton_parameters():
+            values = np.concatenate([np.full(env.count, m.newton_parameters()[key], np.float32)
+                                     for env, m in zip(self.envs, self.materials, strict=True)])
+            getattr(self.model.mpm, key).assign(values)
 
     @staticmethod
     def _add_walls(builder, terrain: HeightGrid, offset: np.ndarray, material: MpmMaterial) -> None:
