@@ -1,8 +1,10 @@
 """wam.geometry: the shared geometry core (numpy/numba, no domain knowledge).
 
-Submodules: ``action`` (7-D action map), ``bucket`` (parametric bucket), ``grid`` (``HeightGrid``),
-``trajectory`` (``BucketTrajectory``), ``roi`` (ROI frames and resampling), ``normals``, ``sweep``
-(sweep mask and dig depth), ``raster`` (points to heights), ``particles`` (loaded volume).
+Submodules: ``action`` (7-D action map), ``rotation`` (the one rotation matrix), ``bucket``
+(parametric bucket), ``grid`` (``HeightGrid``), ``trajectory`` (``BucketTrajectory``), ``roi`` (ROI
+frames and resampling), ``normals``, ``sweep`` (sweep mask and dig depth), ``edge_strip`` (swept
+volume), ``raster`` (points to heights), ``particles`` (loaded volume), ``scoop_path`` (the shared
+scoop path), ``admissibility``, ``linkage`` (the loader's boom-bucket linkage, MuJoCo).
 Import from the submodules; this package only re-exports the most used names.
 """
 
