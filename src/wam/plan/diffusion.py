@@ -23,9 +23,7 @@ Training (:func:`train_proposal`) has two stages over five loaded-volume strata 
 
 from __future__ import annotations
 
-import itertools
 import json
-import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -42,7 +40,7 @@ __all__ = [
     "DiffusionConfig",
     "ProposalData",
     "ProposalModel",
-    "TrainConfig",
+    "ProposalTrainConfig",
     "downsample_height",
     "strata",
     "train_proposal",
@@ -115,82 +113,6 @@ def _torch():
     return torch
 
 
-def _build_net(cfg: DiffusionConfig):
-    torch = _torch()
-    nn = torch.nn
-
-    class TerrainEncoder(nn.Module):
-        """Height (B, n, n) [m] -> normalized height + unit normals -> conv features (B, terrain_dim)."""
-
-        def __init__(self):
-            super().__init__()
-            self.register_buffer("h_mean", torch.tensor(cfg.height_mean_m, dtype=torch.float32))
-            self.register_buffer("h_std", torch.tensor(cfg.height_std_m, dtype=torch.float32))
-            self.cell_m = CONDITION_EXTENT_M / cfg.cells
-            # Narrow channels: the encoder dominates the training cost on a CPU, and a pile's shape on a
-            # 1 m grid needs little capacity.
-            chans = (4, 16, 32, 32, 32)
-            layers = []
-            for cin, cout in itertools.pairwise(chans):
-                layers += [nn.Conv2d(cin, cout, 3, stride=2, padding=1), nn.SiLU()]
-            self.conv = nn.Sequential(*layers)
-            side = cfg.cells
-            for _ in range(4):
-                side = (side + 1) // 2
-            # Flatten (not pool) the coarse map: where the pile is matters to the action.
-            self.proj = nn.Linear(chans[-1] * side * side, cfg.terrain_dim)
-
-        def forward(self, height_m):
-            h = torch.nan_to_num(height_m, nan=0.0)
-            # Normals from central differences on the coarse grid (x is axis 1, y axis 2).
-            gx = torch.gradient(h, spacing=self.cell_m, dim=1)[0]
-            gy = torch.gradient(h, spacing=self.cell_m, dim=2)[0]
-            inv = torch.rsqrt(1.0 + gx * gx + gy * gy)
-            hn = torch.where(torch.isnan(height_m), torch.zeros_like(h), (h - self.h_mean) / self.h_std)
-            x = torch.stack([hn, -gx * inv, -gy * inv, inv - 1.0], dim=1)
-            return self.proj(self.conv(x).flatten(1))
-
-    class ProposalNet(nn.Module):
-        def __init__(self):
-            super().__init__()
-            self.encoder = TerrainEncoder()
-            ctx_dim = cfg.time_dim + cfg.terrain_dim + 32
-            self.cond = nn.Sequential(nn.Linear(2, 32), nn.SiLU())
-            self.ctx = nn.Sequential(nn.Linear(ctx_dim, cfg.hidden), nn.SiLU())
-            self.inp = nn.Linear(ACTION_DIM, cfg.hidden)
-            self.film = nn.ModuleList(nn.Linear(cfg.hidden, cfg.hidden) for _ in range(cfg.blocks))
-            self.blocks = nn.ModuleList(
-                nn.Sequential(nn.Linear(cfg.hidden, cfg.hidden), nn.SiLU(), nn.Linear(cfg.hidden, cfg.hidden))
-                for _ in range(cfg.blocks)
-            )
-            self.out = nn.Linear(cfg.hidden, ACTION_DIM)
-            nn.init.zeros_(self.out.weight)
-            nn.init.zeros_(self.out.bias)
-            half = cfg.time_dim // 2
-            freqs = torch.exp(-math.log(1000.0) * torch.arange(half, dtype=torch.float32) / half)
-            self.register_buffer("freqs", freqs)
-
-        def time_embedding(self, k):
-            arg = k.float()[:, None] * self.freqs[None]
-            return torch.cat([torch.sin(arg), torch.cos(arg)], dim=1)
-
-        def context(self, k, terrain_feat, cond):
-            """Per-sample conditioning shifts (blocks, B, hidden) of the residual blocks."""
-            ctx = self.ctx(torch.cat([self.time_embedding(k), terrain_feat, self.cond(cond)], dim=1))
-            return [f(ctx) for f in self.film]
-
-        def eps_from_context(self, x, shifts):
-            h = self.inp(x)
-            for blk, s in zip(self.blocks, shifts, strict=True):
-                h = h + blk(torch.nn.functional.silu(h) + s)
-            return self.out(torch.nn.functional.silu(h))
-
-        def forward(self, x, k, height_m, cond):
-            return self.eps_from_context(x, self.context(k, self.encoder(height_m), cond))
-
-    return ProposalNet()
-
-
 def _scheduler(cfg: DiffusionConfig):
     from diffusers import DDPMScheduler
 
@@ -202,13 +124,6 @@ def _scheduler(cfg: DiffusionConfig):
         clip_sample=True,
         clip_sample_range=1.0,
     )
-
-
-def _resolve_device(device: str):
-    torch = _torch()
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device)
 
 
 class Conditioning:
@@ -234,8 +149,12 @@ class ProposalModel:
     def __init__(self, config: DiffusionConfig, *, device: str = "cpu", net=None):
         torch = _torch()
         self.config = config
-        self.device = _resolve_device(device)
-        self.net = (net if net is not None else _build_net(config)).to(self.device).eval()
+        from wam.train.device import get_device
+
+        self.device = get_device(device)
+        from wam.plan.proposal_net import ProposalNet
+
+        self.net = (net if net is not None else ProposalNet(config)).to(self.device).eval()
         sched = _scheduler(config)
         self.scheduler = sched
         a_bar = sched.alphas_cumprod.to(torch.float64)
@@ -256,7 +175,7 @@ class ProposalModel:
         )
         self._coeff_list = [tuple(float(v) for v in row) for row in coeff]  # (T, 5) as Python floats
         self.use_cuda_graph = True
-        self._graphs: dict[int, tuple] = {}
+        self._graphs: dict[int, object] = {}  # batch size -> StaticGraph
         self.meta: dict = {}
 
     # -- persistence ------------------------------------------------------------------------------
@@ -360,31 +279,22 @@ class ProposalModel:
             )
 
     def _graph_sample(self, noise, conditioning: Conditioning, n: int) -> np.ndarray | None:
+        from wam.train.cuda_graph import StaticGraph
+
         torch = _torch()
         graph = self._graphs.get(n)
         try:
             if graph is None:
-                static_noise = torch.zeros(noise.shape, device=self.device)
-                static_shift = torch.zeros_like(conditioning.tensor)
-                per_step = Conditioning(static_shift).per_step
-                with torch.inference_mode():
-                    side = torch.cuda.Stream()
-                    side.wait_stream(torch.cuda.current_stream())
-                    with torch.cuda.stream(side):
-                        for _ in range(2):  # warm up kernels and allocator outside the capture
-                            self._reverse(static_noise, per_step)
-                    torch.cuda.current_stream().wait_stream(side)
-                    g = torch.cuda.CUDAGraph()
-                    with torch.cuda.graph(g):
-                        static_out = self._reverse(static_noise, per_step)
-                graph = (g, static_noise, static_shift, static_out)
+                graph = StaticGraph(
+                    lambda x, shift: self._reverse(x, Conditioning(shift).per_step),
+                    [torch.zeros(noise.shape, device=self.device), torch.zeros_like(conditioning.tensor)],
+                    warmup=2,  # kernels and allocator warm outside the capture
+                    context=torch.inference_mode,
+                    non_blocking=True,
+                )
                 self._graphs[n] = graph
-            g, static_noise, static_shift, static_out = graph
             with torch.inference_mode():
-                static_noise.copy_(noise, non_blocking=True)
-                static_shift.copy_(conditioning.tensor)
-                g.replay()
-                return static_out.cpu().numpy().astype(np.float64)
+                return graph(noise, conditioning.tensor).cpu().numpy().astype(np.float64)
         except RuntimeError as err:  # capture unsupported here: run eagerly from now on
             import warnings
 
@@ -500,7 +410,7 @@ class ProposalData:
 
 
 @dataclass(frozen=True)
-class TrainConfig:
+class ProposalTrainConfig:
     """Two-stage training schedule.
 
     Attributes:
@@ -552,7 +462,7 @@ def stage_weights(data: ProposalData, *, stage: str, boost: float = 1.6) -> tupl
 def train_proposal(
     data: ProposalData,
     *,
-    train: TrainConfig = TrainConfig(),
+    train: ProposalTrainConfig = ProposalTrainConfig(),
     config: DiffusionConfig | None = None,
     device: str = "auto",
     progress: bool | None = None,
