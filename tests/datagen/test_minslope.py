@@ -77,7 +77,7 @@ def test_scoops_conserve_mass_respect_repose_and_capacity(env, rng):
         res = env.step(a)
         # Volume in the bucket + terrain after = terrain before (cut, push, spill, relaxation).
         assert _volume(res.pre) - _volume(res.post) - res.volume_m3 == pytest.approx(0.0, abs=1e-6 * v0)
-        assert res.volume_m3 <= env.bucket.heaped_capacity_m3 + 1e-12
+        assert res.volume_m3 <= env.material.max_fill_factor * env.bucket.heaped_capacity_m3 + 1e-12
         assert res.post.z.min() >= 0.0
         theta = env.material.repose_angle_rad
         assert max_slope_excess_deg(res.post.z, resolution_m=0.2, repose_angle_rad=theta) <= 0.5
@@ -106,7 +106,7 @@ def test_good_scoops_fill_like_a_real_loader(env):
     env.reset()
     res = env.step(MAX_ACTION)
     # Handbook fill factors of easy loading (sand, stockpile): about 0.8-1.1 of rated capacity.
-    assert 0.8 <= res.volume_m3 / env.capacity_m3 <= 1.0
+    assert 0.8 <= res.volume_m3 / env.capacity_m3 <= env.material.max_fill_factor + 1e-12
     d = res.diagnostics
     assert d["swept_volume_m3"] > env.capacity_m3
     assert d["drive_energy_J"] > 0 and 0.0 <= d["max_slip"] <= 1.0
@@ -198,27 +198,6 @@ def test_heuristic_depletes_a_test_pile_well_under_1600_scoops():
         env.step(env.heuristic_action(rng))
     assert env.success
     assert env.scoop_index < 1200
-
-
-def test_incremental_block_levels_match_full_averages_and_relaxation_is_unchanged(rng):
-    from wam.datagen.minslope.relax import BlockLevels, _block_mean, relax_multilevel
-
-    env = MinSlopeEnv(geometries("train")[2], MATERIALS["gravel"], seed=5, max_scoops=8)
-    while not env.done:
-        env.step(env.heuristic_action(rng))
-        # The coarse means kept from scoop to scoop are exactly those of the current terrain.
-        for f in env._levels.factors:
-            assert np.array_equal(env._levels.means(env.heights, f), _block_mean(env.heights, f))
-    # With or without kept levels, a relaxation gives the same terrain bit for bit.
-    z = np.array(env.heights)
-    z[150:160, 140:160] = 0.0  # a slot into the pile
-    a, b = z.copy(), z.copy()
-    theta = env.material.repose_angle_rad
-    relax_multilevel(a, (150, 159, 140, 159), resolution_m=0.2, repose_angle_rad=theta)
-    relax_multilevel(b, (150, 159, 140, 159), resolution_m=0.2, repose_angle_rad=theta, levels=BlockLevels(z))
-    assert np.array_equal(a, b)
-    assert a.sum() == pytest.approx(z.sum(), rel=1e-12) and a.min() >= 0.0
-    assert max_slope_excess_deg(a, resolution_m=0.2, repose_angle_rad=theta) <= 0.5
 
 
 def test_episode_conversion_in_one_batch_equals_scoop_by_scoop(rng):

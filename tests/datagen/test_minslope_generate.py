@@ -8,6 +8,7 @@ import pytest
 from wam.cli.main import main
 from wam.datagen.minslope.generate import GenerateConfig, episode_specs, generate
 from wam.datagen.minslope.piles import geometries
+from wam.errors import InputError
 from wam.schemas.store import SampleStore
 from wam.schemas.validate import validate_store
 
@@ -47,7 +48,7 @@ def test_generate_writes_a_valid_store(serial_store):
     prov = store.provenance
     assert prov["generator"] == "wam.datagen.minslope" and prov["seed"] == 11 and "wam_version" in prov
     vol = store.read("volume")
-    assert np.all(vol >= 0) and np.all(vol <= 6.0 + 1e-6)
+    assert np.all(vol >= 0) and np.all(vol <= 1.1 * 6.0 + 1e-6)  # sand loads up to 1.1 of heaped capacity
 
 
 def test_two_workers_give_identical_arrays(serial_store, tmp_path):
@@ -138,3 +139,21 @@ def test_cli_generate_and_bench(tmp_path, capsys):
     assert main(["bench", "minslope", "--workers", "1", "--scoops", "20"]) == 0
     assert "scoops/s" in capsys.readouterr().out
     assert main(["generate", "minslope", "--out", str(out), "--episodes", "2", "--roi", "7x"]) == 1
+
+
+def test_a_store_of_another_generator_version_is_not_resumed(serial_store, tmp_path):
+    import json
+    import shutil
+
+    from wam.datagen.minslope.generate import GENERATOR_VERSION
+
+    out, _ = serial_store
+    assert SampleStore.open(out).provenance["generator_version"] == GENERATOR_VERSION
+    old = tmp_path / "old"
+    shutil.copytree(out, old)
+    meta = json.loads((old / "zarr.json").read_text())
+    del meta["attributes"]["provenance"]["generator_version"]  # a store from before the version
+    (old / "zarr.json").write_text(json.dumps(meta))
+    assert "generator_version" not in SampleStore.open(old).provenance
+    with pytest.raises(InputError, match="generator version 1"):
+        generate(old, CONFIG, workers=1, progress=False)

@@ -15,10 +15,12 @@ Given a :class:`wam.geometry.scoop_path.ScoopPath` on the pre-scoop terrain:
   the 2:1 heap scaled to the material's repose slope). The rest is pushed: ``side_fraction`` of it
   spills over the side plates into berms beside the slot, the remainder is bulldozed ahead of the lip.
   A full bucket bulldozes everything it cuts.
-* **Spill at lift.** The bucket keeps at most the struck volume plus the part of the 2:1 heap its
-  curl angle retains (all of it at ``full_heap_curl_rad``, ``heap_retained_at_min_curl`` at the
-  smallest curl), and never more than the rated payload: loaded volume <= heaped capacity C. The
-  excess falls in front of the lip. The loaded volume leaves the workspace (it is dumped elsewhere).
+* **Spill at lift.** A full curl (``full_heap_curl_rad``) keeps the material's largest fill factor
+  of the heaped capacity C (:attr:`Material.max_fill_factor`: 1.1 C for sand, 0.95 C for gravel, from
+  the handbooks), or the repose-angle heap if that is smaller; the smallest curl keeps the struck
+  volume plus ``heap_retained_at_min_curl`` of the 2:1 heap, and curls between keep a share in
+  proportion. Never more than the rated payload. The excess falls in front of the lip. The loaded
+  volume leaves the workspace (it is dumped elsewhere).
 * **Cost.** Draft force per bin: Rankine passive resistance of the cut layer with wall friction,
   ``W (0.5 gamma d^2 Kp + 2 c d sqrt(Kp)) (1 + tan delta)`` (the cohesionless FEE grows with d^2,
   cohesion with d), plus sliding the load up the bucket floor, bulldozing the pushed berm, the
@@ -94,18 +96,22 @@ def _capacities(bucket: Bucket) -> tuple[float, float, float]:
 def carry_limits_m3(bucket: Bucket, material: Material, loader: LoaderSpec, curl_rad):
     """(most the bucket carries while crowding, most it keeps after lift) [m^3].
 
-    While crowding, the heap stands at the material's repose angle; after lift only the curl-retained
-    part of the 2:1 heap stays, capped by the heaped capacity and the rated payload. ``curl_rad`` may
-    be a float (floats back) or an array of candidates (the kept volume comes back as an array).
+    While crowding, the heap stands at the material's repose angle; after lift the bucket keeps, from
+    the smallest curl to a full one, from the struck volume plus the retained part of the 2:1 heap up
+    to the material's largest fill factor of the heaped capacity (at most the repose-angle heap),
+    capped by the rated payload.
+    ``curl_rad`` may be a float (floats back) or an array of candidates (the kept volume comes back as
+    an array).
     """
     struck, heap, heaped = _capacities(bucket)
     push = struck + heap * math.tan(material.repose_angle_rad) / 0.5
+    full = min(material.max_fill_factor * heaped, push)
     span = max(loader.full_heap_curl_rad - loader.min_curl_rad, 1e-9)
     curl = np.asarray(curl_rad, dtype=np.float64)
     w = np.minimum(np.maximum((curl - loader.min_curl_rad) / span, 0.0), 1.0)
-    kept = loader.heap_retained_at_min_curl + (1.0 - loader.heap_retained_at_min_curl) * w
-    cap = min(heaped, loader.rated_payload_kg / material.bulk_density_kg_m3)
-    retain = np.minimum(struck + heap * kept, cap)
+    least = min(struck + heap * loader.heap_retained_at_min_curl, full)
+    payload = loader.rated_payload_kg / material.bulk_density_kg_m3
+    retain = np.minimum(least + (full - least) * w, payload)
     return push, (float(retain) if retain.ndim == 0 else retain)
 
 

@@ -27,7 +27,7 @@ from scipy import ndimage
 from wam.datagen.minslope.cutting import LoaderSpec, execute_cut, swept_volumes
 from wam.datagen.minslope.materials import Material
 from wam.datagen.minslope.piles import PileSpec
-from wam.datagen.minslope.relax import BlockLevels, relax, relax_multilevel
+from wam.datagen.minslope.relax import relax, relax_box
 from wam.geometry.action import ACTION_DIM
 from wam.geometry.admissibility import (
     AdmissibilityConfig,
@@ -183,7 +183,6 @@ class MinSlopeEnv:
             seeds = np.flatnonzero(np.pad(on_pile, 1)[:-2, 1:-1] | on_pile | np.pad(on_pile, 1)[2:, 1:-1])
             relax(z, seeds, resolution_m=self._res, repose_angle_rad=self.material.repose_angle_rad)
         self._z = z
-        self._levels = BlockLevels(z)
         self._planned = None
         self.initial_volume_m3 = self._volume()
         self.scoop_index = 0
@@ -237,7 +236,6 @@ class MinSlopeEnv:
 
     def restore(self, snap: dict[str, Any]) -> None:
         self._z = snap["z"].copy()
-        self._levels = BlockLevels(self._z)
         self._planned = None
         self.anchor_xy = snap["anchor_xy"].copy()
         self.scoop_index = snap["scoop_index"]
@@ -337,10 +335,8 @@ class MinSlopeEnv:
             approach_speed_m_s=self.path_config.approach_speed_m_s,
             cut_speed_m_s=self.path_config.cut_speed_m_s,
         )
-        # The coarse levels follow the terrain from scoop to scoop (only changed blocks are averaged).
-        moved = relax_multilevel(
-            self._z, cut.touched_box, resolution_m=self._res, repose_angle_rad=self.material.repose_angle_rad,
-            levels=self._levels,
+        moved = relax_box(
+            self._z, cut.touched_box, resolution_m=self._res, repose_angle_rad=self.material.repose_angle_rad
         )
         post = workspace_grid(_read_only(self._z))
         volume = cut.loaded_m3

@@ -7,7 +7,8 @@ material, and its own seed from ``SeedSequence([seed, i])``.
 Worker processes simulate whole episodes and convert them to samples (the shared geometry core); one
 writer process appends them in episode-id order (:class:`wam.schemas.store.EpisodeReorderBuffer`),
 so the same seed gives identical arrays whatever the number of workers, and a killed run resumes by
-skipping the committed episodes.
+skipping the committed episodes. The provenance records :data:`GENERATOR_VERSION`, which changes
+whenever the simulator's physics does; a store written by another version is never resumed.
 """
 
 from __future__ import annotations
@@ -31,7 +32,13 @@ from wam.errors import InputError
 from wam.geometry.bucket import Bucket
 from wam.geometry.roi import roi_spec
 
-__all__ = ["EpisodeSpec", "GenerateConfig", "episode_specs", "generate", "simulate_episode"]
+__all__ = [
+    "GENERATOR_VERSION", "EpisodeSpec", "GenerateConfig", "episode_specs", "generate", "simulate_episode",
+]
+
+# Version of the MinSlope physics in the samples (2: synchronous one-angle relaxation without
+# coarse levels, per-material fill factors up to 1.1 of heaped capacity). Stores before it have none.
+GENERATOR_VERSION = 2
 
 # Split of episode i: 14 of every 20 train, 3 val, 3 test.
 _SPLIT_PATTERN = tuple(
@@ -167,8 +174,10 @@ def generate(
 
     spec = roi_spec(config.roi)
     bucket = Bucket()
+    _refuse_other_version(Path(out))
     provenance = {
         "generator": "wam.datagen.minslope",
+        "generator_version": GENERATOR_VERSION,
         "wam_version": wam.__version__,
         "config": asdict(config),
         "seed": int(config.seed),
@@ -228,6 +237,25 @@ def generate(
         "cpu_s": cpu,
         "strata": strata.tolist(),
     }
+
+
+def _refuse_other_version(out: Path) -> None:
+    """An existing store at ``out`` must come from this generator version: old and new physics
+    never share a store."""
+    from wam.schemas.store import SampleStore, StoreError
+
+    if not out.exists():
+        return
+    try:
+        provenance = SampleStore.open(out).provenance
+    except StoreError:
+        return  # not a readable store: the writer says what is wrong with it
+    found = provenance.get("generator_version")
+    if provenance.get("generator") == "wam.datagen.minslope" and found != GENERATOR_VERSION:
+        raise InputError(
+            f"{out}: cannot resume: written by MinSlope generator version {found if found else 1}, "
+            f"this is version {GENERATOR_VERSION} (different physics); write a new store"
+        )
 
 
 def _results(todo: list[EpisodeSpec], config: GenerateConfig, workers: int) -> Iterator[tuple]:

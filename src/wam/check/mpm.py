@@ -1,0 +1,92 @@
+"""Newton MPM's physical checks that run on the CPU: particle and mass bookkeeping of a scoop, and
+label closure (the post-scoop map's volume drop against the loaded volume); see :mod:`wam.check.physics`.
+
+The scene is a bench of dry sand with a 34-degree face and one 3 m, 0.48 m deep cut into it, at a
+particle spacing of 0.25 m (small) or 0.2 m (full), simulated with Newton's implicit MPM on Warp's
+CPU device. These rows measure; the repose calibration runs on the GPU (``wam generate mpm``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from wam.check.physics import CheckRow, register
+
+__all__ = ["bench_scoop"]
+
+DOMAIN = "mpm"
+
+
+def bench_scoop(spacing_m: float, *, settle_s: float = 0.5, seed: int = 3):
+    """(scene, outcome, active particles before) of one cut into a 6 m x 5 m bench (1 m high)."""
+    from wam.datagen.minslope.materials import MATERIALS
+    from wam.datagen.mpm.generate import trim_approach
+    from wam.datagen.mpm.materials import mpm_material
+    from wam.datagen.mpm.scene import MpmScene
+    from wam.datagen.mpm.scoop import run_scoops
+    from wam.datagen.mpm.settings import COARSE
+    from wam.geometry.bucket import Bucket
+    from wam.geometry.grid import HeightGrid
+    from wam.geometry.scoop_path import scoop_path
+
+    res = 0.25
+    xs = (np.arange(24) + 0.5) * res
+    z = np.clip(math.tan(math.radians(34.0)) * (4.0 - xs), 0.0, 1.0)[:, None] * np.ones((1, 20))
+    terrain = HeightGrid(z, 0.0, 0.0, res)
+    a = np.zeros(7)
+    a[3], a[4] = -0.5, 0.6  # 3 m cut, 0.48 m deep
+    path = scoop_path(terrain, a, anchor_xy=np.array([4.0, 2.5]))
+    scene = MpmScene(
+        [terrain],
+        material=mpm_material(MATERIALS["dry_sand"]),
+        settings=COARSE.with_(spacing_m=spacing_m),
+        bucket=Bucket(),
+        seed=seed,
+    )
+    scene.settle(max_time_s=settle_s, min_time_s=settle_s)
+    count0 = int(scene.active_mask(0).sum())
+    (outcome,) = run_scoops(scene, [trim_approach(path.trajectory)], [terrain], settle_s=settle_s)
+    return scene, outcome, count0
+
+
+@register(DOMAIN)
+def scoop_bookkeeping(size: str) -> list[CheckRow]:
+    """Particle and mass conservation of one scoop, and the map's closure against the loaded volume."""
+    spacing = 0.2 if size == "full" else 0.25
+    scene, oc, count0 = bench_scoop(spacing)
+    case = f"bench cut, spacing {spacing} m, CPU"
+    lost = (count0 - oc.removed_particles) - oc.active_after
+    rows = [
+        CheckRow(
+            "particle conservation",
+            DOMAIN,
+            case,
+            f"{lost} unaccounted of {count0}",
+            "0",
+            lost == 0 and oc.active_before == count0,
+            float(lost),
+        )
+    ]
+    m = scene.material.bulk_density_kg_m3 * spacing**3
+    mass = abs(oc.mass_after_kg - (oc.mass_before_kg - oc.removed_particles * m)) / oc.mass_before_kg
+    rows.append(
+        CheckRow(
+            "mass conservation per scoop", DOMAIN, case, f"{mass:.1e} rel", "<= 1e-5 rel", mass <= 1e-5, mass
+        )
+    )
+    drop = (np.nansum(oc.pre.z) - np.nansum(oc.post.z)) * oc.pre.cell_area_m2
+    closure = drop / oc.loaded_volume_m3 if oc.loaded_volume_m3 > 0 else float("nan")
+    rows.append(
+        CheckRow(
+            "label closure: map drop / loaded volume",
+            DOMAIN,
+            f"{case}, 0.25 m map",
+            f"{closure:.3f} (drop {drop:.2f}, loaded {oc.loaded_volume_m3:.2f} m^3)",
+            "1 +- 0.05",
+            bool(abs(closure - 1.0) <= 0.05),
+            closure,
+        )
+    )
+    return rows

@@ -1,0 +1,53 @@
+"""`wam check physics`: the registry, the MinSlope table at a tiny size, the JSON and the errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from wam.check.physics import CheckRow, domains, format_table, register, run_checks
+from wam.cli.main import main
+
+
+def test_domains_register_their_checks(monkeypatch):
+    import wam.check.physics as physics
+
+    assert {"minslope", "mpm"} <= set(domains())
+    monkeypatch.setattr(physics, "_REGISTRY", dict(physics._REGISTRY))  # the toy domain goes again
+    calls = []
+
+    @register("toy-domain")
+    def toy(size):
+        calls.append(size)
+        return [CheckRow("conservation", "toy-domain", "one scene", "0 lost", "0 lost", True, 0.0)]
+
+    rows = run_checks(domain="toy-domain", size="full")
+    assert calls == ["full"] and rows[0].passed
+    table = format_table(rows)
+    assert table.splitlines()[0].split() == ["check", "domain", "case", "measured", "expected", "result"]
+    assert "pass" in table
+
+
+def test_minslope_table_passes_its_physics(tmp_path, capsys):
+    out = tmp_path / "physics.json"
+    rc = main(["check", "physics", "--domain", "minslope", "--size", "small", "--json", str(out)])
+    text = capsys.readouterr().out
+    assert "repose angle at rest" in text and "symmetry: mirror" in text
+    report = json.loads(out.read_text())
+    assert report["size"] == "small"
+    rows = {(r["check"], r["case"]): r for r in report["rows"]}
+    # Everything the relaxation and the scoop bookkeeping promise holds; a local ROI only sees part
+    # of a slide that runs up the face, which the table states rather than hides.
+    must = [r for (check, case), r in rows.items() if not case.startswith("roi10")]
+    assert all(r["passed"] for r in must), [r for r in must if not r["passed"]]
+    assert rc == (0 if all(r["passed"] for r in report["rows"]) else 1)
+    fills = [r for r in report["rows"] if r["check"] == "fill factor of full scoops"]
+    assert fills and all(r["value"] > 0.8 for r in fills)
+
+
+def test_bad_arguments_are_one_line_errors(capsys):
+    assert main(["check", "physics", "--domain", "chrono-x"]) == 1
+    assert "no physics checks for domain 'chrono-x'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["check", "physics", "--size", "huge"])
