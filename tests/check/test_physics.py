@@ -42,7 +42,7 @@ def test_minslope_table_passes_its_physics(tmp_path, capsys):
     must = [r for (check, case), r in rows.items() if not case.startswith("roi10")]
     assert all(r["passed"] for r in must), [r for r in must if not r["passed"]]
     assert rc == (0 if all(r["passed"] for r in report["rows"]) else 1)
-    fills = [r for r in report["rows"] if r["check"] == "fill factor of full scoops"]
+    fills = [r for r in report["rows"] if r["check"].startswith("fill factor")]
     assert fills and all(r["value"] > 0.8 for r in fills)
 
 

@@ -73,15 +73,32 @@ def talus_heights(resolution_m: float, repose_angle_rad: float) -> tuple[float, 
 @nb.njit(cache=True)
 def _relax_kernel(z, seeds, talus_axis, talus_diag, tol, max_visits, di, dj, changed):  # pragma: no cover
     # ``changed`` (i_min, i_max, j_min, j_max) is widened to every cell whose height changed.
+    # Cells are flat indices into ``zf``; only cells on the grid's edge need (i, j) (the mirror),
+    # the others reach their neighbours by fixed offsets, with no division per visit.
     nx, ny = z.shape
     n = nx * ny
+    zf = z.reshape(n)
+    offset = np.empty(8, dtype=np.int64)
+    talus = np.empty(8)
+    for k in range(8):
+        offset[k] = di[k] * ny + dj[k]
+        talus[k] = talus_axis if k < 4 else talus_diag
+    edge = np.zeros(n, dtype=np.bool_)
+    for i in range(nx):
+        edge[i * ny] = True
+        edge[i * ny + ny - 1] = True
+    for j in range(ny):
+        edge[j] = True
+        edge[(nx - 1) * ny + j] = True
     stamp = np.full(n, -1, dtype=np.int64)  # round in which a cell was last queued
+    shed = np.zeros(n, dtype=np.bool_)  # cells that shed at least once
     active = np.empty(n, dtype=np.int64)
     queued = np.empty(n, dtype=np.int64)
     donors = np.empty(n, dtype=np.int64)
     parts = np.empty((n, 8))
     target = np.empty((n, 8), dtype=np.int64)  # flat index of each part's receiver
-    feeders = np.zeros(n, dtype=np.int32)  # donors feeding a cell in the current round
+    feeders = np.zeros(n, dtype=np.int32)  # parts a cell receives in the current round
+    near = np.empty(9, dtype=np.int64)
     na = 0
     for k in range(seeds.shape[0]):
         c = seeds[k]
@@ -89,43 +106,39 @@ def _relax_kernel(z, seeds, talus_axis, talus_diag, tol, max_visits, di, dj, cha
             stamp[c] = 0
             active[na] = c
             na += 1
-    talus = np.empty(8)
-    for k in range(8):
-        talus[k] = talus_axis if k < 4 else talus_diag
-    i_min, i_max, j_min, j_max = changed[0], changed[1], changed[2], changed[3]
+    # Seeds in index order: every later order follows from the heights, so the same seed set gives
+    # the same result to the bit, whatever order the caller listed it in.
+    active[:na].sort()
     visits = 0
     sheds = 0
     rnd = 0
     while na > 0 and visits < max_visits:
         rnd += 1
         visits += na
-        # In index order: the additions into a receiver then come in one order whatever order the
-        # cells were queued in, so the result is the same to the bit.
-        active[:na].sort()
         # Every shed of the round from the heights at its start.
         nd = 0
         for a in range(na):
             c = active[a]
-            i = c // ny
-            j = c - i * ny
-            zc = z[i, j]
-            interior = i > 0 and i < nx - 1 and j > 0 and j < ny - 1
+            zc = zf[c]
             emax = 0.0
             esum = 0.0
+            on_edge = edge[c]
+            if on_edge:
+                i = c // ny
+                j = c - i * ny
             for k in range(8):
-                ii = i + di[k]
-                jj = j + dj[k]
-                if not interior:
+                if on_edge:
                     # The edge is a mirror: the neighbour outside is the cell's image inside.
-                    ii = min(max(ii, 0), nx - 1)
-                    jj = min(max(jj, 0), ny - 1)
-                e = zc - z[ii, jj] - talus[k]
+                    r = min(max(i + di[k], 0), nx - 1) * ny + min(max(j + dj[k], 0), ny - 1)
+                else:
+                    r = c + offset[k]
+                e = zc - zf[r] - talus[k]
                 if e > 0.0:
                     esum += e
                     if e > emax:
                         emax = e
                     parts[nd, k] = e
-                    target[nd, k] = ii * ny + jj
+                    target[nd, k] = r
                 else:
                     parts[nd, k] = 0.0
             if emax <= tol:
@@ -142,45 +155,55 @@ def _relax_kernel(z, seeds, talus_axis, talus_diag, tol, max_visits, di, dj, cha
         # Apply them together.
         for a in range(nd):
             c = donors[a]
-            i = c // ny
-            j = c - i * ny
             given = 0.0
             for k in range(8):
                 p = parts[a, k]
                 if p > 0.0:
                     r = target[a, k]
                     p = p / feeders[r]
-                    ri = r // ny
-                    z[ri, r - ri * ny] += p
+                    zf[r] += p
                     given += p
-            z[i, j] -= given
+            zf[c] -= given
+            shed[c] = True
         sheds += nd
-        # Next round: the cells within one cell of a donor.
+        # Next round: the cells within one cell of a donor (its receivers among them).
         nq = 0
         for a in range(nd):
             c = donors[a]
+            m = 1
+            near[0] = c
+            if edge[c]:
+                i = c // ny
+                j = c - i * ny
+                for k in range(8):
+                    ii = i + di[k]
+                    jj = j + dj[k]
+                    if ii >= 0 and ii < nx and jj >= 0 and jj < ny:
+                        near[m] = ii * ny + jj
+                        m += 1
+            else:
+                for k in range(8):
+                    near[m] = c + offset[k]
+                    m += 1
+            for q in range(m):
+                cc = near[q]
+                feeders[cc] = 0
+                if stamp[cc] != rnd:
+                    stamp[cc] = rnd
+                    queued[nq] = cc
+                    nq += 1
+        active, queued = queued, active
+        na = nq
+    # What changed: the donors and the ring around them.
+    i_min, i_max, j_min, j_max = changed[0], changed[1], changed[2], changed[3]
+    for c in range(n):
+        if shed[c]:
             i = c // ny
             j = c - i * ny
             i_min = min(i_min, i - 1)
             i_max = max(i_max, i + 1)
             j_min = min(j_min, j - 1)
             j_max = max(j_max, j + 1)
-            for da in range(-1, 2):
-                ii = i + da
-                if ii < 0 or ii >= nx:
-                    continue
-                for db in range(-1, 2):
-                    jj = j + db
-                    if jj < 0 or jj >= ny:
-                        continue
-                    cc = ii * ny + jj
-                    feeders[cc] = 0
-                    if stamp[cc] != rnd:
-                        stamp[cc] = rnd
-                        queued[nq] = cc
-                        nq += 1
-        active, queued = queued, active
-        na = nq
     changed[0] = max(i_min, 0)
     changed[1] = min(i_max, nx - 1)
     changed[2] = max(j_min, 0)
