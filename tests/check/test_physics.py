@@ -51,3 +51,12 @@ def test_bad_arguments_are_one_line_errors(capsys):
     assert "no physics checks for domain 'chrono-x'" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["check", "physics", "--size", "huge"])
+
+
+@pytest.mark.slow
+def test_mpm_rows_run_on_the_cpu():
+    pytest.importorskip("newton")
+    rows = {r.check: r for r in run_checks(domain="mpm", size="small")}
+    assert rows["particle conservation"].passed and rows["mass conservation per scoop"].passed
+    closure = rows["label closure: map drop / loaded volume"].value
+    assert closure is not None and closure > 0  # measured and stated (docs/physics.md), not tuned here

@@ -165,9 +165,19 @@ def repose_and_step_collapse(size: str) -> list[CheckRow]:
             )
         )
     theta = MATERIALS["dry_sand"].repose_angle_rad
-    for res in (0.2, 0.1) if size == "full" else (0.2,):
+    for res in (0.2, 0.1, 0.05) if size == "full" else (0.2,):
         r = step_collapse(res, theta)
         rel = r["advance_m"] / r["analytic_advance_m"] - 1.0
+        rows.append(
+            _row(
+                "step-collapse slope",
+                f"dry_sand, {res} m, H 3 m",
+                f"{r['slope_deg']:.2f} deg",
+                "34.0 deg +- 0.1 at every spacing",
+                abs(r["slope_deg"] - 34.0) <= 0.1,
+                r["slope_deg"],
+            )
+        )
         rows.append(
             _row(
                 "step-collapse toe advance",

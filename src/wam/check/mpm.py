@@ -20,7 +20,8 @@ DOMAIN = "mpm"
 
 
 def bench_scoop(spacing_m: float, *, settle_s: float = 0.5, seed: int = 3):
-    """(scene, outcome, active particles before) of one cut into a 6 m x 5 m bench (1 m high)."""
+    """(scene, [cut outcome, air outcome], active particles before) of one cut into a 6 m x 5 m bench
+    (1 m high), beside the same pile with the same path 3 m higher (the settling alone)."""
     from wam.datagen.minslope.materials import MATERIALS
     from wam.datagen.mpm.generate import trim_approach
     from wam.datagen.mpm.materials import mpm_material
@@ -30,6 +31,7 @@ def bench_scoop(spacing_m: float, *, settle_s: float = 0.5, seed: int = 3):
     from wam.geometry.bucket import Bucket
     from wam.geometry.grid import HeightGrid
     from wam.geometry.scoop_path import scoop_path
+    from wam.geometry.trajectory import BucketTrajectory
 
     res = 0.25
     xs = (np.arange(24) + 0.5) * res
@@ -37,9 +39,17 @@ def bench_scoop(spacing_m: float, *, settle_s: float = 0.5, seed: int = 3):
     terrain = HeightGrid(z, 0.0, 0.0, res)
     a = np.zeros(7)
     a[3], a[4] = -0.5, 0.6  # 3 m cut, 0.48 m deep
-    path = scoop_path(terrain, a, anchor_xy=np.array([4.0, 2.5]))
+    cut = trim_approach(scoop_path(terrain, a, anchor_xy=np.array([4.0, 2.5])).trajectory)
+    air = BucketTrajectory(
+        cut.t_s,
+        cut.lip_xyz + np.array([0.0, 0.0, 3.0]),
+        cut.heading_rad,
+        cut.pitch_rad,
+        cut.roll_rad,
+        cut.phase,
+    )
     scene = MpmScene(
-        [terrain],
+        [terrain, terrain],
         material=mpm_material(MATERIALS["dry_sand"]),
         settings=COARSE.with_(spacing_m=spacing_m),
         bucket=Bucket(),
@@ -47,15 +57,19 @@ def bench_scoop(spacing_m: float, *, settle_s: float = 0.5, seed: int = 3):
     )
     scene.settle(max_time_s=settle_s, min_time_s=settle_s)
     count0 = int(scene.active_mask(0).sum())
-    (outcome,) = run_scoops(scene, [trim_approach(path.trajectory)], [terrain], settle_s=settle_s)
-    return scene, outcome, count0
+    outcomes = run_scoops(scene, [cut, air], [terrain, terrain], settle_s=settle_s)
+    return scene, outcomes, count0
+
+
+def _drop_m3(oc) -> float:
+    return float(np.nansum(oc.pre.z) - np.nansum(oc.post.z)) * oc.pre.cell_area_m2
 
 
 @register(DOMAIN)
 def scoop_bookkeeping(size: str) -> list[CheckRow]:
     """Particle and mass conservation of one scoop, and the map's closure against the loaded volume."""
     spacing = 0.2 if size == "full" else 0.25
-    scene, oc, count0 = bench_scoop(spacing)
+    scene, (oc, air), count0 = bench_scoop(spacing)
     case = f"bench cut, spacing {spacing} m, CPU"
     lost = (count0 - oc.removed_particles) - oc.active_after
     rows = [
@@ -76,17 +90,30 @@ def scoop_bookkeeping(size: str) -> list[CheckRow]:
             "mass conservation per scoop", DOMAIN, case, f"{mass:.1e} rel", "<= 1e-5 rel", mass <= 1e-5, mass
         )
     )
-    drop = (np.nansum(oc.pre.z) - np.nansum(oc.post.z)) * oc.pre.cell_area_m2
-    closure = drop / oc.loaded_volume_m3 if oc.loaded_volume_m3 > 0 else float("nan")
+    drop, settle = _drop_m3(oc), _drop_m3(air)
+    loaded = oc.loaded_volume_m3
+    closure = drop / loaded if loaded > 0 else float("nan")
     rows.append(
         CheckRow(
             "label closure: map drop / loaded volume",
             DOMAIN,
             f"{case}, 0.25 m map",
-            f"{closure:.3f} (drop {drop:.2f}, loaded {oc.loaded_volume_m3:.2f} m^3)",
+            f"{closure:.3f} (drop {drop:.2f}, loaded {loaded:.2f} m^3)",
             "1 +- 0.05",
             bool(abs(closure - 1.0) <= 0.05),
             closure,
+        )
+    )
+    net = (drop - settle) / loaded if loaded > 0 else float("nan")
+    rows.append(
+        CheckRow(
+            "label closure net of settling (same pile, path 3 m up)",
+            DOMAIN,
+            f"{case}, 0.25 m map",
+            f"{net:.3f} (settling alone drops {settle:.2f} m^3)",
+            "1 +- 0.05",
+            bool(abs(net - 1.0) <= 0.05),
+            net,
         )
     )
     return rows
