@@ -19,6 +19,7 @@ GROUPS: dict[str, str] = {
     "generate": "simulate scoops in a domain and write a sample store",
     "convert": "convert recorded or exported files of a domain into a sample store",
     "bench": "measure the speed of a stage and print the figure",
+    "check": "run the physical credibility checks of the simulated domains",
     "plan": "train proposal models and policies, and evaluate closed-loop depletion",
 }
 # Order in which top-level commands are listed; unknown ones follow alphabetically.

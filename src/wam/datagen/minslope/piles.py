@@ -1,8 +1,8 @@
 """Parametrised, seeded pile geometries on the MinSlope workspace, and the geometry-disjoint splits.
 
 Every family builds the largest pile a footprint can carry at rest (height = tan(theta_d) times the
-distance to the footprint's edge, the "maximal sandpile", theta_d the stopping angle one degree below
-the repose angle, see :mod:`.relax`), optionally capped
+distance to the footprint's edge, the "maximal sandpile", theta_d a degree below the repose angle, as
+poured piles stand; :data:`.relax.STOP_MARGIN_RAD`), optionally capped
 (a truncated top) or combined (several peaks), scaled so that its volume hits the target, and then
 relaxed with the eight-neighbour kernel so the discrete surface obeys the talus everywhere. The pile
 stands on flat ground (z = 0) near the middle of Omega with its work face on the +x side: the loader
@@ -177,8 +177,8 @@ def _fit_inside(z: np.ndarray, *, rim: int, name: str) -> np.ndarray:
 @functools.lru_cache(maxsize=512)
 def build_pile(spec: PileSpec, repose_angle_rad: float) -> np.ndarray:
     """Relaxed heights (300 x 300, float64, read-only) of ``spec`` at ``repose_angle_rad``."""
-    # A pile at rest stands at the dynamic (stopping) angle of the relaxation, a degree below the
-    # static repose angle: a fresh cut then triggers a local slide, not a regrade of the whole face.
+    # A poured pile stands at its dynamic angle, a degree below the repose angle the relaxation
+    # enforces: a fresh cut then triggers a local slide, not a regrade of the whole face.
     tan_t = math.tan(repose_angle_rad - STOP_MARGIN_RAD)
     cell = workspace_grid().cell_area_m2
     scale = 1.0

@@ -17,11 +17,13 @@ a regrade of the whole face.
 of the round and applies all of them together (Jacobi, not in-place Gauss-Seidel), so the result does
 not depend on the order in which cells are visited: a problem symmetric under a mirror or a quarter
 turn gives a result with the same symmetry (to rounding). A receiver fed by several donors in one round
-takes from each the share divided by their number, so simultaneous sheds never overshoot.
+takes from each the share divided by their number: a pit fed from all sides at once fills instead of
+overshooting into a mound.
 
 **Grid convergence.** Against the same cut at 0.05 m, the change delta_h at 0.2 and 0.1 m differs by
-about 1 % and 0.5 % of the moved volume (docs/physics.md); block-uniform coarse-grid acceleration moved
-10-50 % more material than the converged fine answer and is not used.
+1.2 % and 0.35 % of the cut volume (L1, docs/physics.md). Coarse-grid acceleration changed the answer
+(block-averaged levels moved 11 % more material than the fine grid; a coarse predictor with this
+scheme still differed from it by 6-19 % of the loaded volume), so every answer is the fine grid's.
 
 **Anisotropy.** With eight directions the stable slope of a plane depends on its azimuth: a plane at
 azimuth phi is stable up to ``arctan(tan(theta) / cos(phi'))``, phi' its angle to the nearest axis or
