@@ -15,10 +15,12 @@ Given a :class:`wam.geometry.scoop_path.ScoopPath` on the pre-scoop terrain:
   the 2:1 heap scaled to the material's repose slope). The rest is pushed: ``side_fraction`` of it
   spills over the side plates into berms beside the slot, the remainder is bulldozed ahead of the lip.
   A full bucket bulldozes everything it cuts.
-* **Spill at lift.** The bucket keeps at most the struck volume plus the part of the 2:1 heap its
-  curl angle retains (all of it at ``full_heap_curl_rad``, ``heap_retained_at_min_curl`` at the
-  smallest curl), and never more than the rated payload: loaded volume <= heaped capacity C. The
-  excess falls in front of the lip. The loaded volume leaves the workspace (it is dumped elsewhere).
+* **Spill at lift.** A full curl (``full_heap_curl_rad``) keeps the material's largest fill factor
+  of the heaped capacity C (:attr:`Material.max_fill_factor`: 1.1 C for sand, 0.95 C for gravel, from
+  the handbooks), or the repose-angle heap if that is smaller; the smallest curl keeps the struck
+  volume plus ``heap_retained_at_min_curl`` of the 2:1 heap, and curls between keep a share in
+  proportion. Never more than the rated payload. The excess falls in front of the lip. The loaded
+  volume leaves the workspace (it is dumped elsewhere).
 * **Cost.** Draft force per bin: Rankine passive resistance of the cut layer with wall friction,
   ``W (0.5 gamma d^2 Kp + 2 c d sqrt(Kp)) (1 + tan delta)`` (the cohesionless FEE grows with d^2,
   cohesion with d), plus sliding the load up the bucket floor, bulldozing the pushed berm, the
@@ -40,10 +42,11 @@ import numpy as np
 
 from wam.datagen.minslope.materials import Material
 from wam.geometry.bucket import Bucket
+from wam.geometry.edge_strip import strip_box, strip_cut
 from wam.geometry.grid import HeightGrid
-from wam.geometry.scoop_path import ScoopPath, ScoopProfiles
+from wam.geometry.scoop_path import ScoopPath
 
-__all__ = ["CutResult", "LoaderSpec", "carry_limits_m3", "execute_cut", "swept_volumes"]
+__all__ = ["CutResult", "LoaderSpec", "carry_limits_m3", "execute_cut"]
 
 _G = 9.81
 
@@ -94,165 +97,23 @@ def _capacities(bucket: Bucket) -> tuple[float, float, float]:
 def carry_limits_m3(bucket: Bucket, material: Material, loader: LoaderSpec, curl_rad):
     """(most the bucket carries while crowding, most it keeps after lift) [m^3].
 
-    While crowding, the heap stands at the material's repose angle; after lift only the curl-retained
-    part of the 2:1 heap stays, capped by the heaped capacity and the rated payload. ``curl_rad`` may
-    be a float (floats back) or an array of candidates (the kept volume comes back as an array).
+    While crowding, the heap stands at the material's repose angle; after lift the bucket keeps, from
+    the smallest curl to a full one, from the struck volume plus the retained part of the 2:1 heap up
+    to the material's largest fill factor of the heaped capacity (at most the repose-angle heap),
+    capped by the rated payload.
+    ``curl_rad`` may be a float (floats back) or an array of candidates (the kept volume comes back as
+    an array).
     """
     struck, heap, heaped = _capacities(bucket)
     push = struck + heap * math.tan(material.repose_angle_rad) / 0.5
+    full = min(material.max_fill_factor * heaped, push)
     span = max(loader.full_heap_curl_rad - loader.min_curl_rad, 1e-9)
     curl = np.asarray(curl_rad, dtype=np.float64)
     w = np.minimum(np.maximum((curl - loader.min_curl_rad) / span, 0.0), 1.0)
-    kept = loader.heap_retained_at_min_curl + (1.0 - loader.heap_retained_at_min_curl) * w
-    cap = min(heaped, loader.rated_payload_kg / material.bulk_density_kg_m3)
-    retain = np.minimum(struck + heap * kept, cap)
+    least = min(struck + heap * loader.heap_retained_at_min_curl, full)
+    payload = loader.rated_payload_kg / material.bulk_density_kg_m3
+    retain = np.minimum(least + (full - least) * w, payload)
     return push, (float(retain) if retain.ndim == 0 else retain)
-
-
-@nb.njit(cache=True)
-def _strip_box(nx, ny, x0, y0, res, bx, by, ux, uy, s0, s1, half_w):  # pragma: no cover - numba
-    xs = np.empty(4)
-    ys = np.empty(4)
-    lx, ly = -uy, ux
-    m = 0
-    for s in (s0, s1):
-        for l in (-half_w, half_w):
-            xs[m] = bx + s * ux + l * lx
-            ys[m] = by + s * uy + l * ly
-            m += 1
-    i0 = max(math.floor((xs.min() - x0) / res), 0)
-    i1 = min(math.floor((xs.max() - x0) / res), nx - 1)
-    j0 = max(math.floor((ys.min() - y0) / res), 0)
-    j1 = min(math.floor((ys.max() - y0) / res), ny - 1)
-    return i0, i1, j0, j1
-
-
-@nb.njit(cache=True)
-def _strip_cut(
-    z, x0, y0, res, bx, by, ux, uy, s_prof, edge_prof, tanroll_prof, nf, half_w, write, bin_vol
-):  # pragma: no cover - numba
-    """Cut (``write``) or measure the strip; per-segment volumes into ``bin_vol`` [m^3]; returns total."""
-    nx, ny = z.shape
-    s0 = s_prof[0]
-    s1 = s_prof[nf - 1]
-    i0, i1, j0, j1 = _strip_box(nx, ny, x0, y0, res, bx, by, ux, uy, s0, s1, half_w)
-    area = res * res
-    total = 0.0
-    for g in range(nf - 1):
-        bin_vol[g] = 0.0
-    for i in range(i0, i1 + 1):
-        cx = x0 + (i + 0.5) * res - bx
-        # The strip's cells of this row form one run of j: bound it analytically (a cell of margin
-        # against rounding) instead of testing the whole bounding box; the exact tests below decide.
-        cy_lo = -np.inf
-        cy_hi = np.inf
-        if abs(uy) > 1e-12:
-            a = (s0 - cx * ux) / uy
-            b = (s1 - cx * ux) / uy
-            cy_lo = max(cy_lo, min(a, b))
-            cy_hi = min(cy_hi, max(a, b))
-        if abs(ux) > 1e-12:
-            a = (-half_w + cx * uy) / ux
-            b = (half_w + cx * uy) / ux
-            cy_lo = max(cy_lo, min(a, b))
-            cy_hi = min(cy_hi, max(a, b))
-        ja = j0
-        jb = j1
-        if cy_lo > -np.inf:
-            ja = max(j0, math.floor((cy_lo + by - y0) / res - 0.5) - 1)
-        if cy_hi < np.inf:
-            jb = min(j1, math.ceil((cy_hi + by - y0) / res - 0.5) + 1)
-        lo = -1
-        for j in range(ja, jb + 1):
-            cy = y0 + (j + 0.5) * res - by
-            s = cx * ux + cy * uy
-            if s < s0 or s > s1:
-                continue
-            l = -cx * uy + cy * ux
-            if l < -half_w or l > half_w:
-                continue
-            # lo = min(last frame with s_prof <= s, nf - 2), as a bisection finds it; along a row s
-            # moves by less than a frame per cell, so a short walk from the previous cell's lo does.
-            if lo < 0 or nf < 3:
-                lo = 0
-                hi = nf - 1
-                while hi - lo > 1:
-                    mid = (lo + hi) // 2
-                    if s_prof[mid] <= s:
-                        lo = mid
-                    else:
-                        hi = mid
-            else:
-                while lo > 0 and s_prof[lo] > s:
-                    lo -= 1
-                while lo < nf - 2 and s_prof[lo + 1] <= s:
-                    lo += 1
-                hi = lo + 1
-            ds = s_prof[hi] - s_prof[lo]
-            w = (s - s_prof[lo]) / ds if ds > 0.0 else 0.0
-            ze = (1.0 - w) * edge_prof[lo] + w * edge_prof[hi]
-            ze += l * ((1.0 - w) * tanroll_prof[lo] + w * tanroll_prof[hi])
-            if ze < 0.0:
-                ze = 0.0
-            h = z[i, j]
-            if h > ze:
-                v = (h - ze) * area
-                bin_vol[lo] += v
-                total += v
-                if write:
-                    z[i, j] = ze
-    return total
-
-
-@nb.njit(cache=True)
-def _swept_batch(
-    z, x0, y0, res, b_xy, headings, s_all, edge_all, roll_all, n_frames, half_w, out
-):  # pragma: no cover
-    bins = np.empty(s_all.shape[1])
-    tanroll = np.empty(s_all.shape[1])
-    for k in range(b_xy.shape[0]):
-        nf = n_frames[k]
-        for f in range(nf):
-            tanroll[f] = math.tan(roll_all[k, f])
-        out[k] = _strip_cut(
-            z,
-            x0,
-            y0,
-            res,
-            b_xy[k, 0],
-            b_xy[k, 1],
-            math.cos(headings[k]),
-            math.sin(headings[k]),
-            s_all[k],
-            edge_all[k],
-            tanroll,
-            nf,
-            half_w,
-            False,
-            bins,
-        )
-
-
-def swept_volumes(terrain: HeightGrid, profiles: ScoopProfiles, *, bucket: Bucket) -> np.ndarray:
-    """Swept volume G(H, a) of every path in ``profiles``: terrain above the cutting edge [m^3], ``(N,)``."""
-    n = len(profiles)
-    out = np.zeros(n)
-    frames = (profiles.n_approach + profiles.n_cut + 1).astype(np.int64)
-    _swept_batch(
-        np.ascontiguousarray(terrain.z, dtype=np.float64),
-        float(terrain.x0_m),
-        float(terrain.y0_m),
-        float(terrain.resolution_m),
-        np.ascontiguousarray(profiles.b_xy),
-        np.ascontiguousarray(profiles.physical[:, 0]),
-        profiles.s_m,
-        profiles.edge_z_m,
-        profiles.machine_roll_rad,
-        frames,
-        0.5 * bucket.outer_width_m,
-        out,
-    )
-    return out
 
 
 @nb.njit(cache=True)
@@ -263,7 +124,7 @@ def _deposit(z, x0, y0, res, bx, by, ux, uy, s0, s1, l_in, l_out, volume):  # pr
     if volume <= 0.0:
         return 0.0
     nx, ny = z.shape
-    i0, i1, j0, j1 = _strip_box(nx, ny, x0, y0, res, bx, by, ux, uy, s0, s1, l_out)
+    i0, i1, j0, j1 = strip_box(nx, ny, x0, y0, res, bx, by, ux, uy, s0, s1, l_out)
     count = 0
     dh = 0.0
     for p in range(2):
@@ -411,7 +272,7 @@ def execute_cut(
     nf = s.shape[0]
     half_w = 0.5 * bucket.outer_width_m
     bins = np.zeros(max(nf - 1, 1))
-    cut = _strip_cut(
+    cut = strip_cut(
         z,
         x0,
         y0,
@@ -480,7 +341,7 @@ def execute_cut(
             raise RuntimeError("pushed material found no cell to land on")
     reach = half_w + loader.side_berm_width_m + 2 * res
     nx, ny = z.shape
-    box = _strip_box(
+    box = strip_box(
         nx,
         ny,
         x0,
