@@ -1,15 +1,28 @@
-"""Entry point of the ``wam`` console script: discovers the subcommand modules of :mod:`wam.cli`."""
+"""Entry point of the ``wam`` console script: discovers the subcommand modules of :mod:`wam.cli`.
+
+It is also the one place where a failure a user can act on becomes one line on stderr
+(``wam <command>: error: <what>: <why>``, exit 1) instead of a traceback: every :class:`WamError`,
+every ``OSError`` (a read-only or missing directory, a full disk, the file-size limit, an ``--out``
+that is a file), a closed output pipe, and the errors of the file readers wam uses (a truncated
+safetensors file, an unpicklable ``optimizer.pt``). Anything else is a bug and keeps its traceback.
+"""
 
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
+import os
+import pickle
 import pkgutil
+import signal
 import sys
+import zipfile
 from collections.abc import Sequence
 
 import wam
 import wam.cli
+from wam.cli.options import HelpFormatter
 from wam.errors import WamError
 
 __all__ = ["build_parser", "main"]
@@ -28,7 +41,7 @@ ORDER = ("demo", "generate", "convert", "validate", "inspect", "models", "train"
 
 def _command_modules():
     for info in pkgutil.iter_modules(wam.cli.__path__):
-        if info.name in ("main", "common") or info.name.startswith("_"):
+        if info.name in ("main", "options", "progress") or info.name.startswith("_"):
             continue
         module = importlib.import_module(f"wam.cli.{info.name}")
         if hasattr(module, "COMMAND"):
@@ -54,40 +67,96 @@ def build_parser() -> argparse.ArgumentParser:
         module = next((m for m in leaves if m.COMMAND == name), None)
         if module is not None:
             description = getattr(module, "DESCRIPTION", module.HELP)
-            sub = top.add_parser(name, help=module.HELP, description=description)
+            sub = top.add_parser(name, help=module.HELP, description=description,
+                                 formatter_class=HelpFormatter)
             module.add_arguments(sub)
-            sub.set_defaults(_run=module.run)
+            sub.set_defaults(_run=module.run, _prog=sub.prog)
         else:
-            sub = top.add_parser(name, help=GROUPS.get(name, ""), description=GROUPS.get(name, ""))
+            sub = top.add_parser(name, help=GROUPS.get(name, ""), description=GROUPS.get(name, ""),
+                                 formatter_class=HelpFormatter)
             group_parsers[name] = sub.add_subparsers(dest=f"{name}_command", metavar="TARGET")
             sub.set_defaults(_group_parser=sub)
     for module in nested:
         group, name = module.COMMAND
         sub = group_parsers[group].add_parser(
-            name, help=module.HELP, description=getattr(module, "DESCRIPTION", module.HELP)
+            name, help=module.HELP, description=getattr(module, "DESCRIPTION", module.HELP),
+            formatter_class=HelpFormatter,
         )
         module.add_arguments(sub)
-        sub.set_defaults(_run=module.run)
+        sub.set_defaults(_run=module.run, _prog=sub.prog)
     return parser
 
 
+def _reader_errors() -> tuple[type[BaseException], ...]:
+    """Exceptions of the file readers wam uses, raised on a damaged file (not on a bug in wam)."""
+    errors: list[type[BaseException]] = [pickle.UnpicklingError, EOFError, zipfile.BadZipFile]
+    try:
+        from safetensors import SafetensorError
+
+        errors.append(SafetensorError)
+    except ImportError:  # safetensors is a dependency of the train extra only
+        pass
+    return tuple(errors)
+
+
+def one_line(text: object, *, limit: int = 400) -> str:
+    """``text`` on one line (inner newlines folded), at most ``limit`` characters."""
+    line = " ".join(str(text).split())
+    return line if len(line) <= limit else line[: limit - 3] + "..."
+
+
+def describe_os_error(err: OSError, args: argparse.Namespace | None = None) -> str:
+    """``path: cause`` of an ``OSError``; without a path in the error, the command's ``--out``."""
+    cause = err.strerror or one_line(err) or type(err).__name__
+    if err.errno == errno.EFBIG:
+        cause += " (the file-size limit, ulimit -f)"
+    paths = [str(p) for p in (err.filename, err.filename2) if p is not None]
+    if not paths and getattr(args, "out", None):
+        return f"{cause} (while writing {args.out})"
+    return ": ".join([*paths, cause]) if paths else cause
+
+
+def _quiet_stdout() -> None:
+    # The reader of our output went away (``wam inspect | head``): later writes, and the interpreter's
+    # flush at exit, must not raise again.
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # stdout is not a real file (a test's capture)
+        pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    if hasattr(signal, "SIGXFSZ"):
+        # Past ``ulimit -f`` the kernel would kill the process with SIGXFSZ (no message, a core dump);
+        # ignored, the write fails with EFBIG, which is reported below like any other OSError.
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     parser = build_parser()
     args = parser.parse_args(argv)
     run = getattr(args, "_run", None)
     if run is None:
         (getattr(args, "_group_parser", None) or parser).print_help()
         return 0 if args.command is None else 2
+    prog = getattr(args, "_prog", f"wam {args.command}")
     try:
         return int(run(args) or 0)
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
+        print(f"{prog}: interrupted", file=sys.stderr)
         return 130
-    except WamError as err:
-        print(f"wam {args.command}: error: {err}", file=sys.stderr)
+    except BrokenPipeError:
+        _quiet_stdout()
+        print(f"{prog}: error: output closed before the command finished (broken pipe)", file=sys.stderr)
         return 1
-
-
+    except WamError as err:
+        print(f"{prog}: error: {one_line(err)}", file=sys.stderr)
+        return 1
+    except OSError as err:
+        print(f"{prog}: error: {one_line(describe_os_error(err, args))}", file=sys.stderr)
+        return 1
+    except _reader_errors() as err:
+        print(f"{prog}: error: unreadable file ({type(err).__name__}: {one_line(err, limit=200)})",
+              file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

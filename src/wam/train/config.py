@@ -1,4 +1,9 @@
-"""The training configuration: every hyper-parameter of a run, saved as ``config.json``."""
+"""The training configuration: every hyper-parameter of a run, saved as ``config.json``.
+
+``wam train`` builds its flags from this dataclass (:mod:`wam.cli.options`): a default and its help
+are written here once. ``__post_init__`` refuses a value out of range in one line, whether it came
+from the command line, a saved ``config.json`` or Python.
+"""
 
 from __future__ import annotations
 
@@ -9,9 +14,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from wam.errors import InputError
+from wam.datasets.channels import INPUT_SETS
+from wam.errors import InputError, check_choice, check_device, check_range
 
-__all__ = ["TrainConfig"]
+__all__ = ["COMPILE_MODES", "DATA_MODES", "TrainConfig"]
+
+DATA_MODES = ("auto", "resident", "stream")
+COMPILE_MODES = ("default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
 
 
 @dataclass
@@ -41,16 +50,18 @@ class TrainConfig:
             batch of an epoch has the same size (drop_last), without ``compile``; ignored on the CPU.
         compile: Wrap the model in ``torch.compile``.
         compile_mode: ``torch.compile`` mode (``"default"``, ``"max-autotune-no-cudagraphs"``...).
-        balanced: Group-balanced epoch sampling (each episode equally likely).
-        data_mode: ``"auto"``, ``"resident"`` or ``"stream"``.
+        balanced: Group-balanced epoch sampling (each episode equally likely; ``--no-balance``:
+            plain shuffling).
+        data_mode: ``"auto"``, ``"resident"`` (the split held on the device) or ``"stream"`` (read by
+            chunks).
         time_budget_s: Stop (resumably) before an epoch would end past this many seconds.
         roi_cells: ROI side in cells, filled from the store.
         domain: Store domain, filled from the store.
     """
 
-    model: str = "dignet-l"
-    data: str = ""
-    inputs: str = "H+N+A"
+    model: str = field(default="dignet-l", metadata={"help": "architecture name (see `wam models`)"})
+    data: str = field(default="", metadata={"help": "sample store (zarr folder)", "metavar": "STORE"})
+    inputs: str = field(default="H+N+A", metadata={"choices": tuple(INPUT_SETS)})
     epochs: int = 100
     batch_size: int = 32
     lr: float = 1e-3
@@ -59,25 +70,48 @@ class TrainConfig:
     plateau_factor: float = 0.5
     plateau_patience: int = 4
     min_lr: float = 1e-6
-    early_stop_patience: int = 10
+    early_stop_patience: int = field(default=10, metadata={"flag": "--patience"})
     seed: int = 0
     device: str = "auto"
     amp: bool = True
     channels_last: bool = False
     cuda_graphs: bool = True
     compile: bool = False
-    compile_mode: str = "default"
-    balanced: bool = True
-    data_mode: str = "auto"
+    compile_mode: str = field(default="default", metadata={"choices": COMPILE_MODES})
+    balanced: bool = field(default=True, metadata={"flag": "--balance"})
+    data_mode: str = field(default="auto", metadata={"choices": DATA_MODES})
     time_budget_s: float | None = None
-    roi_cells: int | None = None
-    domain: str | None = None
+    roi_cells: int | None = field(default=None, metadata={"cli": False})
+    domain: str | None = field(default=None, metadata={"cli": False})
     extra: dict[str, Any] = field(default_factory=dict)
 
     # Fields that may change when a run is resumed without invalidating it.
     # Memory format and graph capture change the kernels, not the math.
     RESUMABLE_CHANGES = ("epochs", "time_budget_s", "device", "compile", "compile_mode", "data", "data_mode",
                          "early_stop_patience", "channels_last", "cuda_graphs")
+
+    def __post_init__(self):
+        check_range("epochs", self.epochs, low=1)
+        check_range("batch_size", self.batch_size, low=1)
+        check_range("lr", self.lr, low=0)
+        check_range("weight_decay", self.weight_decay, low=0)
+        check_range("lambda_v", self.lambda_v, low=0)
+        check_range("plateau_factor", self.plateau_factor, low=0, high=1, low_open=True, high_open=True)
+        check_range("plateau_patience", self.plateau_patience, low=0)
+        check_range("min_lr", self.min_lr, low=0)
+        check_range("--patience", self.early_stop_patience, low=1)
+        check_range("time_budget_s", self.time_budget_s, low=0, optional=True)
+        for flag, value in (("--epochs", self.epochs), ("--batch-size", self.batch_size),
+                            ("--plateau-patience", self.plateau_patience),
+                            ("--patience", self.early_stop_patience), ("--seed", self.seed)):
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise InputError(f"{flag} must be an integer, got {value!r}")
+        check_choice("inputs", self.inputs, INPUT_SETS)
+        check_choice("data_mode", self.data_mode, DATA_MODES)
+        check_choice("compile_mode", self.compile_mode, COMPILE_MODES)
+        check_device("device", self.device)
+        if not self.model:
+            raise InputError("--model must name an architecture (see `wam models`)")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
