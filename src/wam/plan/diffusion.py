@@ -273,6 +273,7 @@ class ProposalModel:
 
     @classmethod
     def load(cls, run_dir: str | Path, *, device: str = "auto") -> ProposalModel:
+        from safetensors import SafetensorError
         from safetensors.torch import load_file
 
         run_dir = Path(run_dir)
@@ -286,7 +287,7 @@ class ProposalModel:
             cfg = DiffusionConfig(**payload["config"])
             model = cls(cfg, device=device)
             model.net.load_state_dict(load_file(str(w_path)))
-        except (KeyError, TypeError, ValueError, RuntimeError) as err:
+        except (KeyError, TypeError, ValueError, RuntimeError, SafetensorError) as err:
             raise InputError(f"{run_dir}: cannot load the proposal model: {err}") from err
         model.net.to(model.device).eval()
         model.meta = payload.get("meta", {})

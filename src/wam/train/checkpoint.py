@@ -20,11 +20,13 @@ import inspect
 import json
 import logging
 import os
+import pickle
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from wam.datasets.torch_dataset import Normalization, channel_indices, normalize_inputs
@@ -123,8 +125,9 @@ def load_training_state(run_dir: str | os.PathLike, *, map_location: str | torch
     if not path.exists():
         return None
     try:
-        return torch.load(path, map_location=map_location, weights_only=False)
-    except (RuntimeError, OSError, EOFError) as err:
+        # weights_only: a downloaded optimizer.pt must not run pickled code.
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except (RuntimeError, OSError, EOFError, pickle.UnpicklingError) as err:
         raise InputError(f"{path}: unreadable resume state ({err})") from err
 
 
@@ -167,7 +170,7 @@ def load_checkpoint(run_dir: str | os.PathLike, *, device: str | torch.device = 
     try:
         state = load_file(os.fspath(run / WEIGHTS))
         model.load_state_dict(state)
-    except (RuntimeError, OSError, ValueError) as err:
+    except (RuntimeError, OSError, ValueError, SafetensorError) as err:
         raise InputError(f"{run / WEIGHTS}: weights do not load into {config.model} ({err})") from err
     model.to(device).eval()
     return model, config, norm
