@@ -137,4 +137,4 @@ def test_cli_generate_and_bench(tmp_path, capsys):
     assert "wrote 6 samples" in capsys.readouterr().out
     assert main(["bench", "minslope", "--workers", "1", "--scoops", "20"]) == 0
     assert "scoops/s" in capsys.readouterr().out
-    assert main(["generate", "minslope", "--out", str(out), "--episodes", "2", "--roi", "7x"]) == 1
+    assert main(["generate", "minslope", "--out", str(out), "--episodes", "2", "--roi", "7x"]) == 2

@@ -175,10 +175,10 @@ def test_optimizer_state_of_graph_mode_resumes_in_eager_mode_on_cpu():
 
 def test_bench_commands_report_eager_and_graph(capsys):
     assert wam_main(["bench", "train", "--model", "unet", "--device", "cpu", "--steps", "1", "--warmup", "1",
-                     "--batch-size", "2", "--roi", "16"]) == 0
+                     "--batch-size", "2", "--roi", "5"]) == 0
     out = capsys.readouterr().out
     assert "eager:" in out and "samples/s" in out and "graph: n/a (CUDA graphs need a CUDA device)" in out
-    assert wam_main(["bench", "infer", "--model", "unet", "--device", "cpu", "--roi", "16",
+    assert wam_main(["bench", "infer", "--model", "unet", "--device", "cpu", "--roi", "5",
                      "--repeats", "2"]) == 0
     out = capsys.readouterr().out
     assert "eager: batch-1" in out and "batch-5" in out and "graph: n/a" in out

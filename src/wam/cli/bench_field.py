@@ -8,6 +8,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from wam.cli import options
+
 COMMAND = ("bench", "field")
 HELP = "time `convert field-logs` on a simulated loader log (default 1,000 events) and print the figure"
 DESCRIPTION = (
@@ -18,8 +20,8 @@ DESCRIPTION = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--events", type=int, default=1000, help="events of the generated log")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the generated log")
+    parser.add_argument("--events", type=options.count(1), default=1000, help="events of the generated log")
+    options.add_seed(parser, help="seed of the generated log")
     parser.add_argument("--bag", default=None, help="convert this simulated bag instead of generating one")
     parser.add_argument(
         "--workdir", default=None, help="where to put the log and store (default: a temp dir)"

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from wam.cli import options
+
 __all__ = ["COMMAND", "HELP", "add_arguments", "run"]
 
 COMMAND = ("bench", "infer")
@@ -13,9 +15,11 @@ HELP = "median batch-1 / batch-5 forward latency (ms) of a model or a trained ru
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", default="dignet-l", help="architecture (ignored with --run)")
     parser.add_argument("--run", default=None, help="a trained run folder to time instead")
-    parser.add_argument("--device", default="auto")
-    parser.add_argument("--roi", type=int, default=50, help="ROI side in cells")
-    parser.add_argument("--repeats", type=int, default=200)
+    options.add_device(parser)
+    options.add_roi(parser, help="ROI side in metres of the input: 5 (25 cells), 10 (50 cells) or 60 "
+                    "(300 cells); a run's own ROI with --run")
+    parser.add_argument("--repeats", type=options.count(1), default=200,
+                        help="timed forward passes per batch size")
     parser.add_argument("--bf16", action="store_true", help="bf16 autocast (the paper's figures are FP32)")
 
 
@@ -31,13 +35,14 @@ def run(args: argparse.Namespace) -> int:
     from wam.train.latency import device_name, measure_latency_modes
 
     dev = resolve_device(args.device)
+    cells = options.roi_cells(args.roi)
     if args.run:
         model, config, _ = load_checkpoint(args.run, device=dev)
-        name, channels, roi = config.model, len(channel_indices(config.inputs)), config.roi_cells or args.roi
+        name, channels, roi = config.model, len(channel_indices(config.inputs)), config.roi_cells or cells
     else:
         from wam.train.models import build_model
 
-        model, name, channels, roi = build_model(args.model), args.model, 6, args.roi
+        model, name, channels, roi = build_model(args.model), args.model, 6, cells
     lat = measure_latency_modes(model, in_channels=channels, roi_cells=roi, device=dev, repeats=args.repeats,
                                 autocast=args.bf16)
     print(f"{name} infer on {device_name(dev)} ({'bf16' if args.bf16 else 'fp32'}, ROI {roi}, "

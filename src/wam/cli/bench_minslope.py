@@ -4,14 +4,17 @@ from __future__ import annotations
 
 import argparse
 
+from wam.cli import options
+
 COMMAND = ("bench", "minslope")
 HELP = "measure MinSlope scoops/s end to end (simulate, convert, write) and print the figure"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--workers", type=int, default=2, help="simulation processes")
-    parser.add_argument("--scoops", type=int, default=2000, help="scoops to simulate (about)")
-    parser.add_argument("--roi", default="10", help="ROI of the samples: 5, 10 or 60")
+    parser.add_argument("--workers", type=options.count(1), default=2, help="simulation processes")
+    parser.add_argument("--scoops", type=options.count(1), default=2000, help="scoops to simulate (about)")
+    options.add_roi(parser)
+    options.add_seed(parser)
     parser.add_argument("--out", default=None, help="store directory (default: a temporary one, removed)")
 
 
@@ -23,17 +26,16 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from wam.datagen.minslope.generate import GenerateConfig, generate
-    from wam.errors import InputError
 
-    if args.workers < 1 or args.scoops < 1:
-        raise InputError("--workers and --scoops must be at least 1")
+    roi = options.roi_name(args.roi)
     per_episode = 100
     episodes = max(args.workers, -(-args.scoops // per_episode))
-    config = GenerateConfig(episodes=episodes, seed=12345, roi=args.roi, max_scoops=per_episode)
+    config = GenerateConfig(episodes=episodes, seed=args.seed, roi=roi, max_scoops=per_episode)
     # Warm the JIT caches first so compile time does not count.
     tmp = Path(tempfile.mkdtemp(prefix="wam-bench-minslope-"))
     try:
-        generate(tmp / "warm", GenerateConfig(episodes=1, seed=1, roi=args.roi, max_scoops=3), progress=False)
+        warm = GenerateConfig(episodes=1, seed=args.seed + 1, roi=roi, max_scoops=3)
+        generate(tmp / "warm", warm, progress=False)
         out = Path(args.out) if args.out else tmp / "bench"
         t0 = time.perf_counter()
         summary = generate(out, config, workers=args.workers, progress=False)
@@ -50,5 +52,5 @@ def run(args: argparse.Namespace) -> int:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"minslope: CPU ms/scoop: {stages}  (total {total:.2f}; load average {load:.2f})")
     print(f"minslope: {summary['scoops']} scoops in {wall:.1f} s with {args.workers} workers "
-          f"(simulate + policy + convert + write, ROI {args.roi}): {rate:.0f} scoops/s")
+          f"(simulate + policy + convert + write, ROI {args.roi} m): {rate:.0f} scoops/s")
     return 0

@@ -5,40 +5,36 @@ from __future__ import annotations
 import argparse
 import time
 
+from wam.cli import options
+
 COMMAND = ("bench", "mpm")
 HELP = "time Newton implicit-MPM scoops (particles, steps/s, s/scoop) on this device"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--device", default="cpu", help="Warp device: cpu, cuda or cuda:N")
-    parser.add_argument("--spacing", type=float, default=None, help="particle spacing [m]")
-    parser.add_argument("--envs", type=int, default=1, help="piles simulated together")
-    parser.add_argument("--section", type=float, default=12.0, help="side of each pile section [m]")
-    parser.add_argument("--dt", type=float, default=None, help="time step [s]")
-    parser.add_argument("--iterations", type=int, default=None, help="rheology iterations per step")
-    parser.add_argument("--seed", type=int, default=0)
+    from wam.cli.generate_mpm import add_solver_arguments
+
+    add_solver_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from wam.cli.generate_mpm import solver_settings
     from wam.datagen.mpm.episode import choose_action, pile_section
     from wam.datagen.mpm.generate import episode_specs, trim_approach
     from wam.datagen.mpm.materials import mpm_material
     from wam.datagen.mpm.scene import MpmScene
     from wam.datagen.mpm.scoop import run_scoops, surface
-    from wam.datagen.mpm.settings import COARSE, FINE
     from wam.datagen.mpm.warp_env import versions
     from wam.geometry.bucket import DEFAULT_BUCKET
 
-    settings = FINE if args.device.startswith("cuda") else COARSE
-    changes = {k: v for k, v in (("spacing_m", args.spacing), ("dt_s", args.dt),
-                                 ("max_iterations", args.iterations)) if v is not None}
-    settings = settings.with_(**changes)
+    device = options.warp_device(args.device)
+    settings = solver_settings(args, device)
     specs = episode_specs(args.envs, seed=args.seed)
     sections = [pile_section(s, section_m=args.section) for s in specs]
     scene = MpmScene([g for g, _ in sections], material=[mpm_material(s.material) for s in specs],
-                     settings=settings, bucket=DEFAULT_BUCKET, device=args.device, seed=args.seed, walls=True)
+                     settings=settings, bucket=DEFAULT_BUCKET, device=device, seed=args.seed, walls=True)
     # Warm-up (kernel compilation, first grid allocation) is not timed.
     scene.step(2)
     t0 = time.perf_counter()
@@ -53,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     out = run_scoops(scene, trajs, grids)
     wall = time.perf_counter() - t0
     sim = out[0].sim_time_s
-    print(f"device {args.device} ({versions()}), spacing {settings.spacing_m} m, "
+    print(f"device {device} ({versions()}), spacing {settings.spacing_m} m, "
           f"voxel {settings.voxel_size_m} m, "
           f"dt {settings.dt_s:.4f} s, {settings.max_iterations} iterations")
     print(f"particles {scene.particle_count} ({args.envs} piles), {steps_s:.2f} steps/s, "

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from wam.cli import options
+
 COMMAND = ("convert", "field-logs")
 HELP = "convert real-loader ROS2 bags (mcap or sqlite3) into a sample store, one episode per loading event"
 DESCRIPTION = (
@@ -21,7 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="store directory to create (must not exist)")
     parser.add_argument("--profile", default=None, help="log profile YAML (default: the built-in profile)")
     parser.add_argument("--report", default=None, metavar="FILE", help="write the JSON report of every event")
-    parser.add_argument("--quiet", "-q", action="store_true", help="no progress bar and no summary")
+    options.add_progress(parser, quiet_help="print nothing but errors (no progress, no event summary)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -32,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
         out=args.out,
         profile=args.profile,
         report_path=args.report,
-        progress=False if args.quiet else None,
+        progress=options.progress(args),
     )
     if not args.quiet:
         print(report.summary())

@@ -16,6 +16,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from wam.cli import options
 from wam.errors import WamError
 
 __all__ = ["COMMAND", "DEMO_SIZES", "HELP", "add_arguments", "demo_steps", "run"]
@@ -60,9 +61,10 @@ DEMO_SIZES = {
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="wam-demo", help="folder for the store, runs and tables")
     parser.add_argument("--size", default="default", choices=sorted(DEMO_SIZES), help="how big the run is")
-    parser.add_argument("--workers", type=int, default=None, help="simulation processes (default: CPUs)")
-    parser.add_argument("--device", default="auto", help="auto, cpu or cuda")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=options.count(1), default=None,
+                        help="simulation processes (default: the CPU count)")
+    options.add_device(parser)
+    options.add_seed(parser)
 
 
 def demo_steps(out: Path, *, size: DemoSize, workers: int, device: str, seed: int) -> list[tuple[str, list]]:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from wam.cli import options
+
 __all__ = ["COMMAND", "HELP", "add_arguments", "run"]
 
 COMMAND = "evaluate"
@@ -14,14 +16,16 @@ HELP = "evaluate a trained run on a store split (metrics JSON, latency)"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_dir", metavar="RUN", help="run folder written by `wam train`")
     parser.add_argument("--data", default=None, help="store (default: the one the run was trained on)")
-    parser.add_argument("--split", default="test", choices=("test", "val", "train"))
-    parser.add_argument("--device", default="auto")
-    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--split", default="test", choices=("test", "val", "train"), help="split to evaluate")
+    options.add_device(parser)
+    parser.add_argument("--batch-size", type=options.count(1), default=256, help="samples per forward pass")
     parser.add_argument("--out", default=None, help="JSON path (default RUN/metrics_<split>.json)")
     parser.add_argument("--no-latency", action="store_true", help="skip the latency measurement")
     parser.add_argument("--png", metavar="FILE", default=None,
                         help="also draw predicted beside true delta_h for --samples samples of the split")
-    parser.add_argument("--samples", type=int, default=4, metavar="K", help="samples to draw with --png (4)")
+    parser.add_argument("--samples", type=options.count(1), default=4, metavar="K",
+                        help="samples to draw with --png")
+    options.add_quiet(parser, help="print nothing but errors (the metrics JSON is still written)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -29,20 +33,18 @@ def run(args: argparse.Namespace) -> int:
 
     record = evaluate_run(args.run_dir, data=args.data, split=args.split, device=args.device,
                           batch_size=args.batch_size, out=args.out, latency=not args.no_latency)
+    say = (lambda _s: None) if args.quiet else print
     keys = ("model", "inputs", "domain", "split", "split_n", "terrain_mae_m", "changed_mae_m", "changed_iou",
             "volume_mae_m3", "latency_b1_ms", "latency_b5_ms", "device")
-    print(json.dumps({k: record.get(k) for k in keys}, indent=2))
-    print(f"wrote {args.out or metrics_path(args.run_dir, args.split)}")
+    say(json.dumps({k: record.get(k) for k in keys}, indent=2))
+    say(f"wrote {args.out or metrics_path(args.run_dir, args.split)}")
     if args.png:
-        from wam.errors import InputError
         from wam.schemas.store import SampleStore
         from wam.train.checkpoint import resolve_device
         from wam.train.picture import draw_predictions
 
-        if args.samples < 1:
-            raise InputError(f"--samples must be >= 1, got {args.samples}")
         store = SampleStore.open(args.data or record["store"])
         drawn = draw_predictions(args.run_dir, store, args.split, args.png, samples=args.samples,
                                  device=resolve_device(args.device))
-        print(f"wrote {args.png} (samples {drawn})")
+        say(f"wrote {args.png} (samples {drawn})")
     return 0

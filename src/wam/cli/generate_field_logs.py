@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from wam.cli import options
+
 COMMAND = ("generate", "field-logs")
 HELP = "simulate a loader digging a MinSlope pile and write its sensor log as a ROS2 bag (+ ground truth)"
 DESCRIPTION = (
@@ -17,11 +19,11 @@ DESCRIPTION = (
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="rosbag2 directory to create (must not exist)")
-    parser.add_argument("--events", type=int, required=True, help="number of loading events")
-    parser.add_argument("--seed", type=int, default=0, help="seed of piles, policy and sensor errors")
+    parser.add_argument("--events", type=options.count(1), required=True, help="number of loading events")
+    options.add_seed(parser, help="seed of piles, policy and sensor errors")
     parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="rosbag2 storage")
     parser.add_argument("--material", default="iron_ore_fines", help="MinSlope material of the pile")
-    parser.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    options.add_progress(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -35,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
         events=args.events,
         seed=args.seed,
         options=FieldSimOptions(storage=args.storage),
-        progress=False if args.quiet else None,
+        progress=options.progress(args),
     )
     if not args.quiet:
         print(f"bag: {out} ({args.events} events, {args.storage}); truth: {truth_path(out)}")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from wam.cli import options
+
 COMMAND = ("generate", "mpm")
 HELP = "simulate granular scoops with Newton's implicit MPM and write a sample store"
 DESCRIPTION = (
@@ -14,43 +16,53 @@ DESCRIPTION = (
 )
 
 
+def add_solver_arguments(parser: argparse.ArgumentParser) -> None:
+    """The device and solver flags shared with ``wam bench mpm``."""
+    options.add_device(parser, help="Warp device: auto (the first CUDA device when Warp sees one, else "
+                       "cpu), cpu, cuda or cuda:N; CUDA runs the fine solver preset, the CPU the coarse one")
+    parser.add_argument("--spacing", type=options.positive, default=None, metavar="M",
+                        help="particle spacing [m] (default: the preset's, 0.2 on the CPU, 0.1 on CUDA)")
+    parser.add_argument("--envs", type=options.count(1), default=1,
+                        help="piles simulated together in one model")
+    parser.add_argument("--section", type=options.positive, default=12.0, metavar="M",
+                        help="side of each simulated pile section [m]")
+    parser.add_argument("--dt", type=options.positive, default=None, metavar="S",
+                        help="time step [s] (default: the preset's, 1/30)")
+    parser.add_argument("--iterations", type=options.count(1), default=None,
+                        help="rheology iterations per step (default: the preset's)")
+    options.add_seed(parser)
+
+
+def solver_settings(args: argparse.Namespace, device: str):
+    """The preset of ``device`` with the flags given on top."""
+    from wam.datagen.mpm.settings import COARSE, FINE
+
+    settings = FINE if device.startswith("cuda") else COARSE
+    changes = {k: v for k, v in (("spacing_m", args.spacing), ("dt_s", args.dt),
+                                 ("max_iterations", args.iterations)) if v is not None}
+    return settings.with_(**changes)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="store directory (resumed when it exists)")
-    parser.add_argument("--episodes", type=int, default=4, help="episodes (one pile section each)")
-    parser.add_argument("--scoops", type=int, default=4, help="scoops per episode")
-    parser.add_argument("--device", default="cpu", help="Warp device: cpu, cuda or cuda:N")
-    parser.add_argument("--spacing", type=float, default=None,
-                        help="particle spacing [m] (default 0.2 on cpu, 0.1 on cuda)")
-    parser.add_argument("--envs", type=int, default=1, help="piles simulated together in one model")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--section", type=float, default=12.0, help="side of the simulated section [m]")
-    parser.add_argument("--dt", type=float, default=None, help="time step [s] (default 1/30)")
-    parser.add_argument("--iterations", type=int, default=None, help="rheology iterations per step")
-    parser.add_argument("--roi", default="roi10", help="ROI preset of the samples (roi5, roi10)")
+    parser.add_argument("--episodes", type=options.count(1), default=4,
+                        help="episodes (one pile section each)")
+    parser.add_argument("--scoops", type=options.count(1), default=4, help="scoops per episode")
+    add_solver_arguments(parser)
+    options.add_roi(parser, sides_m=(5, 10))
+    options.add_progress(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     from wam.datagen.mpm.generate import generate_mpm
-    from wam.datagen.mpm.settings import COARSE, FINE
-    from wam.errors import InputError
 
-    if args.episodes < 1 or args.scoops < 1 or args.envs < 1:
-        raise InputError("--episodes, --scoops and --envs must be at least 1")
-    settings = FINE if args.device.startswith("cuda") else COARSE
-    changes = {}
-    if args.spacing is not None:
-        if not args.spacing > 0:
-            raise InputError(f"--spacing must be positive, got {args.spacing}")
-        changes["spacing_m"] = args.spacing
-    if args.dt is not None:
-        changes["dt_s"] = args.dt
-    if args.iterations is not None:
-        changes["max_iterations"] = args.iterations
-    settings = settings.with_(**changes)
-    summary = generate_mpm(args.out, episodes=args.episodes, scoops=args.scoops, device=args.device,
-                           settings=settings, envs=args.envs, seed=args.seed, section_m=args.section,
-                           roi=args.roi)
-    counts = ", ".join(map(str, summary["particles_per_pile"]))
-    print(f"wrote {summary['samples']} samples of {summary['episodes']} episodes to {args.out} "
-          f"in {summary['wall_s']:.0f} s ({counts} particles per pile)")
+    device = options.warp_device(args.device)
+    summary = generate_mpm(args.out, episodes=args.episodes, scoops=args.scoops, device=device,
+                           settings=solver_settings(args, device), envs=args.envs, seed=args.seed,
+                           section_m=args.section, roi=options.roi_name(args.roi),
+                           log=(lambda _m: None) if args.quiet else None, progress=options.progress(args))
+    if not args.quiet:
+        counts = ", ".join(map(str, summary["particles_per_pile"]))
+        print(f"wrote {summary['samples']} samples of {summary['episodes']} episodes to {args.out} "
+              f"in {summary['wall_s']:.0f} s ({counts} particles per pile)")
     return 0

@@ -11,6 +11,8 @@ import json
 
 import numpy as np
 
+from wam.cli import options
+
 COMMAND = "inspect"
 HELP = "summarise a sample store: counts per split, value ranges, normalization, provenance, --png samples"
 DESCRIPTION = (
@@ -28,7 +30,8 @@ _SAMPLE_ARRAYS = ("volume", "remaining_ratio")
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("path", help="store directory")
     parser.add_argument("--png", metavar="FILE", help="draw a grid of samples into this PNG file")
-    parser.add_argument("--samples", type=int, default=4, metavar="K", help="samples to draw with --png (4)")
+    parser.add_argument("--samples", type=options.count(1), default=4, metavar="K",
+                        help="samples to draw with --png")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
 
 
@@ -236,8 +239,6 @@ def run(args: argparse.Namespace) -> int:
     else:
         _print(summary)
     if args.png:
-        if args.samples < 1:
-            raise InputError(f"--samples must be >= 1, got {args.samples}")
         if store.n == 0:
             raise InputError(f"{args.path}: the store has no samples to draw")
         drawn = draw_samples(store, args.png, k=args.samples)

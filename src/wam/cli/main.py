@@ -22,7 +22,7 @@ from collections.abc import Sequence
 
 import wam
 import wam.cli
-from wam.cli.options import HelpFormatter
+from wam.cli.options import HelpFormatter, Parser
 from wam.errors import WamError
 
 __all__ = ["build_parser", "main"]
@@ -48,8 +48,19 @@ def _command_modules():
             yield module
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The ``wam`` parser; with ``argv``, only the subcommand it names gets its options.
+
+    Building a subcommand's options may import its config dataclass (and numpy, numba); the others
+    need their one-line help only.
+    """
+    words = [a for a in argv if not a.startswith("-")][:2] if argv is not None else None
+
+    def wanted(command) -> bool:
+        path = [command] if isinstance(command, str) else list(command)
+        return words is None or words[: len(path)] == path
+
+    parser = Parser(
         prog="wam",
         description="wam: excavation world models. Generate and convert scoop datasets, train world "
         "models, and select scoops in closed loop.",
@@ -69,7 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
             description = getattr(module, "DESCRIPTION", module.HELP)
             sub = top.add_parser(name, help=module.HELP, description=description,
                                  formatter_class=HelpFormatter)
-            module.add_arguments(sub)
+            if wanted(module.COMMAND):
+                module.add_arguments(sub)
             sub.set_defaults(_run=module.run, _prog=sub.prog)
         else:
             sub = top.add_parser(name, help=GROUPS.get(name, ""), description=GROUPS.get(name, ""),
@@ -82,7 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
             name, help=module.HELP, description=getattr(module, "DESCRIPTION", module.HELP),
             formatter_class=HelpFormatter,
         )
-        module.add_arguments(sub)
+        if wanted(module.COMMAND):
+            module.add_arguments(sub)
         sub.set_defaults(_run=module.run, _prog=sub.prog)
     return parser
 
@@ -131,8 +144,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         # Past ``ulimit -f`` the kernel would kill the process with SIGXFSZ (no message, a core dump);
         # ignored, the write fails with EFBIG, which is reported below like any other OSError.
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as done:  # --help, --version, or a usage error already printed in one line
+        return int(done.code or 0)
     run = getattr(args, "_run", None)
     if run is None:
         (getattr(args, "_group_parser", None) or parser).print_help()

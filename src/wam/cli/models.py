@@ -6,6 +6,8 @@ import argparse
 import json
 import time
 
+from wam.cli import options
+
 COMMAND = "models"
 HELP = "list the world-model architectures with their parameter counts and the paper's"
 DESCRIPTION = (
@@ -20,12 +22,13 @@ TABLE_ORDER = ("unet", "resunet", "dignet-s", "dignet-l", "terrain-jepa")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--in-channels", type=int, default=6, help="input channels (default 6: H, N, A)")
+    parser.add_argument("--in-channels", type=int, default=6, help="input channels (6: H, N, A)")
     parser.add_argument("--latency", action="store_true",
                         help="also time the median forward pass at batch 1 and 5 (model only, FP32)")
-    parser.add_argument("--cells", type=int, default=50,
-                        help="ROI cells R for --latency (default 50, ROI-10)")
-    parser.add_argument("--device", default="cpu", help="torch device for --latency (default cpu)")
+    options.add_roi(parser, help="ROI side in metres of the --latency input: 5 (25 cells), 10 (50 cells) or "
+                    "60 (300 cells)")
+    options.add_device(parser, help="device of --latency: auto (CUDA when available, else the CPU), cpu, "
+                       "cuda or cuda:N")
     parser.add_argument("--repeats", type=int, default=20, help="timed forward passes per batch size")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
 
@@ -49,17 +52,19 @@ def _median_latency_ms(model, *, batch: int, cells: int, in_channels: int, devic
 
 
 def run(args: argparse.Namespace) -> int:
-    import torch
 
     from wam.errors import InputError
     from wam.train.models import MODELS, build_model, count_parameters
 
     if args.in_channels < 1:
         raise InputError(f"--in-channels must be >= 1, got {args.in_channels}")
-    if args.latency and (args.cells < 4 or args.repeats < 1):
-        raise InputError(f"--cells must be >= 4 and --repeats >= 1, got {args.cells} and {args.repeats}")
+    if args.latency and args.repeats < 1:
+        raise InputError(f"--repeats must be >= 1, got {args.repeats}")
+    from wam.train.checkpoint import resolve_device
+
+    cells = options.roi_cells(args.roi)
     names = [n for n in TABLE_ORDER if n in MODELS] + sorted(set(MODELS) - set(TABLE_ORDER))
-    device = torch.device(args.device)
+    device = resolve_device(args.device)
     rows = []
     for name in names:
         model = build_model(name, in_channels=args.in_channels, seed=0).eval()
@@ -71,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
             model.to(device)
             for batch in (1, 5):
                 row[f"batch{batch}_ms"] = _median_latency_ms(
-                    model, batch=batch, cells=args.cells, in_channels=args.in_channels, device=device,
+                    model, batch=batch, cells=cells, in_channels=args.in_channels, device=device,
                     repeats=args.repeats)
         rows.append(row)
     if args.json:
@@ -92,5 +97,5 @@ def run(args: argparse.Namespace) -> int:
     print(f"counted: every trained parameter at {args.in_channels} input channels (all that receive "
           "gradients and run at inference); EMA target encoder buffers are listed apart, not counted")
     if args.latency:
-        print(f"latency: median model-only FP32 forward on {device} at R={args.cells}")
+        print(f"latency: median model-only FP32 forward on {device} at R={cells}")
     return 0

@@ -51,17 +51,23 @@ from wam.errors import check_device
 __all__ = [
     "ROI_SIDES_M",
     "HelpFormatter",
+    "Parser",
     "add_config",
     "add_device",
     "add_progress",
+    "add_quiet",
     "add_roi",
     "add_seed",
     "add_time_budget",
     "config_from_args",
+    "count",
     "field_help",
+    "fraction",
+    "positive",
     "progress",
     "roi_cells",
     "roi_name",
+    "warp_device",
 ]
 
 # ROI side in metres -> the preset of wam.geometry.roi.
@@ -73,6 +79,17 @@ TIME_BUDGET_HELP = "wall seconds after which the job stops resumably (rerun the 
 
 # Help of config fields that are shared flags: the same words in every subcommand.
 _SHARED_HELP = {"device": DEVICE_HELP, "seed": SEED_HELP, "time_budget_s": TIME_BUDGET_HELP}
+
+
+# First words of help texts that keep their capital.
+_PROPER_NAMES = ("Adam", "Newton", "Warp", "Global", "MinSlope")
+
+
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line (``wam train: error: ... (see --help)``)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -123,7 +140,7 @@ def field_help(cls: type, name: str) -> str:
     # Sphinx markup reads badly in a terminal; option help starts in lower case like argparse's own.
     text = re.sub(r"``([^`]*)``", r"\1", text).rstrip(".")
     word = text.split(" ", 1)[0]
-    if len(word) > 1 and word[0].isupper() and word[1:].islower():
+    if len(word) > 1 and word[0].isupper() and word[1:].islower() and word not in _PROPER_NAMES:
         text = text[0].lower() + text[1:]
     return text
 
@@ -148,7 +165,8 @@ def _scalar(tp) -> tuple[type | None, tuple | None, bool]:
 
 
 def add_config(parser: argparse.ArgumentParser, cls: type, *, exclude: tuple[str, ...] = (),
-               required: tuple[str, ...] = (), group: str | None = None) -> list[str]:
+               required: tuple[str, ...] = (), types: dict[str, Any] | None = None,
+               flags: dict[str, str] | None = None, group: str | None = None) -> list[str]:
     """Add one flag per scalar field of dataclass ``cls``; returns the field names added.
 
     Args:
@@ -156,6 +174,10 @@ def add_config(parser: argparse.ArgumentParser, cls: type, *, exclude: tuple[str
         cls: A dataclass; its fields' defaults become the flags' defaults.
         exclude: Fields left out (filled by the command itself).
         required: Fields that must be given on the command line even though they have a default.
+        types: Argument types that check a field's value at parse time (:func:`count`,
+            :func:`fraction`), for dataclasses that do not check it themselves.
+        flags: Flag names other than ``--field-name`` (``{"total_steps": "--steps"}``), for
+            dataclasses whose fields do not say it in their metadata.
         group: Title of an argument group to put them in (None: the parser's options).
     """
     target = parser.add_argument_group(group) if group else parser
@@ -168,7 +190,7 @@ def add_config(parser: argparse.ArgumentParser, cls: type, *, exclude: tuple[str
         if tp is None:
             continue
         choices = f.metadata.get("choices", choices)
-        flag = f.metadata.get("flag", "--" + f.name.replace("_", "-"))
+        flag = (flags or {}).get(f.name) or f.metadata.get("flag", "--" + f.name.replace("_", "-"))
         if f.default is not dataclasses.MISSING:
             default = f.default
         elif f.default_factory is not dataclasses.MISSING:
@@ -177,11 +199,12 @@ def add_config(parser: argparse.ArgumentParser, cls: type, *, exclude: tuple[str
             default = None
         must = f.name in required or (f.default is dataclasses.MISSING
                                       and f.default_factory is dataclasses.MISSING)
-        kwargs: dict[str, Any] = {"dest": f.name, "help": field_help(cls, f.name)}
+        kwargs: dict[str, Any] = {"dest": f.name, "help": field_help(cls, f.name).replace("%", "%%")}
         if tp is bool:
             kwargs.update(action=argparse.BooleanOptionalAction, default=default)
         else:
-            kwargs.update(type=_device if f.name == "device" else tp, default=default, required=must)
+            check = (types or {}).get(f.name) or (_device if f.name == "device" else tp)
+            kwargs.update(type=check, default=default, required=must)
             if choices is not None:
                 kwargs["choices"] = list(choices)
             if choices is None:
@@ -204,11 +227,49 @@ def config_from_args(cls: type, args: argparse.Namespace, **values: Any):
     return cls(**kwargs)
 
 
+def count(low: int = 1):
+    """An argparse type: an integer ``>= low`` (``--episodes``, ``--batch-size``, ``--workers``)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
+        return value
+
+    parse.__name__ = "count"  # argparse names the type in its message
+    return parse
+
+
+def fraction(text: str) -> float:
+    """An argparse type: a number in [0, 1]."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must lie in [0, 1], got {text}")
+    return value
+
+
+def positive(text: str) -> float:
+    """An argparse type: a finite number > 0 (a length, a rate)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0.0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
 def _device(text: str) -> str:
     try:
         check_device("--device", text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(str(err)) from None
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be auto, cpu, cuda, cuda:N or mps; got {text!r}") from None
     return text.strip()
 
 
@@ -227,6 +288,15 @@ def add_device(parser: argparse.ArgumentParser, *, help: str = DEVICE_HELP) -> N
     parser.add_argument("--device", type=_device, default="auto", help=help)
 
 
+def warp_device(name: str) -> str:
+    """A Warp device for ``--device``: ``auto`` is the first CUDA device when Warp sees one, else cpu."""
+    if name != "auto":
+        return name
+    import warp as wp
+
+    return "cuda:0" if wp.get_cuda_device_count() > 0 else "cpu"
+
+
 def add_seed(parser: argparse.ArgumentParser, *, help: str = SEED_HELP) -> None:
     """``--seed`` (default 0)."""
     parser.add_argument("--seed", type=int, default=0, help=help)
@@ -238,10 +308,15 @@ def add_time_budget(parser: argparse.ArgumentParser, *, help: str = TIME_BUDGET_
                         metavar="S", help=help)
 
 
+def add_quiet(parser: argparse.ArgumentParser, *, help: str | None = None) -> None:
+    """``-q/--quiet``: print nothing but errors (``help`` says what else a command keeps)."""
+    parser.add_argument("-q", "--quiet", action="store_true",
+                        help=help or "print nothing but errors (no progress, no summary)")
+
+
 def add_progress(parser: argparse.ArgumentParser, *, quiet_help: str | None = None) -> None:
     """``-q/--quiet`` and ``--no-progress``."""
-    parser.add_argument("-q", "--quiet", action="store_true",
-                        help=quiet_help or "print nothing but errors (no progress, no summary)")
+    add_quiet(parser, help=quiet_help)
     parser.add_argument("--no-progress", action="store_true",
                         help="no progress lines (a line every few seconds when stderr is not a terminal)")
 

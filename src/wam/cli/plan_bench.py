@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from wam.cli import options
+
 __all__ = ["COMMAND", "HELP", "add_arguments", "run"]
 
 COMMAND = ("bench", "plan")
@@ -15,14 +17,16 @@ DESCRIPTION = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--policy", default="wam")
+    parser.add_argument("--policy", default="wam", help="policy name (see `wam plan evaluate --help`)")
     parser.add_argument("--proposal", default=None, help="proposal-model run")
     parser.add_argument("--world-model", default=None, help="world-model run")
     parser.add_argument("--model", default="dignet-l", help="world-model architecture when no run is given")
-    parser.add_argument("--decisions", type=int, default=30)
-    parser.add_argument("--warmup", type=int, default=3)
-    parser.add_argument("--device", default="auto")
-    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    parser.add_argument("--decisions", type=options.count(1), default=30, help="timed decisions")
+    parser.add_argument("--warmup", type=options.count(0), default=3,
+                        help="untimed decisions before the timed ones")
+    options.add_device(parser)
+    parser.add_argument("--threads", type=options.count(1), default=None,
+                        help="torch CPU threads (default: torch's)")
     parser.add_argument("--execute", action="store_true", help="execute each decision (terrain changes)")
 
 

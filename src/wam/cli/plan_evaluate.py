@@ -1,8 +1,13 @@
-"""``wam plan evaluate``: Table V, closed-loop depletion of the test piles by each policy."""
+"""``wam plan evaluate``: Table V, closed-loop depletion of the test piles by each policy.
+
+Its flags are the fields of :class:`wam.plan.evaluate.EvalSettings` (see :mod:`wam.cli.options`).
+"""
 
 from __future__ import annotations
 
 import argparse
+
+from wam.cli import options
 
 __all__ = ["COMMAND", "HELP", "add_arguments", "run"]
 
@@ -11,43 +16,33 @@ HELP = "run each policy's closed loop on the test configurations and write Table
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from wam.plan.evaluate import EvalSettings
+
     parser.add_argument(
         "--policies",
         default="diffusion-direct,wam,geometric-heuristic,geometric-wm,sac",
         help="comma-separated policy names",
     )
-    parser.add_argument("--episodes", type=int, default=32)
     parser.add_argument("--out", required=True, help="output directory (resumes from its episodes.jsonl)")
-    parser.add_argument("--proposal", default=None, help="proposal-model run (diffusion policies)")
-    parser.add_argument("--world-model", default=None, help="world-model run (WM-ranked policies)")
-    parser.add_argument("--sac", default=None, help="SAC run directory or .zip")
-    parser.add_argument("--workers", type=int, default=None, help="episode processes (default: CPU count)")
-    parser.add_argument("--device", default="auto")
-    parser.add_argument("--max-scoops", type=int, default=1600)
-    parser.add_argument(
-        "--time-budget",
-        type=float,
-        default=None,
-        help="seconds; stop starting episodes after it (rerun to resume)",
-    )
+    options.add_config(parser, EvalSettings,
+                       types={"episodes": options.count(1), "max_scoops": options.count(1),
+                              "residual_threshold": options.fraction})
+    parser.add_argument("--workers", type=options.count(1), default=None,
+                        help="episode processes (default: the CPU count)")
+    options.add_time_budget(parser, help="wall seconds after which no new episode starts (rerun to resume)")
+    options.add_progress(parser, quiet_help="print nothing but errors (Table V is still written)")
 
 
 def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
     from wam.plan.evaluate import EvalSettings, evaluate
 
     policies = [p.strip() for p in args.policies.split(",") if p.strip()]
-    settings = EvalSettings(
-        proposal=args.proposal,
-        world_model=args.world_model,
-        sac=args.sac,
-        device=args.device,
-        episodes=args.episodes,
-        max_scoops=args.max_scoops,
-    )
-    summary = evaluate(
-        policies, out_dir=args.out, settings=settings, workers=args.workers, time_budget_s=args.time_budget
-    )
-    from pathlib import Path
-
-    print((Path(args.out) / "table5.md").read_text())
+    settings = options.config_from_args(EvalSettings, args)
+    summary = evaluate(policies, out_dir=args.out, settings=settings, workers=args.workers,
+                       time_budget_s=args.time_budget_s, progress=options.progress(args),
+                       log=(lambda *_: None) if args.quiet else print)
+    if not args.quiet:
+        print((Path(args.out) / "table5.md").read_text())
     return 0 if summary["complete"] else 3

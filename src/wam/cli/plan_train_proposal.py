@@ -1,8 +1,14 @@
-"""``wam plan train-proposal``: train the conditional DDPM that proposes scoop actions."""
+"""``wam plan train-proposal``: train the conditional DDPM that proposes scoop actions.
+
+Its training flags are the fields of the proposal model's training config (:mod:`wam.plan.diffusion`,
+see :mod:`wam.cli.options`).
+"""
 
 from __future__ import annotations
 
 import argparse
+
+from wam.cli import options
 
 __all__ = ["COMMAND", "HELP", "add_arguments", "run"]
 
@@ -15,58 +21,55 @@ DESCRIPTION = (
 )
 
 
+def _config_class():
+    from wam.plan import diffusion
+
+    # Named ProposalTrainConfig beside wam.train.config.TrainConfig; TrainConfig where not renamed yet.
+    return getattr(diffusion, "ProposalTrainConfig", None) or diffusion.TrainConfig
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", required=True, help="Global-60 STORE, or 'simulate'")
     parser.add_argument("--out", required=True, help="run directory to write")
-    parser.add_argument("--coverage-steps", type=int, default=20_000)
-    parser.add_argument("--finetune-steps", type=int, default=5_000)
-    parser.add_argument("--batch-size", type=int, default=256)
-    parser.add_argument("--lr", type=float, default=1e-3)
-    parser.add_argument("--boost", type=float, default=1.6, help="fine-tuning factor per stratum (boost**s)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--device", default="auto")
-    parser.add_argument("--workers", type=int, default=None, help="processes simulating behaviour episodes")
-    parser.add_argument("--max-scoops", type=int, default=1600, help="scoop limit of a behaviour episode")
-    parser.add_argument(
-        "--explore", type=float, default=0.3, help="share of uniform random admissible actions"
-    )
+    steps = options.count(1)
+    options.add_config(parser, _config_class(),
+                       types={"coverage_steps": options.count(0), "finetune_steps": options.count(0),
+                              "batch_size": steps, "lr": options.positive,
+                              "finetune_lr_scale": options.positive, "boost": options.positive})
+    options.add_device(parser)
+    parser.add_argument("--workers", type=options.count(1), default=None,
+                        help="processes simulating behaviour episodes (default: the CPU count)")
+    parser.add_argument("--max-scoops", type=steps, default=1600, help="scoop limit of a behaviour episode")
+    parser.add_argument("--explore", type=options.fraction, default=0.3,
+                        help="share of uniform random admissible actions in the behaviour episodes")
+    options.add_progress(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from wam.plan.diffusion import ProposalData, TrainConfig, train_proposal
+    from wam.plan.diffusion import ProposalData, train_proposal
     from wam.plan.proposal_data import load_transitions, save_transitions, simulate_training_data
 
+    say = (lambda *_: None) if args.quiet else print
+    cfg = options.config_from_args(_config_class(), args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.data == "simulate":
         cache = out / "transitions.npz"
         if cache.is_file():
             data = load_transitions(cache)
-            print(f"train-proposal: {len(data)} cached transitions from {cache}")
+            say(f"train-proposal: {len(data)} cached transitions from {cache}")
         else:
-            data = simulate_training_data(
-                max_scoops=args.max_scoops,
-                explore=args.explore,
-                workers=args.workers,
-                seed=args.seed,
-                progress=None,
-            )
+            data = simulate_training_data(max_scoops=args.max_scoops, explore=args.explore,
+                                          workers=args.workers, seed=args.seed,
+                                          progress=options.progress(args))
             save_transitions(data, cache)
-            print(f"train-proposal: simulated {len(data)} transitions -> {cache}")
+            say(f"train-proposal: simulated {len(data)} transitions -> {cache}")
     else:
         data = ProposalData.from_store(args.data)
-    cfg = TrainConfig(
-        coverage_steps=args.coverage_steps,
-        finetune_steps=args.finetune_steps,
-        batch_size=args.batch_size,
-        lr=args.lr,
-        boost=args.boost,
-        seed=args.seed,
-    )
-    model = train_proposal(data, train=cfg, device=args.device, progress=None, log=print)
+    model = train_proposal(data, train=cfg, device=args.device, progress=options.progress(args), log=say)
     model.meta["data"] = str(args.data)
     model.save(out)
-    print(f"train-proposal: wrote {out}")
+    say(f"train-proposal: wrote {out}")
     return 0

@@ -14,9 +14,10 @@ HELP = "render the architecture, spatial, input-ablation or cross-domain table f
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("runs", nargs="+", metavar="RUN", help="run folders (or metrics_*.json files)")
-    parser.add_argument("--kind", required=True, choices=KINDS)
+    parser.add_argument("--kind", required=True, choices=KINDS, help="which of the paper's tables")
     parser.add_argument("--out", required=True, help="output folder")
-    parser.add_argument("--split", default=None, help="metrics split (default val; test for cross-domain)")
+    parser.add_argument("--split", default=None, choices=("val", "test", "train"),
+                        help="metrics split (default: val; test for cross-domain)")
 
 
 def run(args: argparse.Namespace) -> int:

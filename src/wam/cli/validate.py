@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from wam.cli import options
+
 COMMAND = "validate"
 HELP = "check every invariant of a sample store (exit 1 and list the violations if any)"
 DESCRIPTION = (
@@ -20,13 +22,13 @@ DESCRIPTION = (
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("path", help="store directory (a zarr v3 group written by wam)")
     parser.add_argument("--json", action="store_true", help="print the violations as one JSON object")
-    parser.add_argument("--quiet", "-q", action="store_true", help="print nothing when the store is valid")
+    options.add_progress(parser, quiet_help="print nothing when the store is valid (violations are printed)")
 
 
 def run(args: argparse.Namespace) -> int:
     from wam.schemas.validate import validate_store
 
-    violations = validate_store(args.path)
+    violations = validate_store(args.path, progress=options.progress(args))
     if args.json:
         print(
             json.dumps(
