@@ -33,11 +33,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--samples", type=options.count(1), default=4, metavar="K",
                         help="samples to draw with --png")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    parser.add_argument("--no-progress", action="store_true",
+                        help="no progress lines (a line every few seconds when stderr is not a terminal)")
 
 
-def summarize(store) -> dict:
+def summarize(store, *, progress: bool = True) -> dict:
     """Counts, ranges, norm and provenance of a :class:`~wam.schemas.store.SampleStore` (block by block)."""
-    from tqdm.auto import tqdm
+    from wam.progress import progress_bar
 
     lo = {k: np.inf for k in (*_CELL_ARRAYS, *_SAMPLE_ARRAYS)}
     hi = {k: -np.inf for k in lo}
@@ -45,7 +47,8 @@ def summarize(store) -> dict:
     volume_sum = 0.0
     tau = store.tau_h_m
     block = store.chunk_samples * max(1, 2048 // max(1, store.chunk_samples))
-    for start in tqdm(range(0, store.n, block), desc="inspect", unit="block", leave=False, disable=None):
+    for start in progress_bar(range(0, store.n, block), desc="inspect", unit="block", leave=False,
+                              disable=not progress):
         sl = slice(start, min(start + block, store.n))
         valid = store.read("valid", sl) == 1
         cells += valid.size
@@ -233,7 +236,7 @@ def run(args: argparse.Namespace) -> int:
     from wam.schemas.store import SampleStore
 
     store = SampleStore.open(args.path)
-    summary = summarize(store)
+    summary = summarize(store, progress=options.progress(args))
     if args.json:
         print(json.dumps(summary, indent=2))
     else:

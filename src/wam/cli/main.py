@@ -3,8 +3,10 @@
 It is also the one place where a failure a user can act on becomes one line on stderr
 (``wam <command>: error: <what>: <why>``, exit 1) instead of a traceback: every :class:`WamError`,
 every ``OSError`` (a read-only or missing directory, a full disk, the file-size limit, an ``--out``
-that is a file), a closed output pipe, and the errors of the file readers wam uses (a truncated
-safetensors file, an unpicklable ``optimizer.pt``). Anything else is a bug and keeps its traceback.
+that is a file), and the errors of the file readers wam uses (a truncated safetensors file, an
+unpicklable ``optimizer.pt``). Usage errors are one line too (exit 2). A reader that closes the
+output pipe early (``wam inspect --json | head``) ends the command silently (exit 141, as SIGPIPE
+would). Anything else is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
@@ -124,9 +126,11 @@ def describe_os_error(err: OSError, args: argparse.Namespace | None = None) -> s
     if err.errno == errno.EFBIG:
         cause += " (the file-size limit, ulimit -f)"
     paths = [str(p) for p in (err.filename, err.filename2) if p is not None]
-    if not paths and getattr(args, "out", None):
-        return f"{cause} (while writing {args.out})"
-    return ": ".join([*paths, cause]) if paths else cause
+    if paths:
+        return ": ".join([*paths, cause])
+    # The error does not say which file: name the outputs the command writes.
+    outputs = [str(v) for k in ("out", "png", "report") if (v := getattr(args, k, None))]
+    return f"{cause} (writing {', '.join(outputs)})" if outputs else cause
 
 
 def _quiet_stdout() -> None:
@@ -156,14 +160,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0 if args.command is None else 2
     prog = getattr(args, "_prog", f"wam {args.command}")
     try:
-        return int(run(args) or 0)
+        code = int(run(args) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, inside the try, not at the interpreter's exit
+        return code
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
+        # The reader stopped reading (``wam inspect --json | head``): not an error worth a line, as with
+        # any Unix filter; the exit status is the shell's for SIGPIPE.
         _quiet_stdout()
-        print(f"{prog}: error: output closed before the command finished (broken pipe)", file=sys.stderr)
-        return 1
+        return 128 + 13
     except WamError as err:
         print(f"{prog}: error: {one_line(err)}", file=sys.stderr)
         return 1

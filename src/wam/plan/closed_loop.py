@@ -96,7 +96,7 @@ def run_episode(
         progress: A tqdm bar over scoops (None: only on a terminal).
         reset: Call ``env.reset()`` first.
     """
-    from tqdm.auto import tqdm
+    from wam.progress import progress_bar
 
     if reset:
         env.reset()
@@ -109,7 +109,7 @@ def run_episode(
     sources: dict[str, int] = {}
     previous = None
     t_start = time.perf_counter()
-    bar = tqdm(
+    bar = progress_bar(
         total=limit,
         desc=f"{getattr(policy, 'name', 'policy')} ep {episode}",
         leave=False,

@@ -561,7 +561,7 @@ def train_proposal(
 ) -> ProposalModel:
     """Train the proposal DDPM on ``data`` (coverage pretraining, then productive fine-tuning)."""
     torch = _torch()
-    from tqdm.auto import tqdm
+    from wam.progress import progress_bar
 
     if len(data) == 0:
         raise InputError("proposal data: no training transitions")
@@ -601,7 +601,7 @@ def train_proposal(
         opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=train.weight_decay)
         lr_sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps, eta_min=lr * 0.05)
         t0, run = time.perf_counter(), 0.0
-        bar = tqdm(
+        bar = progress_bar(
             range(steps),
             desc=f"proposal {stage}",
             disable=(not show) if show is not None else None,

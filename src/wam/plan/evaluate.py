@@ -418,7 +418,7 @@ def evaluate(
     ``time_budget_s`` stops submitting new episodes after that many seconds (finished episodes are
     kept; a later call resumes). Returns the Table V rows, the paired comparisons and ``complete``.
     """
-    from tqdm.auto import tqdm
+    from wam.progress import progress_bar
 
     unknown = [p for p in policies if p not in POLICY_NAMES]
     if unknown:
@@ -440,7 +440,7 @@ def evaluate(
     log(f"evaluate: {len(tasks)} episodes to run ({len(done)} already done) on {workers} worker(s)")
     t0 = time.perf_counter()
     if tasks:
-        bar = tqdm(
+        bar = progress_bar(
             total=len(tasks), desc="episodes", disable=(not progress) if progress is not None else None
         )
 

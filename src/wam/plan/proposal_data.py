@@ -88,9 +88,8 @@ def simulate_training_data(
     """Behaviour episodes on every training configuration (``limit`` caps their number, for tests)."""
     import multiprocessing as mp
 
-    from tqdm.auto import tqdm
-
     from wam.datagen.minslope import training_configurations
+    from wam.progress import progress_bar
 
     configs = training_configurations()
     if limit is not None:
@@ -98,7 +97,7 @@ def simulate_training_data(
     jobs = [(p, m, seed + 1000 * i + 11, i, max_scoops, explore) for i, (p, m) in enumerate(configs)]
     workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
     parts = []
-    bar = tqdm(
+    bar = progress_bar(
         total=len(jobs), desc="behaviour episodes", disable=(not progress) if progress is not None else None
     )
     if workers == 1:

@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 import zarr
-from tqdm.auto import tqdm
 
 from wam.datasets.normalization import NormAccumulator, norm_close
+from wam.progress import progress_bar
 from wam.schemas.invariants import MAX_LISTED, Violation, check_samples, merge_violations
 from wam.schemas.sample import ARRAYS, array_shape
 from wam.schemas.store import EPISODE_COLUMNS, EPISODE_GROUP, KNOWN_SCHEMA_VERSIONS
@@ -226,8 +226,7 @@ def validate_store(path: str | os.PathLike, *, progress: bool | None = None) -> 
     norm_inputs = ("height", "normals", "sweep", "dig_depth", "delta_h", "valid", "volume", "volume_valid")
     can_norm = all(k in healthy for k in (*norm_inputs, "split"))
     found: list[Violation] = []
-    # tqdm's disable=None hides the bar when stderr is not a terminal.
-    blocks = tqdm(
+    blocks = progress_bar(
         range(0, n, block),
         desc=f"validate {path.name}",
         unit="block",

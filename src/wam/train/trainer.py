@@ -16,7 +16,6 @@ from __future__ import annotations
 import logging
 import math
 import os
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -433,9 +432,9 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
         f"{len(train_split)} train / {len(val_split)} val samples "
         f"({type(train_split).__name__}), {n_params / 1e6:.2f} M parameters")
 
-    from tqdm.auto import tqdm
+    from wam.progress import progress_bar
 
-    show = progress and dist.main and sys.stderr.isatty()
+    show = progress and dist.main
     status = "done"
     epoch_estimate = float(history[-1]["epoch_s"]) if history and "epoch_s" in history[-1] else None
     budget = config.time_budget_s
@@ -454,8 +453,8 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
         net.train()
         sums = torch.zeros(4, device=device)
         seen = 0
-        bar = tqdm(total=steps, desc=f"epoch {epoch + 1}/{config.epochs}", disable=not show, leave=False,
-                   unit="step")
+        bar = progress_bar(total=steps, desc=f"epoch {epoch + 1}/{config.epochs}", disable=not show,
+                           leave=False, unit="step")
         aborted = False
         for step, batch in enumerate(train_split.batches(order, batch_size=config.batch_size,
                                                          drop_last=drop_last, rng=rng)):

@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm.auto import tqdm
 
 import wam
 from wam.adapters.core import make_sample, stack_samples
@@ -46,6 +45,7 @@ from wam.geometry.bucket import Bucket
 from wam.geometry.grid import GridSpec
 from wam.geometry.roi import roi_spec
 from wam.geometry.trajectory import PHASE_APPROACH, PHASE_CURL, PHASE_CUT, PHASE_LIFT, BucketTrajectory
+from wam.progress import progress_bar
 from wam.schemas.invariants import VOLUME_CAPACITY_FACTOR
 from wam.schemas.store import StoreWriter, sample_chunk_length
 
@@ -418,7 +418,7 @@ class _Converter:
         ext = self.extrinsics
         last_stamp: dict[str, int] = {}
         done = 0
-        bar = tqdm(
+        bar = progress_bar(
             total=len(pending),
             desc=f"converting {path.name}",
             unit="event",

@@ -29,7 +29,6 @@ from pathlib import Path
 from typing import Protocol
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from wam.adapters.field.bag import BagWriter, time_msg
 from wam.adapters.field.kinematics import LoaderKinematics, quaternion_from_rpy, rotation_rpy
@@ -40,6 +39,7 @@ from wam.datagen.field_sim.sensors import AngleSensorModel, RtkModel, VolumeLabe
 from wam.errors import InputError
 from wam.geometry.grid import HeightGrid
 from wam.geometry.trajectory import BucketTrajectory
+from wam.progress import progress_bar
 
 __all__ = ["FieldSimOptions", "Scoop", "ScoopSource", "simulate_field_log", "truth_path"]
 
@@ -309,7 +309,7 @@ def simulate_field_log(
             rec.add(0.0, "/tf_static", _tf_static(types, options.lidars))
             prev: StateKeys | None = None
             t = 0.0
-            for e in tqdm(
+            for e in progress_bar(
                 range(events),
                 desc="simulating field log",
                 unit="event",

@@ -161,8 +161,7 @@ def generate(
     out: str | Path, config: GenerateConfig, *, workers: int = 1, progress: bool | None = None, batch: int = 4
 ) -> dict:
     """Simulate ``config`` into the store ``out`` (resuming it if present); returns a summary."""
-    from tqdm import tqdm
-
+    from wam.progress import progress_bar
     from wam.schemas.store import EpisodeReorderBuffer, SampleStore, StoreWriter
 
     spec = roi_spec(config.roi)
@@ -184,13 +183,11 @@ def generate(
     specs = episode_specs(config)
     buffer = EpisodeReorderBuffer(writer, [s.episode for s in specs], batch=batch)
     todo = [s for s in specs if s.episode in set(buffer.pending)]
-    if progress is None:
-        progress = sys.stderr.isatty()
-    bar = tqdm(
+    bar = progress_bar(
         total=len(todo) * config.max_scoops,
         unit="scoop",
         desc="minslope",
-        disable=not progress,
+        disable=progress is False,
         dynamic_ncols=True,
     )
     t0 = time.perf_counter()

@@ -139,11 +139,11 @@ def generate_mpm(
 
     Returns a summary: samples written, simulated and wall seconds, particles per pile.
     """
-    from tqdm import tqdm
+    from wam.progress import progress_bar
 
     out = Path(out)
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
-    show = sys.stderr.isatty() if progress is None else progress
+    show = progress is not False
     ckpt_root = out.with_name(out.name + ".ckpt")
     writer = StoreWriter(out, domain="mpm", roi_cells=roi_spec(roi).cells,
                          bucket_capacity_m3=bucket.heaped_capacity_m3, tau_h_m=MPM_TAU_H_M,
@@ -200,8 +200,8 @@ def generate_mpm(
                 # of top-surface volumes is not: the bucket loosens the surface, which then stands
                 # higher, and one CPU episode read 1.01 after its first scoop.)
                 remaining = scene.remaining_fractions()
-                with tqdm(total=steps, disable=not show, desc=f"episodes {ids} scoop {k + 1}/{scoops}",
-                          leave=False) as bar:
+                with progress_bar(total=steps, disable=not show, unit="step", leave=False,
+                                  desc=f"episodes {ids} scoop {k + 1}/{scoops}") as bar:
                     outcomes = run_scoops(scene, trimmed, grids, progress=bar.update)
                 for e, (plan, oc) in enumerate(zip(plans, outcomes, strict=True)):
                     if plan is None:
