@@ -64,6 +64,7 @@ BAD_OPTIONS = [
     (["train", "--data", "{store}", "--out", "{out}", "--plateau-factor", "1.5"], 1, "--plateau-factor"),
     (["train", "--data", "{store}", "--out", "{out}", "--time-budget-s", "-5"], 1, "--time-budget-s"),
     (["train", "--data", "{store}", "--out", "{out}", "--device", "tpu"], 2, "--device"),
+    (["train", "--data", "{store}", "--out", "{out}", "--model", "dignet-xl"], 1, "dignet-xl"),
     (["train", "--data", "{store}", "--out", "{out}", "--inputs", "H+X"], 2, "--inputs"),
     (["plan", "evaluate", "--out", "{out}", "--episodes", "-1"], 2, "--episodes"),
     (["plan", "evaluate", "--out", "{out}", "--max-scoops", "0"], 2, "--max-scoops"),

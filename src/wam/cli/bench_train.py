@@ -22,7 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--warmup", type=options.count(0), default=30,
                         help="untimed steps before the timed ones")
     parser.add_argument("--mode", choices=("both", "eager", "graph"), default="both",
-                        help="time the eager step, the CUDA-graph step, or both (default)")
+                        help="time the eager step, the CUDA-graph step, or both")
     parser.add_argument("--channels-last", action="store_true", help="NHWC (measured slower on an H200)")
     parser.add_argument("--compile", action="store_true", help="torch.compile (eager mode only)")
     parser.add_argument("--compile-mode", default="default", help="torch.compile mode")

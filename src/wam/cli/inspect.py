@@ -34,7 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="samples to draw with --png")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     parser.add_argument("--no-progress", action="store_true",
-                        help="no progress lines (a line every few seconds when stderr is not a terminal)")
+                        help="no progress (a bar on a terminal, else a line every 30 s with rate and ETA)")
 
 
 def summarize(store, *, progress: bool = True) -> dict:

@@ -318,7 +318,7 @@ def add_progress(parser: argparse.ArgumentParser, *, quiet_help: str | None = No
     """``-q/--quiet`` and ``--no-progress``."""
     add_quiet(parser, help=quiet_help)
     parser.add_argument("--no-progress", action="store_true",
-                        help="no progress lines (a line every few seconds when stderr is not a terminal)")
+                        help="no progress (a bar on a terminal, else a line every 30 s with rate and ETA)")
 
 
 def progress(args: argparse.Namespace) -> bool:

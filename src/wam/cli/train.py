@@ -26,11 +26,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from wam.errors import InputError
+    from wam.progress import main_process
+    from wam.train.models import MODELS
     from wam.train.trainer import train
 
     config = options.config_from_args(TrainConfig, args)
+    if config.model not in MODELS:  # before the run folder is created
+        raise InputError(f"--model {config.model!r} is not a model; known: {', '.join(sorted(MODELS))}")
     result = train(config, out=args.out, progress=options.progress(args), log=None if args.quiet else print)
-    if not args.quiet:
+    if not args.quiet and main_process():  # one summary from a multi-process (torchrun) run
         print(f"{result.run_dir}: {result.status}, {result.epochs_completed} epochs, best val loss "
               f"{result.best_val_loss:.5f} (epoch {result.best_epoch})")
     return 0
