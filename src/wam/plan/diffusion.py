@@ -192,6 +192,7 @@ class ProposalModel:
 
     @classmethod
     def load(cls, run_dir: str | Path, *, device: str = "auto") -> ProposalModel:
+        from safetensors import SafetensorError
         from safetensors.torch import load_file
 
         run_dir = Path(run_dir)
@@ -205,7 +206,7 @@ class ProposalModel:
             cfg = DiffusionConfig(**payload["config"])
             model = cls(cfg, device=device)
             model.net.load_state_dict(load_file(str(w_path)))
-        except (KeyError, TypeError, ValueError, RuntimeError) as err:
+        except (KeyError, TypeError, ValueError, RuntimeError, SafetensorError) as err:
             raise InputError(f"{run_dir}: cannot load the proposal model: {err}") from err
         model.net.to(model.device).eval()
         model.meta = payload.get("meta", {})
@@ -470,7 +471,7 @@ def train_proposal(
 ) -> ProposalModel:
     """Train the proposal DDPM on ``data`` (coverage pretraining, then productive fine-tuning)."""
     torch = _torch()
-    from tqdm.auto import tqdm
+    from wam.progress import progress_bar
 
     if len(data) == 0:
         raise InputError("proposal data: no training transitions")
@@ -510,7 +511,7 @@ def train_proposal(
         opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=train.weight_decay)
         lr_sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps, eta_min=lr * 0.05)
         t0, run = time.perf_counter(), 0.0
-        bar = tqdm(
+        bar = progress_bar(
             range(steps),
             desc=f"proposal {stage}",
             disable=(not show) if show is not None else None,

@@ -17,7 +17,6 @@ import dataclasses
 import logging
 import math
 import os
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -447,7 +446,7 @@ def _train_epoch(net, train_split, step_fn, graphed: CapturedStep | None, *, epo
                  device: torch.device, dist: _Dist, show: bool, t_start: float,
                  say: Callable[[str], None]) -> _EpochSums:
     """One pass over the epoch's balanced order (this rank's share)."""
-    from tqdm.auto import tqdm
+    from wam.progress import progress_bar
 
     budget = config.time_budget_s
     rng = np.random.default_rng([config.seed, epoch])
@@ -457,8 +456,8 @@ def _train_epoch(net, train_split, step_fn, graphed: CapturedStep | None, *, epo
     steps = len(order) // config.batch_size if drop_last else math.ceil(len(order) / config.batch_size)
     net.train()
     out = _EpochSums(torch.zeros(4, device=device), steps, 0, False)
-    bar = tqdm(total=steps, desc=f"epoch {epoch + 1}/{config.epochs}", disable=not show, leave=False,
-               unit="step")
+    bar = progress_bar(total=steps, desc=f"epoch {epoch + 1}/{config.epochs}", disable=not show,
+                       leave=False, unit="step")
     for step, batch in enumerate(train_split.batches(order, batch_size=config.batch_size,
                                                      drop_last=drop_last, rng=rng)):
         tensors = (batch.x, batch.delta_h, batch.valid, batch.volume, batch.volume_valid)
@@ -523,7 +522,7 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
             config (with the store's ROI size and domain) is saved in ``out``.
         out: Run folder; created, or resumed when it holds a run with the same settings.
         store: An already open ``SampleStore`` (default: open ``config.data``).
-        progress: Show a tqdm bar (only when stderr is a terminal).
+        progress: Report progress (a bar on a terminal, else a line with rate and ETA; rank 0 only).
         log: Receives the per-epoch line (None: silent).
 
     Raises:
@@ -561,7 +560,7 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
         f"{len(train_split)} train / {len(val_split)} val samples "
         f"({type(train_split).__name__}), {n_params / 1e6:.2f} M parameters")
 
-    show = progress and dist.main and sys.stderr.isatty()
+    show = progress and dist.main
     status = "done"
     history = state.history
     epoch_estimate = float(history[-1]["epoch_s"]) if history and "epoch_s" in history[-1] else None

@@ -29,7 +29,6 @@ from pathlib import Path
 from typing import Protocol
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from wam.datagen.field_sim.lidar import LidarSpec, cast_rays, default_lidars
 from wam.datagen.field_sim.motion import MotionOptions, StateKeys, retreat_states, scoop_states
@@ -41,6 +40,7 @@ from wam.geometry.rotation import quaternion_from_rpy, rotation_matrices
 from wam.geometry.trajectory import BucketTrajectory
 from wam.io.ros.bag import BagWriter, time_msg
 from wam.io.ros.pointcloud2 import make_pointcloud2
+from wam.progress import progress_bar
 
 __all__ = ["FieldSimOptions", "Scoop", "ScoopSource", "simulate_field_log", "truth_path"]
 
@@ -310,7 +310,7 @@ def simulate_field_log(
             rec.add(0.0, "/tf_static", _tf_static(types, options.lidars))
             prev: StateKeys | None = None
             t = 0.0
-            for e in tqdm(
+            for e in progress_bar(
                 range(events),
                 desc="simulating field log",
                 unit="event",

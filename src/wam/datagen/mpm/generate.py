@@ -166,7 +166,7 @@ def _scoop_batch(scene: MpmScene, st: _BatchState, k: int, *, scoops: int, bucke
                  settings: SolverSettings, roi: str, show: bool, t_wall: float,
                  log: Callable[[str], None]) -> None:
     """Scoop ``k`` of every running episode of the batch, simulated together; samples kept in ``st``."""
-    from tqdm import tqdm
+    from wam.progress import progress_bar
 
     # A pile cannot leave a finalized Newton model: an ended episode's pile only settles.
     plans = [None if e in st.ended else
@@ -179,8 +179,8 @@ def _scoop_batch(scene: MpmScene, st: _BatchState, k: int, *, scoops: int, bucke
     # not: the bucket loosens the surface, which then stands higher, and one CPU episode read 1.01
     # after its first scoop.)
     remaining = scene.remaining_fractions()
-    with tqdm(total=steps, disable=not show, desc=f"episodes {st.ids} scoop {k + 1}/{scoops}",
-              leave=False) as bar:
+    with progress_bar(total=steps, disable=not show, unit="step", leave=False,
+                      desc=f"episodes {st.ids} scoop {k + 1}/{scoops}") as bar:
         outcomes = run_scoops(scene, trimmed, st.grids, progress=bar.update)
     for e, (plan, oc) in enumerate(zip(plans, outcomes, strict=True)):
         if plan is None:
@@ -243,7 +243,7 @@ def generate_mpm(
     """
     out = Path(out)
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
-    show = sys.stderr.isatty() if progress is None else progress
+    show = progress is not False
     ckpt_root = out.with_name(out.name + ".ckpt")
     writer = StoreWriter(out, domain="mpm", roi_cells=roi_spec(roi).cells,
                          bucket_capacity_m3=bucket.heaped_capacity_m3, tau_h_m=MPM_TAU_H_M,
