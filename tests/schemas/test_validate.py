@@ -167,7 +167,7 @@ def test_stale_norm(store):
 
 def test_norm_not_from_train_split(store):
     # Norm over every sample instead of the train split: the classic leakage bug.
-    from wam.datasets.normalization import compute_norm
+    from wam.schemas.stats import compute_norm
 
     s = SampleStore.open(store)
     norm, _ = compute_norm(

@@ -1,18 +1,13 @@
-"""wam.datasets: group-disjoint splits and normalization statistics (numpy only, no torch here).
+"""wam.datasets: the world model's input channels and the torch datasets over a sample store.
 
-The torch datasets live in :mod:`wam.datasets.torch_dataset`, imported explicitly by training code.
+- :mod:`wam.datasets.channels`: input channels and the paper's ablation subsets (no torch).
+- :mod:`wam.datasets.torch_dataset`: resident and streaming splits, balanced sampling (torch), imported
+  explicitly by training code.
+
+Splits and normalization statistics belong to the store: :mod:`wam.schemas.splits`,
+:mod:`wam.schemas.stats`.
 """
 
 from __future__ import annotations
 
-from wam.datasets.normalization import CHANNELS, NormAccumulator, compute_norm
-from wam.datasets.splits import assign_group_splits, split_code, split_of_group
-
-__all__ = [
-    "CHANNELS",
-    "NormAccumulator",
-    "assign_group_splits",
-    "compute_norm",
-    "split_code",
-    "split_of_group",
-]
+__all__: list[str] = []

@@ -1,12 +1,10 @@
-"""The world model's input channels and the paper's input-ablation subsets (no torch needed)."""
+"""The paper's input-ablation subsets of the channels :data:`wam.schemas.stats.CHANNELS` (no torch needed)."""
 
 from __future__ import annotations
 
 from wam.errors import InputError
 
-__all__ = ["CHANNELS", "INPUT_SETS", "channel_indices"]
-
-CHANNELS: tuple[str, ...] = ("height", "normal_x", "normal_y", "normal_z", "sweep", "dig_depth")
+__all__ = ["INPUT_SETS", "channel_indices"]
 
 # The paper's input ablation (Figure 3): H height, N the three normals, A the action maps
 # (sweep and dig depth). Channel order stays the full model's order.
@@ -19,7 +17,7 @@ INPUT_SETS: dict[str, tuple[int, ...]] = {
 
 
 def channel_indices(inputs: str) -> tuple[int, ...]:
-    """Channel indices (into :data:`CHANNELS`) of an input subset name such as ``"H+A"``."""
+    """Channel indices (into :data:`wam.schemas.stats.CHANNELS`) of an input subset name such as ``"H+A"``."""
     key = inputs.replace(" ", "").upper()
     if key not in INPUT_SETS:
         raise InputError(f"unknown input set {inputs!r}: expected one of {', '.join(INPUT_SETS)}")

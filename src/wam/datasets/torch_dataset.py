@@ -32,8 +32,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from wam.datasets.channels import CHANNELS, INPUT_SETS, channel_indices
+from wam.datasets.channels import INPUT_SETS, channel_indices
 from wam.errors import InputError, StoreError
+from wam.schemas.stats import CHANNELS
 
 # Smallest terrain-change scale that normalizes anything [m] (one micron).
 MIN_S_H_M = 1e-6

@@ -10,7 +10,7 @@ Layout of a store directory (a zarr v3 group on the local file system)::
 
 Group attributes: ``schema_version``, ``domain``, ``resolution_m``, ``roi_size_m``, ``roi_cells``,
 ``bucket_capacity_m3`` (None when unknown), ``tau_h_m``, ``chunk_samples``, ``split`` (seed, fractions,
-method), ``norm`` (see :mod:`wam.datasets.normalization`), ``norm_accumulator`` (its mergeable state),
+method), ``norm`` (see :mod:`wam.schemas.stats`), ``norm_accumulator`` (its mergeable state),
 ``provenance`` (generator, version, config, seed, source files), ``context_fields`` and ``committed``
 (``n_samples``, ``n_episodes``, ``last_episode``).
 
@@ -64,12 +64,12 @@ import numpy as np
 import zarr
 from zarr.codecs import BloscCodec
 
-from wam.datasets.normalization import NormAccumulator, compute_norm
-from wam.datasets.splits import assign_group_splits, check_fractions, split_code, split_of_group
 from wam.errors import InputError, StoreError
 from wam.schemas.atomic_store import AtomicLocalStore, WriterLock, atomic_write_bytes, remove_stale_temp_files
 from wam.schemas.invariants import check_samples
 from wam.schemas.sample import ARRAYS, SCHEMA_VERSION, SPLIT_NAMES, array_shape
+from wam.schemas.splits import assign_group_splits, check_fractions, split_code, split_of_group
+from wam.schemas.stats import NORM_INPUTS, NormAccumulator, compute_norm
 
 __all__ = [
     "EPISODE_COLUMNS",
@@ -93,7 +93,6 @@ EPISODE_COLUMNS: dict[str, str] = {
 EPISODE_CHUNK = 1024
 TARGET_CHUNK_BYTES = 1 << 20
 _INT32 = np.iinfo(np.int32)
-_NORM_INPUTS = ("height", "normals", "sweep", "dig_depth", "delta_h", "valid", "volume", "volume_valid")
 
 
 def sample_chunk_length(roi_cells: int, *, target_bytes: int = TARGET_CHUNK_BYTES) -> int:
@@ -581,7 +580,7 @@ class StoreWriter:
         acc = NormAccumulator.from_dict(self._acc.to_dict())
         for _, data, code, _ in prepared:  # one episode at a time: the same floats as single appends
             if code == 0:
-                acc.add(**{name: data[name] for name in _NORM_INPUTS})
+                acc.add(**{name: data[name] for name in NORM_INPUTS})
         attrs = dict(self._attrs)
         attrs["norm_accumulator"] = acc.to_dict()
         attrs["norm"] = acc.norm(bucket_capacity_m3=attrs["bucket_capacity_m3"], tau_h_m=attrs["tau_h_m"])

@@ -26,9 +26,9 @@ import numpy as np
 import zarr
 from tqdm.auto import tqdm
 
-from wam.datasets.normalization import NormAccumulator, norm_close
 from wam.schemas.invariants import MAX_LISTED, Violation, check_samples, merge_violations
 from wam.schemas.sample import ARRAYS, array_shape
+from wam.schemas.stats import NORM_INPUTS, NormAccumulator, norm_close
 from wam.schemas.store import EPISODE_COLUMNS, EPISODE_GROUP, KNOWN_SCHEMA_VERSIONS
 
 __all__ = ["REQUIRED_ATTRS", "Violation", "validate_store"]
@@ -223,8 +223,7 @@ def validate_store(path: str | os.PathLike, *, progress: bool | None = None) -> 
     group_split: dict[int, int] = {}
     leak: list[int] = []
     acc = NormAccumulator()
-    norm_inputs = ("height", "normals", "sweep", "dig_depth", "delta_h", "valid", "volume", "volume_valid")
-    can_norm = all(k in healthy for k in (*norm_inputs, "split"))
+    can_norm = all(k in healthy for k in (*NORM_INPUTS, "split"))
     found: list[Violation] = []
     # tqdm's disable=None hides the bar when stderr is not a terminal.
     blocks = tqdm(
@@ -271,7 +270,7 @@ def validate_store(path: str | os.PathLike, *, progress: bool | None = None) -> 
         if can_norm:
             sel = data["split"] == 0
             if sel.any():
-                acc.add(**{k: data[k][sel] for k in norm_inputs})
+                acc.add(**{k: data[k][sel] for k in NORM_INPUTS})
     if leak:
         found.append(
             Violation(

@@ -1,5 +1,8 @@
 """Normalization statistics of a store, from its training split only (numpy, no torch).
 
+They belong to the store layer: the writer keeps them current at every commit and the validator
+recomputes them; the datasets layer only reads the finished ``norm``.
+
 The world model's six input channels are centred and scaled channel-wise; its targets are scaled by
 ``s_H`` (terrain change) and ``s_V`` (loaded volume), paper eq. (wm-normalization):
 
@@ -33,6 +36,7 @@ __all__ = [
     "HIST_BIN_RATIO",
     "HIST_HIGH",
     "HIST_LOW",
+    "NORM_INPUTS",
     "LogHistogram",
     "NormAccumulator",
     "compute_norm",
@@ -40,6 +44,10 @@ __all__ = [
 ]
 
 CHANNELS: tuple[str, ...] = ("height", "normal_x", "normal_y", "normal_z", "sweep", "dig_depth")
+# The schema arrays the statistics are computed from (the arguments of NormAccumulator.add).
+NORM_INPUTS: tuple[str, ...] = (
+    "height", "normals", "sweep", "dig_depth", "delta_h", "valid", "volume", "volume_valid",
+)
 
 # Log-spaced bins from HIST_LOW to HIST_HIGH (values below HIST_LOW fall in a [0, HIST_LOW) bin, values
 # above HIST_HIGH in the last bin). A ratio of 1.004 bounds the relative error of a percentile by 0.4 %.
@@ -256,13 +264,12 @@ def compute_norm(
     if train_mask.shape != (n_samples,):
         raise ValueError(f"train_mask must have shape ({n_samples},), got {train_mask.shape}")
     acc = NormAccumulator()
-    names = ("height", "normals", "sweep", "dig_depth", "delta_h", "valid", "volume", "volume_valid")
     for start in range(0, n_samples, block):
         stop = min(start + block, n_samples)
         sel = train_mask[start:stop]
         if not sel.any():
             continue
-        arrays = {k: np.asarray(read_block(k, start, stop))[sel] for k in names}
+        arrays = {k: np.asarray(read_block(k, start, stop))[sel] for k in NORM_INPUTS}
         acc.add(**arrays)
     return acc.norm(bucket_capacity_m3=bucket_capacity_m3, tau_h_m=tau_h_m), acc
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wam.datasets.normalization import CHANNELS, LogHistogram, NormAccumulator, compute_norm
+from wam.schemas.stats import CHANNELS, LogHistogram, NormAccumulator, compute_norm
 from wam.schemas.synthetic import synthetic_episode
 
 NAMES = ("height", "normals", "sweep", "dig_depth", "delta_h", "valid", "volume", "volume_valid")

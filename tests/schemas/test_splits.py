@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wam.datasets.splits import assign_group_splits, split_code, split_of_group
 from wam.schemas.sample import SPLIT_NAMES
+from wam.schemas.splits import assign_group_splits, split_code, split_of_group
 
 
 def test_every_group_gets_one_split_and_fractions_are_respected():
