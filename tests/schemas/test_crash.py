@@ -26,7 +26,7 @@ CFG = dict(n_episodes=12, n=6, roi_cells=24)  # 72 samples: chunk 512 at R=24, e
 CHILD = """
 import os, signal, sys
 from pathlib import Path
-import wam.schemas.atomic_store as atomic, wam.schemas.store as store
+import wam.schemas.atomic_store as atomic, wam.schemas.store.layout as store
 from wam.schemas.synthetic import write_synthetic_store
 root = Path(sys.argv[1]) / "zarr.json"
 commits_before, writes_after = map(int, os.environ.get("WAM_KILL", "-1,0").split(","))

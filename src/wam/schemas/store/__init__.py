@@ -1,0 +1,72 @@
+"""The zarr v3 sample store: :class:`StoreWriter` appends episodes, :class:`SampleStore` reads them.
+
+Layout of a store directory (a zarr v3 group on the local file system)::
+
+    zarr.json             group attributes (below) + consolidated metadata of every array
+    height/ normals/ ...  the arrays of :data:`wam.schemas.sample.ARRAYS`, sample axis 0, with
+                          ``dimension_names``; one chunk length along the sample axis for all
+    episodes/             per-episode table: id, first_sample, n_samples, split, context columns
+    .wam-writer.lock      flock of the (single) writer
+
+Group attributes: ``schema_version``, ``domain``, ``resolution_m``, ``roi_size_m``, ``roi_cells``,
+``bucket_capacity_m3`` (None when unknown), ``tau_h_m``, ``chunk_samples``, ``split`` (seed, fractions,
+method), ``norm`` (see :mod:`wam.schemas.stats`), ``norm_accumulator`` (its mergeable state),
+``provenance`` (generator, version, config, seed, source files), ``context_fields`` and ``committed``
+(``n_samples``, ``n_episodes``, ``last_episode``).
+
+Crash safety. Every file is written atomically (:class:`~wam.schemas.atomic_store.AtomicLocalStore`).
+A commit (of one episode, or of a batch of them: ``commit_every``) writes the episodes' samples and
+table rows, and only then rewrites the root ``zarr.json`` in one atomic replace carrying the new
+``committed`` marker, the updated norm and the consolidated metadata (so ``xarray.open_zarr`` and any
+zarr reader also see exactly the committed samples). Readers and the validator look at
+``[0:committed]`` only, so a half-written episode is never visible; a resumed writer truncates the
+arrays back to the marker (resetting the tail of the last partial chunk, so the chunks match those of
+an uninterrupted run byte for byte). A store being created is built in a hidden sibling directory
+and renamed into place, so it either does not exist or is a valid empty store.
+
+Append cost. An append costs the same at any store size: the writer keeps the committed rows of each
+array's last, partial chunk in memory and writes that chunk whole (no read and decode of the old
+chunk), arrays grow a chunk at a time (each array's own ``zarr.json``, whose shape may run ahead of
+the marker, is rewritten once per chunk and trimmed at :meth:`StoreWriter.close`), and the root
+``zarr.json`` is dumped by the C JSON encoder. What is left per commit is re-encoding the partial
+chunks and ~20 small file writes; ``commit_every`` spreads that over several episodes.
+
+Concurrency. zarr is only safe when writers touch distinct chunks; appends share the last chunk, so
+one writer holds an exclusive lock and a second one fails with :class:`~wam.errors.StoreError`.
+Parallel generation sends finished episodes to that one writer, which appends them in episode-id
+order, so the bytes do not depend on the number of workers.
+
+Example::
+
+    with StoreWriter(path, domain="minslope", roi_cells=50, bucket_capacity_m3=6.0, tau_h_m=0.02,
+                     provenance={"generator": "wam.datagen.minslope", "seed": 0}) as w:
+        for eid in range(100):
+            if eid not in w.committed_episodes:
+                w.append_episode(eid, simulate(eid), context={"geometry_id": "cone-3"})
+    s = SampleStore.open(path)
+    x = s.read("height", slice(0, 64)); train = s.split_indices("train")
+"""
+
+from __future__ import annotations
+
+from wam.schemas.store.layout import (
+    EPISODE_COLUMNS,
+    EPISODE_GROUP,
+    KNOWN_SCHEMA_VERSIONS,
+    sample_chunk_length,
+)
+from wam.schemas.store.reader import SampleStore
+from wam.schemas.store.reorder import EpisodeReorderBuffer
+from wam.schemas.store.resplit import resplit
+from wam.schemas.store.writer import StoreWriter
+
+__all__ = [
+    "EPISODE_COLUMNS",
+    "EPISODE_GROUP",
+    "KNOWN_SCHEMA_VERSIONS",
+    "EpisodeReorderBuffer",
+    "SampleStore",
+    "StoreWriter",
+    "resplit",
+    "sample_chunk_length",
+]

@@ -1,0 +1,226 @@
+"""The on-disk layout of a sample store: chunking, codecs, the root document, creation and truncation."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import uuid
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import zarr
+from zarr.codecs import BloscCodec
+
+from wam.errors import StoreError
+from wam.schemas.atomic_store import AtomicLocalStore, atomic_write_bytes
+from wam.schemas.sample import ARRAYS, array_shape
+from wam.schemas.stats import NormAccumulator
+
+__all__ = [
+    "EMPTY_GROUP_DOC",
+    "EPISODE_CHUNK",
+    "EPISODE_COLUMNS",
+    "EPISODE_GROUP",
+    "KNOWN_SCHEMA_VERSIONS",
+    "TARGET_CHUNK_BYTES",
+    "chunk_compressor",
+    "create_store",
+    "default_fill_value",
+    "empty_rows",
+    "fill_rows",
+    "member_doc",
+    "open_group",
+    "remove_dead_creations",
+    "row_dtype",
+    "sample_chunk_length",
+    "store_exists",
+    "truncate_array",
+    "write_root",
+]
+
+KNOWN_SCHEMA_VERSIONS = ("1.0",)
+EPISODE_GROUP = "episodes"
+EPISODE_COLUMNS: dict[str, str] = {
+    "id": "int32",
+    "first_sample": "int64",
+    "n_samples": "int32",
+    "split": "uint8",
+}
+EPISODE_CHUNK = 1024
+TARGET_CHUNK_BYTES = 1 << 20
+
+
+def sample_chunk_length(roi_cells: int, *, target_bytes: int = TARGET_CHUNK_BYTES) -> int:
+    """Samples per chunk: the power of two that makes a ``height`` chunk at least ``target_bytes``.
+
+    R = 25 -> 512, R = 50 -> 128, R = 300 -> 4 (1.3, 1.3 and 1.4 MB of float32 heights; ``normals``
+    chunks are three times larger).
+    """
+    per_sample = 4 * int(roi_cells) ** 2
+    return max(1, 2 ** math.ceil(math.log2(max(1.0, target_bytes / per_sample))))
+
+
+def default_fill_value(dtype: np.dtype):
+    if dtype.kind == "f":
+        return np.nan
+    if dtype.kind in "OUT":
+        return ""
+    return -1 if dtype.kind == "i" else 0
+
+
+def chunk_compressor(dtype: np.dtype) -> BloscCodec:
+    # Byte-shuffle groups the exponent bytes of floats; bit-shuffle packs 0/1 masks eight to a byte.
+    # zstd level 1: on MinSlope ROI-10 samples it compresses 5x faster than level 5 (0.21 vs 1.09 ms
+    # of CPU per sample) for a 6 % larger store (ratio 2.20 vs 2.34): the write is on the
+    # generators' critical path, the disk is not.
+    shuffle = "bitshuffle" if dtype.itemsize == 1 else "shuffle"
+    return BloscCodec(cname="zstd", clevel=1, shuffle=shuffle)
+
+
+def write_root(root: Path, attrs: Mapping, members: Mapping[str, dict], *, durable: bool) -> None:
+    """Write the root ``zarr.json``: attributes and consolidated metadata, in one atomic replace.
+
+    ``members`` maps each member's path (``height``, ``episodes/id`` ...) to its metadata document (the
+    array's own ``zarr.json`` contents, with the committed shape). The document is dumped with the C
+    JSON encoder (no indent): zarr's own serialisation goes through ``dataclasses.asdict`` and the
+    pure-Python indenting encoder, ~30 ms per commit at R = 50, paid on every append.
+    """
+    doc = {
+        "attributes": dict(attrs),
+        "zarr_format": 3,
+        "consolidated_metadata": {"kind": "inline", "must_understand": False, "metadata": dict(members)},
+        "node_type": "group",
+    }
+    data = json.dumps(doc, allow_nan=True).encode()
+    atomic_write_bytes(Path(root) / "zarr.json", data, durable=durable)
+
+
+def member_doc(arr: zarr.Array, *, rows: int | None = None) -> dict:
+    """An array's metadata document for the consolidated metadata, with ``rows`` along axis 0."""
+    doc = arr.metadata.to_dict()
+    if rows is not None:
+        doc["shape"] = [int(rows), *doc["shape"][1:]]
+    return doc
+
+
+EMPTY_GROUP_DOC = {
+    "attributes": {"description": "one row per committed episode"},
+    "zarr_format": 3,
+    "consolidated_metadata": {"kind": "inline", "must_understand": False, "metadata": {}},
+    "node_type": "group",
+}
+
+
+def open_group(path: Path, *, mode: str, durable: bool = False, consolidated: bool = False) -> zarr.Group:
+    store = AtomicLocalStore(path, read_only=(mode == "r"), durable=durable)
+    try:
+        return zarr.open_group(store=store, mode=mode, use_consolidated=consolidated or False)
+    except Exception as err:  # zarr raises many kinds (FileNotFoundError, JSONDecodeError, KeyError...)
+        raise StoreError(f"{path}: cannot open the zarr group ({type(err).__name__}: {err})") from err
+
+def store_exists(path: Path) -> bool:
+    return (path / "zarr.json").is_file()
+
+
+def remove_dead_creations(path: Path) -> None:
+    """Delete the hidden build directories of creators of ``path`` that were killed."""
+    for entry in path.parent.glob(f".{path.name}.creating-*"):
+        try:
+            pid = int(entry.name.rsplit("-", 2)[-2])
+            os.kill(pid, 0)  # raises if no such process
+        except ProcessLookupError:
+            shutil.rmtree(entry, ignore_errors=True)
+        except (ValueError, PermissionError):
+            continue
+
+
+def create_store(path: Path, params: dict, *, durable: bool) -> None:
+    """Build an empty store in a hidden sibling directory and rename it into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    remove_dead_creations(path)
+    tmp = path.parent / f".{path.name}.creating-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    try:
+        group = zarr.open_group(store=AtomicLocalStore(tmp, durable=durable), mode="w")
+        roi_cells, chunk = params["roi_cells"], params["chunk_samples"]
+        members: dict[str, dict] = {}
+        for name, spec in ARRAYS.items():
+            shape = array_shape(spec, 0, roi_cells)
+            arr = group.create_array(
+                name,
+                shape=shape,
+                chunks=(chunk, *shape[1:]),
+                dtype=spec.dtype,
+                dimension_names=spec.dims,
+                fill_value=default_fill_value(spec.dtype),
+                compressors=chunk_compressor(spec.dtype),
+                attributes={"units": spec.units, "description": spec.description},
+            )
+            members[name] = member_doc(arr)
+        table = group.create_group(EPISODE_GROUP, attributes={"description": "one row per committed episode"})
+        members[EPISODE_GROUP] = EMPTY_GROUP_DOC
+        for name, dtype in EPISODE_COLUMNS.items():
+            arr = table.create_array(
+                name,
+                shape=(0,),
+                chunks=(EPISODE_CHUNK,),
+                dtype=dtype,
+                dimension_names=("episode",),
+                fill_value=default_fill_value(np.dtype(dtype)),
+                compressors=chunk_compressor(np.dtype(dtype)),
+            )
+            members[f"{EPISODE_GROUP}/{name}"] = member_doc(arr)
+        acc = NormAccumulator()
+        attrs = {
+            **params,
+            "norm": acc.norm(bucket_capacity_m3=params["bucket_capacity_m3"], tau_h_m=params["tau_h_m"]),
+            "norm_accumulator": acc.to_dict(),
+            "context_fields": {},
+            "committed": {"n_samples": 0, "n_episodes": 0, "last_episode": None},
+        }
+        members = dict(sorted(members.items(), key=lambda kv: ("/" in kv[0], kv[0])))
+        write_root(tmp, attrs, members, durable=durable)
+        if path.is_dir() and not any(path.iterdir()):
+            path.rmdir()
+        try:
+            os.rename(tmp, path)
+        except OSError:
+            if not store_exists(path):  # another writer won the race otherwise: open theirs
+                raise StoreError(
+                    f"{path}: cannot create the store (path exists and is not a store)"
+                ) from None
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def row_dtype(arr: zarr.Array):
+    return arr.dtype if arr.dtype.kind != "T" else str
+
+
+def fill_rows(arr: zarr.Array, n: int) -> np.ndarray:
+    """``n`` rows of ``arr`` holding its fill value."""
+    return np.full((int(n), *arr.shape[1:]), arr.fill_value, dtype=row_dtype(arr))
+
+
+def empty_rows(arr: zarr.Array) -> np.ndarray:
+    return fill_rows(arr, 0)
+
+
+def truncate_array(arr: zarr.Array, n: int, *, where: str) -> None:
+    size = arr.shape[0]
+    if size < n:
+        raise StoreError(f"{where} has {size} rows but {n} are committed; the store is damaged")
+    if size == n:
+        return
+    chunk = arr.chunks[0]
+    end = min(size, -(-n // chunk) * chunk)
+    if end > n:
+        # Reset the uncommitted rows of the last partial chunk to the fill value, so its bytes equal
+        # those an uninterrupted run writes.
+        fill = np.full(
+            (end - n, *arr.shape[1:]), arr.fill_value, dtype=arr.dtype if arr.dtype.kind != "T" else str
+        )
+        arr[n:end] = fill
+    arr.resize((n, *arr.shape[1:]))

@@ -1,0 +1,174 @@
+"""Read-only access to the committed samples of a store."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import zarr
+
+from wam.errors import StoreError
+from wam.schemas.sample import ARRAYS, SPLIT_NAMES
+from wam.schemas.splits import split_code
+from wam.schemas.store.layout import (
+    EPISODE_COLUMNS,
+    EPISODE_GROUP,
+    KNOWN_SCHEMA_VERSIONS,
+    open_group,
+)
+
+__all__ = ["SampleStore"]
+
+class SampleStore:
+    """Read-only view of the committed samples of a store (use :meth:`open`).
+
+    Attributes:
+        path: Store directory.
+        n: Committed samples (every read is limited to ``[0:n]``).
+        attrs: Group attributes (see the module docstring).
+    """
+
+    def __init__(self, path: Path, group: zarr.Group, attrs: dict) -> None:
+        self.path = path
+        self._group = group
+        self.attrs = attrs
+        committed = attrs["committed"]
+        self.n = int(committed["n_samples"])
+        self.n_episodes = int(committed["n_episodes"])
+        self._cache: dict[str, np.ndarray] = {}
+
+    @classmethod
+    def open(cls, path: str | os.PathLike) -> SampleStore:
+        """Open a store; raises :class:`StoreError` naming the path when it is missing or damaged."""
+        path = Path(path)
+        if not path.is_dir():
+            raise StoreError(f"{path}: no such store directory")
+        if not (path / "zarr.json").is_file():
+            raise StoreError(f"{path}: zarr.json is missing; not a zarr store")
+        group = open_group(path, mode="r", consolidated=True)
+        attrs = dict(group.attrs)
+        for key in ("schema_version", "domain", "roi_cells", "committed", "norm"):
+            if key not in attrs:
+                raise StoreError(f"{path}: not a wam sample store (attribute {key!r} missing)")
+        if attrs["schema_version"] not in KNOWN_SCHEMA_VERSIONS:
+            raise StoreError(f"{path}: unknown schema_version {attrs['schema_version']!r}")
+        self = cls(path, group, attrs)
+        for name in ARRAYS:
+            try:
+                arr = group[name]
+            except KeyError:
+                raise StoreError(f"{path}: array {name!r} is missing") from None
+            if arr.shape[0] < self.n:
+                raise StoreError(f"{path}: array {name!r} has {arr.shape[0]} samples, {self.n} committed")
+        return self
+
+    # ---------------------------------------------------------------- attributes
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __repr__(self) -> str:
+        return (
+            f"SampleStore({str(self.path)!r}, domain={self.domain!r}, n={self.n}, roi_cells={self.roi_cells})"
+        )
+
+    @property
+    def domain(self) -> str:
+        return str(self.attrs["domain"])
+
+    @property
+    def roi_cells(self) -> int:
+        return int(self.attrs["roi_cells"])
+
+    @property
+    def resolution_m(self) -> float:
+        return float(self.attrs["resolution_m"])
+
+    @property
+    def roi_size_m(self) -> float:
+        return float(self.attrs["roi_size_m"])
+
+    @property
+    def bucket_capacity_m3(self) -> float | None:
+        c = self.attrs.get("bucket_capacity_m3")
+        return None if c is None else float(c)
+
+    @property
+    def tau_h_m(self) -> float:
+        return float(self.attrs["tau_h_m"])
+
+    @property
+    def norm(self) -> dict:
+        return dict(self.attrs["norm"])
+
+    @property
+    def provenance(self) -> dict:
+        return dict(self.attrs.get("provenance") or {})
+
+    @property
+    def chunk_samples(self) -> int:
+        return int(self._group["height"].chunks[0])
+
+    # ---------------------------------------------------------------- reading
+
+    def array(self, name: str) -> zarr.Array:
+        """The zarr array ``name``; its shape is the committed one (from the consolidated metadata)."""
+        if name not in ARRAYS:
+            raise KeyError(f"{name!r} is not an array of the schema")
+        return self._group[name]
+
+    def read(self, name: str, index: int | slice | np.ndarray | Sequence[int] = slice(None)) -> np.ndarray:
+        """Samples of array ``name`` at ``index`` (an int, a slice or integer indices), as numpy."""
+        arr = self.array(name)
+        if isinstance(index, slice):
+            start, stop, step = index.indices(self.n)
+            if step == 1:
+                return np.asarray(arr[start:stop])
+            return np.asarray(arr[start:stop])[::step]
+        if np.isscalar(index):
+            i = int(index)  # type: ignore[arg-type]
+            if not -self.n <= i < self.n:
+                raise IndexError(f"{self.path}: sample {i} out of range (n = {self.n})")
+            return np.asarray(arr[i % self.n])
+        idx = np.asarray(index, dtype=np.int64)
+        if idx.size and (idx.min() < 0 or idx.max() >= self.n):
+            raise IndexError(f"{self.path}: sample indices out of range [0, {self.n})")
+        if idx.size == 0:
+            return np.zeros((0, *arr.shape[1:]), dtype=arr.dtype)
+        # Read each needed chunk once: sort, fetch orthogonally, then restore the requested order.
+        order = np.argsort(idx, kind="stable")
+        uniq, inverse = np.unique(idx[order], return_inverse=True)
+        values = np.asarray(arr.oindex[uniq])
+        out = np.empty((idx.size, *arr.shape[1:]), dtype=arr.dtype)
+        out[order] = values[inverse]
+        return out
+
+    def load_all(self, names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+        """Every committed sample of ``names`` (default: all arrays) as numpy."""
+        return {name: self.read(name) for name in (names or ARRAYS)}
+
+    def split_indices(self, split: int | str) -> np.ndarray:
+        """Sample indices of a split (``0|1|2`` or ``"train"|"val"|"test"``), ascending."""
+        code = split_code(split)
+        if "split" not in self._cache:
+            self._cache["split"] = self.read("split")
+        return np.flatnonzero(self._cache["split"] == code)
+
+    def episodes_table(self) -> dict[str, np.ndarray]:
+        """Per-episode table: ``id``, ``first_sample``, ``n_samples``, ``split`` and the context columns."""
+        table = self._group[EPISODE_GROUP]
+        names = list(EPISODE_COLUMNS) + list(self.attrs.get("context_fields", {}))
+        return {name: np.asarray(table[name][: self.n_episodes]) for name in names}
+
+    def split_summary(self) -> dict[str, dict[str, int]]:
+        """Samples and groups per split name."""
+        t = self.episodes_table()
+        return {
+            name: {
+                "samples": int(t["n_samples"][t["split"] == code].sum()),
+                "groups": int(np.unique(t["id"][t["split"] == code]).size),
+            }
+            for code, name in enumerate(SPLIT_NAMES)
+        }

@@ -1,0 +1,567 @@
+"""The single, crash-safe writer of a sample store (see :mod:`wam.schemas.store` for the protocol)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zarr
+
+from wam.errors import InputError, StoreError
+from wam.schemas.atomic_store import AtomicLocalStore, WriterLock, remove_stale_temp_files
+from wam.schemas.invariants import check_samples
+from wam.schemas.sample import ARRAYS, SCHEMA_VERSION
+from wam.schemas.splits import check_fractions, split_code, split_of_group
+from wam.schemas.stats import NORM_INPUTS, NormAccumulator
+from wam.schemas.store.coerce import coerce_samples, context_kind, flatten_context, jsonable
+from wam.schemas.store.layout import (
+    EMPTY_GROUP_DOC,
+    EPISODE_CHUNK,
+    EPISODE_COLUMNS,
+    EPISODE_GROUP,
+    KNOWN_SCHEMA_VERSIONS,
+    chunk_compressor,
+    create_store,
+    default_fill_value,
+    empty_rows,
+    fill_rows,
+    member_doc,
+    open_group,
+    sample_chunk_length,
+    store_exists,
+    truncate_array,
+    write_root,
+)
+
+__all__ = ["StoreWriter"]
+
+_INT32 = np.iinfo(np.int32)
+
+class StoreWriter:
+    """Create or resume a sample store and append episodes to it (single writer, crash safe).
+
+    Args:
+        path: Store directory (created when missing).
+        domain: Domain name (``"minslope"``, ``"mpm"``, ``"field"`` ...).
+        roi_cells: R, cells per ROI side (25, 50 or 300).
+        resolution_m: Cell size [m]; always 0.2 in wam.
+        roi_size_m: ROI side length [m]; default ``roi_cells * resolution_m``.
+        bucket_capacity_m3: Heaped bucket capacity C [m^3], or None when unknown (then s_V = p99 volume).
+        tau_h_m: The domain's changed-region threshold tau_H [m].
+        provenance: Generator, version, config, seed, source files (JSON-serialisable).
+        split_seed: Seed of the per-episode split hash (used when ``append_episode`` gets no split).
+        split_fractions: Train, val, test fractions of the hash split.
+        chunk_samples: Samples per chunk; default :func:`sample_chunk_length` (~1 MB height chunks).
+        durable: fsync every file (power-loss safety; not needed against a killed process).
+        commit_every: Commit once this many appended episodes are waiting (1: every append is
+            committed before it returns). Larger values buffer small episodes (a field event is one
+            sample) in memory and commit them together, which rewrites the shared last chunk of every
+            array and the root ``zarr.json`` once per batch instead of once per episode.
+        commit_interval_s: Also commit when the oldest waiting episode has waited this long [s]
+            (checked at each append); None: no time limit.
+
+    With ``commit_every > 1`` an episode becomes visible at the commit that includes it (at the latest
+    at :meth:`flush` or :meth:`close`); a writer killed before then loses only the waiting episodes,
+    never the store's validity, and a resumed run writes them again (the bytes do not depend on the
+    batching).
+
+    Resuming an existing store checks that ``domain``, ``roi_cells``, ``resolution_m``, ``roi_size_m``,
+    ``bucket_capacity_m3`` and ``tau_h_m`` agree with it, and that ``provenance``'s ``generator``,
+    ``config`` and ``seed`` (where both give them) are unchanged.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        *,
+        domain: str,
+        roi_cells: int,
+        resolution_m: float = 0.2,
+        roi_size_m: float | None = None,
+        bucket_capacity_m3: float | None,
+        tau_h_m: float,
+        provenance: Mapping[str, Any],
+        split_seed: int = 0,
+        split_fractions: Sequence[float] = (0.6, 0.2, 0.2),
+        chunk_samples: int | None = None,
+        durable: bool = False,
+        commit_every: int = 1,
+        commit_interval_s: float | None = None,
+    ) -> None:
+        roi_cells = int(roi_cells)
+        if roi_cells <= 0:
+            raise InputError(f"{path}: roi_cells must be positive, got {roi_cells}")
+        if not (resolution_m > 0 and tau_h_m >= 0):
+            raise InputError(f"{path}: resolution_m must be > 0 and tau_h_m >= 0")
+        if bucket_capacity_m3 is not None and not bucket_capacity_m3 > 0:
+            raise InputError(f"{path}: bucket_capacity_m3 must be positive or None, got {bucket_capacity_m3}")
+        try:
+            fractions = check_fractions(split_fractions)
+        except ValueError as err:
+            raise InputError(f"{path}: {err}") from None
+        try:
+            provenance = jsonable(dict(provenance))
+        except (TypeError, ValueError) as err:
+            raise InputError(f"{path}: provenance is not JSON-serialisable ({err})") from None
+        params = {
+            "schema_version": SCHEMA_VERSION,
+            "domain": str(domain),
+            "resolution_m": float(resolution_m),
+            "roi_size_m": float(roi_size_m if roi_size_m is not None else roi_cells * resolution_m),
+            "roi_cells": roi_cells,
+            "bucket_capacity_m3": None if bucket_capacity_m3 is None else float(bucket_capacity_m3),
+            "tau_h_m": float(tau_h_m),
+            "chunk_samples": int(chunk_samples) if chunk_samples else sample_chunk_length(roi_cells),
+            "split": {"seed": int(split_seed), "fractions": list(fractions), "method": "hash"},
+            "provenance": provenance,
+        }
+        self._setup(
+            Path(path),
+            params=params,
+            durable=durable,
+            commit_every=commit_every,
+            commit_interval_s=commit_interval_s,
+        )
+
+    @classmethod
+    def resume(
+        cls,
+        path: str | os.PathLike,
+        *,
+        durable: bool = False,
+        commit_every: int = 1,
+        commit_interval_s: float | None = None,
+    ) -> StoreWriter:
+        """Reopen an existing store for appending with its stored parameters."""
+        self = cls.__new__(cls)
+        self._setup(
+            Path(path),
+            params=None,
+            durable=durable,
+            commit_every=commit_every,
+            commit_interval_s=commit_interval_s,
+        )
+        return self
+
+    # ------------------------------------------------------------------ setup
+
+    def _setup(
+        self,
+        path: Path,
+        *,
+        params: dict | None,
+        durable: bool,
+        commit_every: int,
+        commit_interval_s: float | None,
+    ) -> None:
+        if int(commit_every) < 1:
+            raise InputError(f"{path}: commit_every must be >= 1, got {commit_every}")
+        if commit_interval_s is not None and not commit_interval_s >= 0:
+            raise InputError(f"{path}: commit_interval_s must be >= 0 or None, got {commit_interval_s}")
+        self.path = path
+        self.durable = durable
+        self.commit_every = int(commit_every)
+        self.commit_interval_s = commit_interval_s
+        # Validated episodes waiting for the next commit, and when the oldest arrived (monotonic s).
+        self._pending: list[tuple[int, dict, int, dict]] = []
+        self._pending_since = 0.0
+        if params is not None and not store_exists(path):
+            create_store(path, params, durable=durable)
+        if not store_exists(path):
+            raise StoreError(f"{path}: no sample store here")
+        self._lock = WriterLock(path)
+        self._lock.acquire()
+        try:
+            self._open_existing(params)
+        except BaseException:
+            self._lock.release()
+            raise
+
+    def _open_existing(self, params: dict | None) -> None:
+        path = self.path
+        group = open_group(path, mode="r+", durable=self.durable)
+        attrs = dict(group.attrs)
+        if "committed" not in attrs:
+            raise StoreError(f"{path}: not a wam sample store (no 'committed' attribute)")
+        if attrs.get("schema_version") not in KNOWN_SCHEMA_VERSIONS:
+            raise StoreError(f"{path}: unknown schema_version {attrs.get('schema_version')!r}")
+        if params is not None:
+            for key in (
+                "domain",
+                "roi_cells",
+                "resolution_m",
+                "roi_size_m",
+                "bucket_capacity_m3",
+                "tau_h_m",
+                "chunk_samples",
+            ):
+                if attrs.get(key) != params[key]:
+                    raise StoreError(
+                        f"{path}: cannot resume: {key} is {attrs.get(key)!r} in the store, "
+                        f"{params[key]!r} requested"
+                    )
+            old, new = attrs.get("provenance") or {}, params["provenance"]
+            for key in ("generator", "config", "seed"):
+                if key in old and key in new and old[key] != new[key]:
+                    raise StoreError(
+                        f"{path}: cannot resume: provenance {key} differs from the store's "
+                        f"({old[key]!r} vs {new[key]!r})"
+                    )
+        self._group = group
+        self._attrs = attrs
+        try:
+            self._arrays = {name: group[name] for name in ARRAYS}
+            table = group[EPISODE_GROUP]
+            self._table_group = table
+            self._table = {name: table[name] for name in EPISODE_COLUMNS}
+            self._context = {name: table[name] for name in attrs.get("context_fields", {})}
+        except KeyError as err:
+            raise StoreError(f"{path}: array {err} is missing; the store is damaged") from None
+        for name, arr in self._arrays.items():
+            if arr.dtype != ARRAYS[name].dtype:
+                raise StoreError(
+                    f"{path}: array {name!r} has dtype {arr.dtype}, schema says {ARRAYS[name].dtype}"
+                )
+        committed = attrs["committed"]
+        self._n = int(committed["n_samples"])
+        self._n_episodes = int(committed["n_episodes"])
+        self._acc = NormAccumulator.from_dict(attrs["norm_accumulator"])
+        remove_stale_temp_files(path)
+        self._truncate()
+        ids = self._table["id"][: self._n_episodes] if self._n_episodes else np.zeros(0, np.int32)
+        self._episode_ids: set[int] = set(np.asarray(ids).tolist())
+        self._fields: dict[str, str] = dict(attrs.get("context_fields", {}))
+        # The committed rows of every array's last, partial chunk, kept in memory: an append then
+        # writes whole chunks (from the chunk's start), which zarr encodes without first reading and
+        # decoding the chunk it replaces.
+        self._tails: dict[str, np.ndarray] = {}
+        for key, arr, n in self._all_arrays():
+            start = (n // arr.chunks[0]) * arr.chunks[0]
+            self._tails[key] = np.asarray(arr[start:n]) if n > start else empty_rows(arr)
+        self._docs: dict[str, dict] = {}  # metadata documents of the members, shape left as stored
+
+    def _all_arrays(self):
+        """(consolidated key, array, committed rows) of every array of the store."""
+        for name, arr in self._arrays.items():
+            yield name, arr, self._n
+        for name, arr in {**self._table, **self._context}.items():
+            yield f"{EPISODE_GROUP}/{name}", arr, self._n_episodes
+
+    def _truncate(self) -> None:
+        """Cut every array back to the committed marker (drops a half-written episode)."""
+        for arrays, n in (
+            (self._arrays, self._n),
+            (self._table, self._n_episodes),
+            (self._context, self._n_episodes),
+        ):
+            for name, arr in arrays.items():
+                truncate_array(arr, n, where=f"{self.path}: {name}")
+        if self._n_episodes == 0:
+            # Context columns of a killed first episode were never committed: the next first episode
+            # defines them afresh. (Removed directly: zarr's group deletion would rewrite parents.)
+            for entry in (self.path / EPISODE_GROUP).iterdir():
+                if entry.is_dir() and entry.name not in EPISODE_COLUMNS:
+                    shutil.rmtree(entry)
+
+    # ------------------------------------------------------------------ properties
+
+    @property
+    def n_samples(self) -> int:
+        """Committed samples."""
+        return self._n
+
+    @property
+    def n_episodes(self) -> int:
+        return self._n_episodes
+
+    @property
+    def committed_episodes(self) -> set[int]:
+        """Ids of the committed episodes (a resumed generator skips them)."""
+        return set(self._episode_ids)
+
+    @property
+    def pending_episodes(self) -> list[int]:
+        """Ids of the appended episodes waiting for the next commit (``commit_every > 1``), in order."""
+        return [eid for eid, _, _, _ in self._pending]
+
+    @property
+    def attrs(self) -> dict:
+        return dict(self._attrs)
+
+    @property
+    def roi_cells(self) -> int:
+        return int(self._attrs["roi_cells"])
+
+    # ------------------------------------------------------------------ appending
+
+    def append_episode(
+        self,
+        episode_id: int,
+        samples: Mapping[str, np.ndarray],
+        *,
+        context: Mapping[str, Any] | None = None,
+        split: int | str | None = None,
+    ) -> None:
+        """Append one episode atomically: fully visible once committed, invisible before.
+
+        With ``commit_every = 1`` (the default) it is committed before this returns; otherwise at the
+        commit of its batch (see the class docstring).
+
+        Args:
+            episode_id: The grouping unit (int32); must not be committed yet.
+            samples: Every array of the schema except ``split``, with a leading axis of the episode's
+                samples; ``episode`` may be omitted (filled with ``episode_id``), ``step`` too (0..n-1).
+                Values are cast to the schema dtypes (float64 to float32, bool to uint8).
+            context: Per-episode context (pile geometry id, material parameters); nested dicts are
+                flattened with ``.``; numbers, bools and strings; lists are stored as JSON strings.
+                Every episode of a store must give the same fields.
+            split: ``0|1|2`` or ``"train"|"val"|"test"`` from the generator (e.g. geometry-disjoint);
+                default: a seeded hash of ``episode_id`` (``split_seed``, ``split_fractions``).
+
+        Raises:
+            InputError: a missing, extra, misshaped or mistyped array, or a broken invariant (names the
+                episode and the array).
+            StoreError: the episode is already committed.
+        """
+        self.append_episodes([episode_id], [samples], contexts=[context], splits=[split])
+
+    def append_episodes(
+        self,
+        episode_ids: Sequence[int],
+        samples: Sequence[Mapping[str, np.ndarray]],
+        *,
+        contexts: Sequence[Mapping[str, Any] | None] | None = None,
+        splits: Sequence[int | str | None] | None = None,
+    ) -> None:
+        """Append several episodes in one commit (all visible or none): fewer rewrites of shared chunks.
+
+        The store's bytes equal those of appending the same episodes one at a time. Arguments as in
+        :meth:`append_episode`, one entry per episode; every episode is checked before anything is
+        written. With ``commit_every > 1`` they join the waiting episodes and are committed with them.
+        """
+        m = len(episode_ids)
+        contexts = list(contexts) if contexts is not None else [None] * m
+        splits = list(splits) if splits is not None else [None] * m
+        if not (len(samples) == len(contexts) == len(splits) == m) or m == 0:
+            raise InputError(
+                f"{self.path}: append_episodes needs as many samples, contexts and splits as ids"
+            )
+        prepared = []
+        waiting = {eid for eid, _, _, _ in self._pending}
+        seen = self._episode_ids | waiting
+        fields = self._fields
+        for eid, episode, context, split in zip(episode_ids, samples, contexts, splits, strict=True):
+            eid = int(eid)
+            where = f"{self.path}: episode {eid}"
+            if not _INT32.min <= eid <= _INT32.max:
+                raise InputError(f"{where}: episode id does not fit int32")
+            if eid in seen:
+                raise StoreError(
+                    f"{where} is already committed"
+                    if eid in self._episode_ids
+                    else f"{where} is already waiting to be committed"
+                    if eid in waiting
+                    else f"{where} appears twice in one append"
+                )
+            seen.add(eid)
+            data = coerce_samples(episode, eid, roi_cells=self.roi_cells, where=where)
+            violations = check_samples(data, bucket_capacity_m3=self._attrs["bucket_capacity_m3"])
+            if violations:
+                raise InputError(
+                    f"{where}: " + "; ".join(str(v) for v in violations) + " (indices within the episode)"
+                )
+            if split is None:
+                cfg = self._attrs["split"]
+                code = split_of_group(eid, seed=cfg["seed"], fractions=cfg["fractions"])
+            else:
+                try:
+                    code = split_code(split)
+                except ValueError as err:
+                    raise InputError(f"{where}: {err}") from None
+            data["split"] = np.full(data["height"].shape[0], code, dtype=np.uint8)
+            first = self._n_episodes + len(self._pending) + len(prepared) == 0
+            row, fields = self._context_row(context, where, fields, first=first)
+            prepared.append((eid, data, code, row))
+        if not self._pending:
+            self._pending_since = time.monotonic()
+        self._pending.extend(prepared)
+        self._fields = fields
+        due = len(self._pending) >= self.commit_every or (
+            self.commit_interval_s is not None
+            and time.monotonic() - self._pending_since >= self.commit_interval_s
+        )
+        if due:
+            self.flush()
+
+    def flush(self) -> int:
+        """Commit the waiting episodes now (in append order); returns their number."""
+        if not self._pending:
+            return 0
+        prepared = self._pending
+        m = len(prepared)
+        fields = self._fields
+        n0, e0 = self._n, self._n_episodes
+        counts = [d["height"].shape[0] for _, d, _, _ in prepared]
+        k = int(sum(counts))
+        for name, arr in self._arrays.items():
+            block = prepared[0][1][name] if m == 1 else np.concatenate([d[name] for _, d, _, _ in prepared])
+            self._write_rows(name, arr, n0, block)
+        table = {
+            "id": [eid for eid, _, _, _ in prepared],
+            "first_sample": (n0 + np.concatenate([[0], np.cumsum(counts)[:-1]])).tolist(),
+            "n_samples": counts,
+            "split": [code for _, _, code, _ in prepared],
+        }
+        for name, arr in self._table.items():
+            self._write_rows(f"{EPISODE_GROUP}/{name}", arr, e0, np.asarray(table[name], dtype=arr.dtype))
+        self._ensure_context_columns(fields)
+        for name, arr in self._context.items():
+            values = [row[name] for _, _, _, row in prepared]
+            block = np.array(values, dtype=str if fields[name] == "str" else arr.dtype)
+            self._write_rows(f"{EPISODE_GROUP}/{name}", arr, e0, block)
+
+        acc = NormAccumulator.from_dict(self._acc.to_dict())
+        for _, data, code, _ in prepared:  # one episode at a time: the same floats as single appends
+            if code == 0:
+                acc.add(**{name: data[name] for name in NORM_INPUTS})
+        attrs = dict(self._attrs)
+        attrs["norm_accumulator"] = acc.to_dict()
+        attrs["norm"] = acc.norm(bucket_capacity_m3=attrs["bucket_capacity_m3"], tau_h_m=attrs["tau_h_m"])
+        attrs["context_fields"] = dict(fields)
+        attrs["committed"] = {"n_samples": n0 + k, "n_episodes": e0 + m, "last_episode": prepared[-1][0]}
+        self._commit(attrs, n_samples=n0 + k, n_episodes=e0 + m)
+        self._acc = acc
+        self._n, self._n_episodes = n0 + k, e0 + m
+        self._episode_ids.update(eid for eid, _, _, _ in prepared)
+        self._pending = []
+        return m
+
+    def _write_rows(self, key: str, arr: zarr.Array, n0: int, block: np.ndarray) -> None:
+        """Write ``block`` as rows ``[n0, n0 + len(block))`` of ``arr`` (uncommitted until the commit).
+
+        The rows are written from the start of the chunk holding row ``n0``, prefixed by the cached
+        committed rows of that chunk, so every chunk is written whole: no read and decode of the old
+        chunk. The array grows a whole chunk at a time (its own ``zarr.json`` is rewritten once per
+        chunk, not once per append); the consolidated metadata gives the committed rows, and
+        :meth:`close` trims the arrays to them.
+        """
+        chunk = arr.chunks[0]
+        end = n0 + len(block)
+        if -(-end // chunk) * chunk > arr.shape[0]:
+            arr.resize((-(-end // chunk) * chunk, *arr.shape[1:]))
+        tail = self._tails[key]
+        start = n0 - len(tail)
+        keep = end - (end // chunk) * chunk  # committed rows of the new last, partial chunk
+        parts = [tail, block]
+        if keep:
+            # Pad to the chunk's end with the fill value (what an exactly sized array's edge chunk holds):
+            # zarr skips reading a chunk only when the selection covers all of it.
+            parts.append(fill_rows(arr, chunk - keep))
+        region = np.concatenate([p for p in parts if len(p)])
+        arr[start : start + len(region)] = region
+        self._tails[key] = region[end - keep - start : end - start].copy() if keep else empty_rows(arr)
+
+    def _ensure_context_columns(self, fields: Mapping[str, str]) -> None:
+        for name in [n for n in self._context if n not in fields]:  # left by a failed first append
+            shutil.rmtree(self.path / EPISODE_GROUP / name, ignore_errors=True)
+            del self._context[name]
+            self._tails.pop(f"{EPISODE_GROUP}/{name}", None)
+            self._docs.pop(f"{EPISODE_GROUP}/{name}", None)
+        for name, kind in fields.items():
+            if name in self._context:
+                continue
+            dtype = str if kind == "str" else kind
+            # Created through a store rooted at episodes/: zarr's Group.create_array would also
+            # rewrite the parent groups' zarr.json, clobbering the root's committed marker.
+            self._context[name] = zarr.create_array(
+                store=AtomicLocalStore(self.path / EPISODE_GROUP, durable=self.durable),
+                name=name,
+                overwrite=True,
+                shape=(0,),
+                chunks=(EPISODE_CHUNK,),
+                dtype=dtype,
+                dimension_names=("episode",),
+                fill_value=default_fill_value(np.dtype(dtype)),
+                compressors=chunk_compressor(np.dtype("float64")),
+            )
+            self._tails[f"{EPISODE_GROUP}/{name}"] = empty_rows(self._context[name])
+            self._docs.pop(f"{EPISODE_GROUP}/{name}", None)
+
+    def _context_row(
+        self, context: Mapping[str, Any] | None, where: str, fields: dict[str, str], *, first: bool
+    ) -> tuple[dict, dict[str, str]]:
+        """Flatten and check one episode's context; the store's first episode defines the fields."""
+        flat = flatten_context(context or {})
+        for name in flat:
+            if name in EPISODE_COLUMNS:
+                raise InputError(f"{where}: context field {name!r} clashes with an episode-table column")
+        if first:
+            fields = {}
+            for name, value in flat.items():
+                kind = context_kind(value)
+                if kind is None:
+                    raise InputError(
+                        f"{where}: context field {name!r} has unsupported type {type(value).__name__}"
+                    )
+                fields[name] = kind
+        if set(flat) != set(fields):
+            missing, extra = sorted(set(fields) - set(flat)), sorted(set(flat) - set(fields))
+            raise InputError(
+                f"{where}: context fields differ from the store's (missing {missing}, extra {extra})"
+            )
+        for name, kind in fields.items():
+            value = flat[name]
+            ok = {
+                "bool": isinstance(value, bool),
+                "str": isinstance(value, str),
+                "int64": isinstance(value, int) and not isinstance(value, bool),
+                "float64": isinstance(value, int | float) and not isinstance(value, bool),
+            }[kind]
+            if not ok:
+                raise InputError(f"{where}: context field {name!r} must be {kind}, got {value!r}")
+        return flat, fields
+
+    def _members(self, n_samples: int, n_episodes: int) -> dict[str, dict]:
+        """Consolidated metadata documents of every member, with the committed rows as shape."""
+        members: dict[str, dict] = {}
+        for key, arr, _ in self._all_arrays():
+            if key not in self._docs:
+                self._docs[key] = member_doc(arr)
+            rows = n_episodes if key.startswith(f"{EPISODE_GROUP}/") else n_samples
+            members[key] = {**self._docs[key], "shape": [rows, *self._docs[key]["shape"][1:]]}
+        members[EPISODE_GROUP] = EMPTY_GROUP_DOC
+        return dict(sorted(members.items(), key=lambda kv: ("/" in kv[0], kv[0])))
+
+    def _commit(self, attrs: dict, *, n_samples: int | None = None, n_episodes: int | None = None) -> None:
+        n_samples = self._n if n_samples is None else n_samples
+        n_episodes = self._n_episodes if n_episodes is None else n_episodes
+        write_root(self.path, attrs, self._members(n_samples, n_episodes), durable=self.durable)
+        self._attrs = attrs
+
+    # ------------------------------------------------------------------ lifetime
+
+    def close(self) -> None:
+        """Commit the waiting episodes, trim the arrays to the committed rows, release the writer lock."""
+        try:
+            self.flush()
+            # Arrays grow a chunk at a time; trimmed, their own zarr.json gives the committed shape
+            # too (for readers that skip the consolidated metadata), the same after any resume.
+            for _, arr, n in self._all_arrays():
+                if arr.shape[0] != n:
+                    arr.resize((n, *arr.shape[1:]))
+        finally:
+            self._lock.release()
+
+    def __enter__(self) -> StoreWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"StoreWriter({str(self.path)!r}, n_samples={self._n}, n_episodes={self._n_episodes})"
