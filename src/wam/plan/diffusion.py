@@ -34,6 +34,7 @@ import numpy as np
 
 from wam.errors import InputError, StoreError
 from wam.geometry.action import ACTION_DIM
+from wam.schemas.atomic_store import atomic_write, atomic_write_text
 
 __all__ = [
     "CONDITION_CELLS",
@@ -261,14 +262,14 @@ class ProposalModel:
 
     # -- persistence ------------------------------------------------------------------------------
     def save(self, run_dir: str | Path, *, meta: dict | None = None) -> Path:
-        from safetensors.torch import save_file
+        from safetensors.torch import save
 
         run_dir = Path(run_dir)
         run_dir.mkdir(parents=True, exist_ok=True)
         state = {k: v.detach().cpu().contiguous() for k, v in self.net.state_dict().items()}
-        save_file(state, str(run_dir / CHECKPOINT_WEIGHTS))
+        atomic_write(run_dir / CHECKPOINT_WEIGHTS, lambda f: f.write(save(state)))
         payload = {"config": asdict(self.config), "meta": meta if meta is not None else self.meta}
-        (run_dir / CHECKPOINT_CONFIG).write_text(json.dumps(payload, indent=2))
+        atomic_write_text(run_dir / CHECKPOINT_CONFIG, json.dumps(payload, indent=2))
         return run_dir
 
     @classmethod

@@ -22,6 +22,7 @@ import numpy as np
 from wam.errors import InputError
 from wam.geometry.action import ACTION_DIM
 from wam.plan.diffusion import CONDITION_CELLS, ProposalData, downsample_height
+from wam.schemas.atomic_store import atomic_write
 
 __all__ = [
     "load_transitions",
@@ -124,11 +125,9 @@ def _concat(parts) -> ProposalData:
 def save_transitions(data: ProposalData, path: str | Path) -> Path:
     """Cache transitions as ``.npz`` (written to a temporary name, then renamed)."""
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(
-        tmp, height_m=data.height_m, action=data.action, rho=data.rho, fill=data.fill, episode=data.episode
-    )
-    os.replace(tmp, path)
+    atomic_write(path, lambda f: np.savez(
+        f, height_m=data.height_m, action=data.action, rho=data.rho, fill=data.fill, episode=data.episode
+    ))
     return path
 
 

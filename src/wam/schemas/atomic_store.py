@@ -1,4 +1,5 @@
-"""A zarr ``LocalStore`` whose every write is atomic, and the single-writer lock of a store.
+"""Atomic file writes (:func:`atomic_write`: stores, checkpoints, caches, configs), a zarr
+``LocalStore`` whose every write is atomic, and the single-writer lock of a store.
 
 Each key (a chunk or a ``zarr.json``) is written to a hidden temporary file in the same directory and
 moved over the old file with ``os.replace``, so a process killed at any instant leaves every file
@@ -21,31 +22,49 @@ import contextlib
 import fcntl
 import os
 import uuid
+from collections.abc import Callable
 from pathlib import Path
+from typing import BinaryIO
 
 from zarr.core.buffer import Buffer
 from zarr.storage import LocalStore
 
 from wam.errors import StoreError
 
-__all__ = ["LOCK_NAME", "AtomicLocalStore", "WriterLock", "atomic_write_bytes", "remove_stale_temp_files"]
+__all__ = [
+    "LOCK_NAME",
+    "AtomicLocalStore",
+    "WriterLock",
+    "atomic_write",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "remove_stale_temp_files",
+]
 
 LOCK_NAME = ".wam-writer.lock"
 _TMP_SUFFIX = ".tmp"
 
 
-def atomic_write_bytes(path: Path, data, *, exclusive: bool = False, durable: bool = False) -> None:
-    """Write ``data`` (bytes-like) to ``path`` atomically: a temp file in the same directory, then rename.
+def atomic_write(
+    path: str | os.PathLike,
+    write: Callable[[BinaryIO], object],
+    *,
+    exclusive: bool = False,
+    durable: bool = False,
+) -> None:
+    """Write ``path`` atomically: ``write(f)`` fills a temp file in the same directory, then it is renamed.
 
+    A process killed at any instant leaves ``path`` either old or new, never torn. ``write`` gets the
+    temp file open for binary writing (``np.savez(f, ...)``, ``torch.save(obj, f)``, ``f.write(b)``).
     With ``exclusive`` the write fails with ``FileExistsError`` when ``path`` exists (``os.link`` is
-    atomic and refuses to overwrite).
+    atomic and refuses to overwrite). With ``durable`` the file and its directory are fsynced.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}{_TMP_SUFFIX}"
     try:
         with open(tmp, "wb") as f:
-            f.write(data)
+            write(f)
             if durable:
                 f.flush()
                 os.fsync(f.fileno())
@@ -64,6 +83,18 @@ def atomic_write_bytes(path: Path, data, *, exclusive: bool = False, durable: bo
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
         raise
+
+
+def atomic_write_bytes(
+    path: str | os.PathLike, data, *, exclusive: bool = False, durable: bool = False
+) -> None:
+    """:func:`atomic_write` of ``data`` (bytes-like)."""
+    atomic_write(path, lambda f: f.write(data), exclusive=exclusive, durable=durable)
+
+
+def atomic_write_text(path: str | os.PathLike, text: str, *, durable: bool = False) -> None:
+    """:func:`atomic_write` of ``text`` as UTF-8."""
+    atomic_write(path, lambda f: f.write(text.encode()), durable=durable)
 
 
 class AtomicLocalStore(LocalStore):

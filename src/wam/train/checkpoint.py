@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import inspect
+import io
 import json
 import logging
 import os
@@ -25,10 +26,11 @@ from typing import Any
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file, save
 
 from wam.datasets.torch_dataset import Normalization, channel_indices, normalize_inputs
 from wam.errors import InputError
+from wam.schemas.atomic_store import atomic_write, atomic_write_text
 from wam.train.config import TrainConfig
 
 __all__ = [
@@ -79,21 +81,15 @@ def build_run_model(config: TrainConfig) -> torch.nn.Module:
     return build_model(config.model, **kwargs, **options)
 
 
-def _atomic(path: Path, write) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    write(tmp)
-    os.replace(tmp, path)
-
-
 def save_weights(model: torch.nn.Module, path: str | os.PathLike) -> None:
     """Save a state dict as safetensors (contiguous CPU copies, so channels-last and shared tensors work)."""
     state = {k: v.detach().to("cpu", copy=True).contiguous()
              for k, v in unwrap_model(model).state_dict().items()}
-    _atomic(Path(path), lambda p: save_file(state, os.fspath(p)))
+    atomic_write(path, lambda f: f.write(save(state)))
 
 
 def save_json(obj: Any, path: str | os.PathLike) -> None:
-    _atomic(Path(path), lambda p: Path(p).write_text(json.dumps(obj, indent=2, sort_keys=True)))
+    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True))
 
 
 def save_history(history: list[dict[str, Any]], path: str | os.PathLike) -> None:
@@ -102,18 +98,16 @@ def save_history(history: list[dict[str, Any]], path: str | os.PathLike) -> None
     for row in history:
         cols += [k for k in row if k not in cols]
 
-    def write(p):
-        with open(p, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=cols)
-            w.writeheader()
-            w.writerows(history)
-
-    _atomic(Path(path), write)
+    text = io.StringIO(newline="")
+    w = csv.DictWriter(text, fieldnames=cols)
+    w.writeheader()
+    w.writerows(history)
+    atomic_write_text(path, text.getvalue())
 
 
 def save_training_state(state: dict[str, Any], run_dir: str | os.PathLike) -> None:
     """Write ``optimizer.pt`` (last weights, optimizer, scheduler, RNG, counters) atomically."""
-    _atomic(Path(run_dir) / STATE, lambda p: torch.save(state, p))
+    atomic_write(Path(run_dir) / STATE, lambda f: torch.save(state, f))
 
 
 def load_training_state(run_dir: str | os.PathLike, *, map_location: str | torch.device = "cpu",

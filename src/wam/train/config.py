@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from wam.errors import InputError
+from wam.schemas.atomic_store import atomic_write_text
 
 __all__ = ["TrainConfig"]
 
@@ -94,9 +95,7 @@ class TrainConfig:
         """Write ``config.json`` atomically (with optional run-status keys beside the config)."""
         body = {"config": self.to_dict(), **(extra or {})}
         path = Path(path)
-        tmp = path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(body, indent=2, sort_keys=True))
-        os.replace(tmp, path)
+        atomic_write_text(path, json.dumps(body, indent=2, sort_keys=True))
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> tuple[TrainConfig, dict[str, Any]]:

@@ -29,6 +29,7 @@ from wam.errors import StoreError
 from wam.geometry.bucket import DEFAULT_BUCKET, Bucket
 from wam.geometry.roi import roi_spec
 from wam.geometry.trajectory import PHASE_APPROACH, BucketTrajectory
+from wam.schemas.atomic_store import atomic_write, atomic_write_text
 from wam.schemas.store import StoreWriter
 
 from .episode import EpisodeSpec, choose_action, pile_section
@@ -95,11 +96,8 @@ def _save_batch(path: Path, scene: MpmScene, meta: dict, samples: list[list[dict
     scene.save_checkpoint(path / "scene.npz")
     flat = {f"{e}/{k}/{name}": v for e, rows in enumerate(samples) for k, row in enumerate(rows)
             for name, v in row.items()}
-    tmp = path / "samples.tmp.npz"
-    np.savez(tmp, **flat)
-    tmp.replace(path / "samples.npz")
-    (path / "meta.tmp.json").write_text(json.dumps(meta))
-    (path / "meta.tmp.json").replace(path / "meta.json")
+    atomic_write(path / "samples.npz", lambda f: np.savez(f, **flat))
+    atomic_write_text(path / "meta.json", json.dumps(meta))
 
 
 def _load_batch(path: Path, n_envs: int) -> tuple[dict, list[list[dict]]] | None:

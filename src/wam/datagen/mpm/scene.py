@@ -28,6 +28,7 @@ import numpy as np
 from wam.errors import InputError, StoreError
 from wam.geometry.bucket import Bucket, BucketPose
 from wam.geometry.grid import HeightGrid
+from wam.schemas.atomic_store import atomic_write
 
 from .materials import MpmMaterial
 from .settings import COARSE, SolverSettings
@@ -433,10 +434,7 @@ class MpmScene:
         return out
 
     def save_checkpoint(self, path: Path) -> None:
-        path = Path(path)
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, **self.checkpoint())
-        tmp.replace(path)  # atomic: a killed run never leaves half a checkpoint
+        atomic_write(path, lambda f: np.savez(f, **self.checkpoint()))  # never half a checkpoint
 
     def restore(self, data: dict[str, np.ndarray], *, source: str = "checkpoint") -> None:
         """Load a :meth:`checkpoint` into this scene (same piles and particle counts)."""
