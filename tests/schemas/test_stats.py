@@ -5,14 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wam.schemas.stats import CHANNELS, LogHistogram, NormAccumulator, compute_norm
+from wam.schemas.digest import sample_digests
+from wam.schemas.stats import CHANNELS, NORM_INPUTS, LogHistogram, NormAccumulator, compute_norm
 from wam.schemas.synthetic import synthetic_episode
 
-NAMES = ("height", "normals", "sweep", "dig_depth", "delta_h", "valid", "volume", "volume_valid")
+NAMES = NORM_INPUTS
 
 
 def _episodes(k=6, n=5, r=16):
-    return [synthetic_episode(np.random.default_rng([2, e]), n, r, episode_id=e) for e in range(k)]
+    eps = [synthetic_episode(np.random.default_rng([2, e]), n, r, episode_id=e) for e in range(k)]
+    for ep in eps:
+        ep["digest"] = sample_digests(ep)
+    return eps
 
 
 def _stack(eps):

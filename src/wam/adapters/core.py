@@ -19,7 +19,7 @@ from wam.geometry.normals import surface_normals
 from wam.geometry.roi import RoiFrame, RoiSpec, resample_batch, resample_many, roi_frames_for, roi_spec
 from wam.geometry.sweep import sweep_and_dig_depth_many
 from wam.geometry.trajectory import BucketTrajectory
-from wam.schemas.sample import ARRAYS
+from wam.schemas.sample import ARRAYS, WRITER_ARRAYS
 
 __all__ = [
     "INPUT_KEYS",
@@ -32,7 +32,7 @@ __all__ = [
 ]
 
 INPUT_KEYS = ("height", "normals", "sweep", "dig_depth", "valid_pre", "roi_pose")
-SAMPLE_KEYS = tuple(name for name in ARRAYS if name != "split")
+SAMPLE_KEYS = tuple(name for name in ARRAYS if name not in WRITER_ARRAYS)
 _DEFAULT_SPEC = roi_spec("roi10")
 
 

@@ -10,9 +10,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ARRAYS", "SCHEMA_VERSION", "SPLIT_NAMES", "ArraySpec", "array_shape"]
+__all__ = [
+    "ARRAYS",
+    "CONTENT_ARRAYS",
+    "SCHEMA_VERSION",
+    "SPLIT_NAMES",
+    "WRITER_ARRAYS",
+    "ArraySpec",
+    "array_shape",
+]
 
-SCHEMA_VERSION = "1.0"
+# 2.0: every chunk carries a crc32c checksum, every committed chunk is written (none left to the fill
+# value) and each sample has a content ``digest``.
+SCHEMA_VERSION = "2.0"
 
 
 @dataclass(frozen=True)
@@ -68,8 +78,16 @@ ARRAYS: dict[str, ArraySpec] = {
         _spec("roi_pose", "float32", ("sample", "pose"), "m, m, rad",
               "x, y and heading of the ROI frame in the world", (("pose", 3),)),
         _spec("split", "uint8", ("sample",), "1", "0 train, 1 val, 2 test; group-disjoint"),
+        _spec("digest", "uint64", ("sample",), "1",
+              "content digest of the sample (blake2b, 8 bytes, of every array but episode, step, split and "
+              "digest): equal digests are the same scoop"),
     )
 }
+
+# Arrays the store writer derives (an episode never gives them).
+WRITER_ARRAYS: tuple[str, ...] = ("split", "digest")
+# Arrays whose bytes make up a sample's content (its ``digest``): not its ids, split or digest.
+CONTENT_ARRAYS: tuple[str, ...] = tuple(n for n in ARRAYS if n not in ("episode", "step", *WRITER_ARRAYS))
 
 SPLIT_NAMES = ("train", "val", "test")
 

@@ -31,6 +31,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from wam.schemas.digest import digest_sum
+
 __all__ = [
     "CHANNELS",
     "HIST_BIN_RATIO",
@@ -46,7 +48,7 @@ __all__ = [
 CHANNELS: tuple[str, ...] = ("height", "normal_x", "normal_y", "normal_z", "sweep", "dig_depth")
 # The schema arrays the statistics are computed from (the arguments of NormAccumulator.add).
 NORM_INPUTS: tuple[str, ...] = (
-    "height", "normals", "sweep", "dig_depth", "delta_h", "valid", "volume", "volume_valid",
+    "height", "normals", "sweep", "dig_depth", "delta_h", "valid", "volume", "volume_valid", "digest",
 )
 
 # Log-spaced bins from HIST_LOW to HIST_HIGH (values below HIST_LOW fall in a [0, HIST_LOW) bin, values
@@ -56,6 +58,7 @@ HIST_HIGH = 1e4
 HIST_BIN_RATIO = 1.004
 _N_LOG_BINS = math.ceil(math.log(HIST_HIGH / HIST_LOW) / math.log(HIST_BIN_RATIO))
 _LOG_RATIO = math.log(HIST_BIN_RATIO)
+_DIGEST_MOD = 1 << 64
 
 
 @dataclass
@@ -148,6 +151,9 @@ class NormAccumulator:
         delta_h_hist: Histogram of ``|delta_h|`` [m] over valid cells.
         volume_hist: Histogram of labelled volumes [m^3].
         n_samples: Number of training samples added.
+        digest_sum: Sum of the train samples' content digests modulo 2**64: the ``train_digest`` of the
+            norm, which ties it to this store's train split (a norm copied from another store, or left
+            from another split, does not match the ``digest`` array).
     """
 
     count: list[int] = field(default_factory=lambda: [0] * len(CHANNELS))
@@ -156,6 +162,7 @@ class NormAccumulator:
     delta_h_hist: LogHistogram = field(default_factory=LogHistogram)
     volume_hist: LogHistogram = field(default_factory=LogHistogram)
     n_samples: int = 0
+    digest_sum: int = 0
 
     def _merge_channel(self, c: int, n_b: int, mean_b: float, m2_b: float) -> None:
         n_a = self.count[c]
@@ -178,6 +185,7 @@ class NormAccumulator:
         valid: np.ndarray,
         volume: np.ndarray,
         volume_valid: np.ndarray,
+        digest: np.ndarray,
     ) -> None:
         """Add training samples (schema arrays with a leading sample axis)."""
         mask = np.asarray(valid) == 1
@@ -188,6 +196,7 @@ class NormAccumulator:
         vmask = np.asarray(volume_valid) == 1
         self.volume_hist.add(np.maximum(np.asarray(volume)[vmask], 0.0))
         self.n_samples += int(np.shape(volume)[0])
+        self.digest_sum = (self.digest_sum + digest_sum(digest)) % _DIGEST_MOD
 
     def merge(self, other: NormAccumulator) -> None:
         for c in range(len(CHANNELS)):
@@ -195,6 +204,7 @@ class NormAccumulator:
         self.delta_h_hist.merge(other.delta_h_hist)
         self.volume_hist.merge(other.volume_hist)
         self.n_samples += other.n_samples
+        self.digest_sum = (self.digest_sum + other.digest_sum) % _DIGEST_MOD
 
     def norm(self, *, bucket_capacity_m3: float | None, tau_h_m: float | None) -> dict:
         """The ``norm`` attribute: channel mean/std, ``s_H``, ``s_V`` (None where no train data yet)."""
@@ -213,6 +223,7 @@ class NormAccumulator:
             "s_V_source": s_v_source,
             "tau_h_m": None if tau_h_m is None else float(tau_h_m),
             "n_train_samples": self.n_samples,
+            "train_digest": f"{self.digest_sum:016x}",
         }
 
     def to_dict(self) -> dict:
@@ -223,6 +234,7 @@ class NormAccumulator:
             "delta_h_hist": self.delta_h_hist.to_dict(),
             "volume_hist": self.volume_hist.to_dict(),
             "n_samples": self.n_samples,
+            "digest_sum": f"{self.digest_sum:016x}",
         }
 
     @classmethod
@@ -234,6 +246,7 @@ class NormAccumulator:
             delta_h_hist=LogHistogram.from_dict(d["delta_h_hist"]),
             volume_hist=LogHistogram.from_dict(d["volume_hist"]),
             n_samples=int(d["n_samples"]),
+            digest_sum=int(d["digest_sum"], 16),
         )
 
 
@@ -280,7 +293,7 @@ def norm_close(stored: Mapping, fresh: Mapping, *, rtol: float = 1e-4) -> list[s
     Means are compared relative to the channel's std (a mean near zero has no relative precision).
     """
     problems: list[str] = []
-    for key in ("channels", "s_V_source", "n_train_samples"):
+    for key in ("channels", "s_V_source", "n_train_samples", "train_digest"):
         if stored.get(key) != fresh.get(key):
             problems.append(f"{key}: stored {stored.get(key)!r}, from train split {fresh.get(key)!r}")
 

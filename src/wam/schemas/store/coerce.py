@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from wam.errors import InputError
-from wam.schemas.sample import ARRAYS, array_shape
+from wam.schemas.sample import ARRAYS, WRITER_ARRAYS, array_shape
 
 __all__ = ["coerce_samples", "context_kind", "flatten_context", "jsonable"]
 
@@ -45,6 +45,8 @@ def context_kind(value: Any) -> str | None:
 def coerce_samples(samples: Mapping[str, np.ndarray], eid: int, *, roi_cells: int, where: str) -> dict:
     if "split" in samples:
         raise InputError(f"{where}: pass the split as append_episode(split=...), not as a sample array")
+    if "digest" in samples:
+        raise InputError(f"{where}: the writer computes the 'digest' array; do not pass it")
     unknown = sorted(set(samples) - set(ARRAYS))
     if unknown:
         raise InputError(f"{where}: unknown arrays {unknown}; the schema has {sorted(ARRAYS)}")
@@ -55,7 +57,7 @@ def coerce_samples(samples: Mapping[str, np.ndarray], eid: int, *, roi_cells: in
         raise InputError(f"{where}: an episode needs at least one sample")
     out: dict[str, np.ndarray] = {}
     for name, spec in ARRAYS.items():
-        if name == "split":
+        if name in WRITER_ARRAYS:
             continue
         if name not in samples:
             if name == "episode":

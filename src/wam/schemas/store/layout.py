@@ -12,11 +12,11 @@ from pathlib import Path
 
 import numpy as np
 import zarr
-from zarr.codecs import BloscCodec
+from zarr.codecs import BloscCodec, Crc32cCodec
 
 from wam.errors import StoreError
 from wam.schemas.atomic_store import AtomicLocalStore, atomic_write_bytes
-from wam.schemas.sample import ARRAYS, array_shape
+from wam.schemas.sample import ARRAYS, SCHEMA_VERSION, array_shape
 from wam.schemas.stats import NormAccumulator
 
 __all__ = [
@@ -25,8 +25,11 @@ __all__ = [
     "EPISODE_COLUMNS",
     "EPISODE_GROUP",
     "KNOWN_SCHEMA_VERSIONS",
+    "MIGRATABLE_SCHEMA_VERSIONS",
     "TARGET_CHUNK_BYTES",
-    "chunk_compressor",
+    "chunk_codecs",
+    "chunk_count",
+    "chunk_file",
     "create_store",
     "default_fill_value",
     "empty_rows",
@@ -36,12 +39,15 @@ __all__ = [
     "remove_dead_creations",
     "row_dtype",
     "sample_chunk_length",
+    "schema_version_problem",
     "store_exists",
     "truncate_array",
     "write_root",
 ]
 
-KNOWN_SCHEMA_VERSIONS = ("1.0",)
+KNOWN_SCHEMA_VERSIONS = (SCHEMA_VERSION,)
+# Older versions ``wam migrate`` converts to the current one.
+MIGRATABLE_SCHEMA_VERSIONS = ("1.0",)
 EPISODE_GROUP = "episodes"
 EPISODE_COLUMNS: dict[str, str] = {
     "id": "int32",
@@ -71,13 +77,37 @@ def default_fill_value(dtype: np.dtype):
     return -1 if dtype.kind == "i" else 0
 
 
-def chunk_compressor(dtype: np.dtype) -> BloscCodec:
+def chunk_codecs(dtype: np.dtype) -> tuple[BloscCodec, Crc32cCodec]:
+    """The bytes-to-bytes codecs of every chunk: blosc/zstd, then a crc32c checksum of the compressed bytes.
+
+    The checksum makes any changed byte of a chunk a read error (zarr checks it on every decode), which
+    the reader and the validator turn into a one-line :class:`~wam.errors.StoreError` naming the chunk.
+    """
     # Byte-shuffle groups the exponent bytes of floats; bit-shuffle packs 0/1 masks eight to a byte.
     # zstd level 1: on MinSlope ROI-10 samples it compresses 5x faster than level 5 (0.21 vs 1.09 ms
     # of CPU per sample) for a 6 % larger store (ratio 2.20 vs 2.34): the write is on the
     # generators' critical path, the disk is not.
     shuffle = "bitshuffle" if dtype.itemsize == 1 else "shuffle"
-    return BloscCodec(cname="zstd", clevel=1, shuffle=shuffle)
+    return BloscCodec(cname="zstd", clevel=1, shuffle=shuffle), Crc32cCodec()
+
+
+def chunk_file(root: Path, name: str, index: int, ndim: int) -> Path:
+    """The file of chunk ``index`` along the sample axis of array ``name`` (one chunk along other axes)."""
+    return Path(root, name, "c", str(int(index)), *("0",) * (ndim - 1))
+
+
+def chunk_count(n: int, chunk: int) -> int:
+    """Chunks holding ``n`` rows (the last may be partial)."""
+    return -(-int(n) // int(chunk))
+
+
+def schema_version_problem(version) -> str | None:
+    """Why a store of ``version`` cannot be used as is (None when it can), with what to run."""
+    if version in KNOWN_SCHEMA_VERSIONS:
+        return None
+    if version in MIGRATABLE_SCHEMA_VERSIONS:
+        return f"schema_version {version} is older than this wam's {SCHEMA_VERSION}: run `wam migrate STORE`"
+    return f"unknown schema_version {version!r} (this wam reads {', '.join(KNOWN_SCHEMA_VERSIONS)})"
 
 
 def write_root(root: Path, attrs: Mapping, members: Mapping[str, dict], *, durable: bool) -> None:
@@ -155,7 +185,7 @@ def create_store(path: Path, params: dict, *, durable: bool) -> None:
                 dtype=spec.dtype,
                 dimension_names=spec.dims,
                 fill_value=default_fill_value(spec.dtype),
-                compressors=chunk_compressor(spec.dtype),
+                compressors=chunk_codecs(spec.dtype),
                 attributes={"units": spec.units, "description": spec.description},
             )
             members[name] = member_doc(arr)
@@ -169,7 +199,7 @@ def create_store(path: Path, params: dict, *, durable: bool) -> None:
                 dtype=dtype,
                 dimension_names=("episode",),
                 fill_value=default_fill_value(np.dtype(dtype)),
-                compressors=chunk_compressor(np.dtype(dtype)),
+                compressors=chunk_codecs(np.dtype(dtype)),
             )
             members[f"{EPISODE_GROUP}/{name}"] = member_doc(arr)
         acc = NormAccumulator()

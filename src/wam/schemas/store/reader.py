@@ -10,13 +10,15 @@ import numpy as np
 import zarr
 
 from wam.errors import StoreError
-from wam.schemas.sample import ARRAYS, SPLIT_NAMES
+from wam.schemas.sample import ARRAYS, SPLIT_NAMES, array_shape
 from wam.schemas.splits import split_code
+from wam.schemas.store.integrity import arrays_of_version, check_chunks, committed_problem, locate_read_error
 from wam.schemas.store.layout import (
     EPISODE_COLUMNS,
     EPISODE_GROUP,
     KNOWN_SCHEMA_VERSIONS,
     open_group,
+    schema_version_problem,
 )
 
 __all__ = ["SampleStore"]
@@ -40,8 +42,14 @@ class SampleStore:
         self._cache: dict[str, np.ndarray] = {}
 
     @classmethod
-    def open(cls, path: str | os.PathLike) -> SampleStore:
-        """Open a store; raises :class:`StoreError` naming the path when it is missing or damaged."""
+    def open(
+        cls, path: str | os.PathLike, *, schema_versions: Sequence[str] = KNOWN_SCHEMA_VERSIONS
+    ) -> SampleStore:
+        """Open a store; raises :class:`StoreError` naming the path when it is missing or damaged.
+
+        The arrays' metadata (dtype, shape and chunks beyond the sample axis) must match the schema;
+        ``schema_versions`` lists the versions accepted (older ones only for ``wam migrate``).
+        """
         path = Path(path)
         if not path.is_dir():
             raise StoreError(f"{path}: no such store directory")
@@ -52,14 +60,31 @@ class SampleStore:
         for key in ("schema_version", "domain", "roi_cells", "committed", "norm"):
             if key not in attrs:
                 raise StoreError(f"{path}: not a wam sample store (attribute {key!r} missing)")
-        if attrs["schema_version"] not in KNOWN_SCHEMA_VERSIONS:
-            raise StoreError(f"{path}: unknown schema_version {attrs['schema_version']!r}")
+        version = attrs["schema_version"]
+        if version not in schema_versions:
+            raise StoreError(f"{path}: {schema_version_problem(version) or f'schema_version {version}'}")
+        problem = committed_problem(attrs["committed"])
+        if problem:
+            raise StoreError(f"{path}: {problem}")
         self = cls(path, group, attrs)
-        for name in ARRAYS:
+        self.schema_version = str(version)
+        roi_cells, chunk = self.roi_cells, None
+        for name in arrays_of_version(version):
             try:
                 arr = group[name]
             except KeyError:
                 raise StoreError(f"{path}: array {name!r} is missing") from None
+            expected = array_shape(ARRAYS[name], self.n, roi_cells)
+            tail = expected[1:]
+            if arr.dtype != ARRAYS[name].dtype or tail != arr.shape[1:] or tail != arr.chunks[1:]:
+                raise StoreError(
+                    f"{path}: array {name!r} has dtype {arr.dtype}, shape {arr.shape}, chunks {arr.chunks}; "
+                    f"the schema needs {ARRAYS[name].dtype} and (n, {', '.join(map(str, expected[1:]))}) "
+                    "(run `wam validate`)"
+                )
+            if chunk is not None and arr.chunks[0] != chunk:
+                raise StoreError(f"{path}: array {name!r} has {arr.chunks[0]} samples per chunk, not {chunk}")
+            chunk = arr.chunks[0]
             if arr.shape[0] < self.n:
                 raise StoreError(f"{path}: array {name!r} has {arr.shape[0]} samples, {self.n} committed")
         return self
@@ -120,8 +145,37 @@ class SampleStore:
         return self._group[name]
 
     def read(self, name: str, index: int | slice | np.ndarray | Sequence[int] = slice(None)) -> np.ndarray:
-        """Samples of array ``name`` at ``index`` (an int, a slice or integer indices), as numpy."""
+        """Samples of array ``name`` at ``index`` (an int, a slice or integer indices), as numpy.
+
+        Raises:
+            StoreError: a chunk it needs is missing or fails its checksum or decoding (one line naming
+                the array, the chunk and its samples).
+        """
         arr = self.array(name)
+        chunks = self._chunks_of(index, arr.chunks[0])
+        check_chunks(self.path, name, arr, chunks, self.n)
+        try:
+            return self._read(arr, index)
+        except (IndexError, KeyError):
+            raise
+        except Exception as err:  # zarr and numcodecs raise many kinds for a damaged chunk
+            raise StoreError(locate_read_error(self.path, name, arr, chunks, self.n, err)) from err
+
+    def _chunks_of(self, index, chunk: int) -> np.ndarray:
+        """Chunk indices (along the sample axis) that a read of ``index`` touches."""
+        if isinstance(index, slice):
+            start, stop, step = index.indices(self.n)
+            rows = np.arange(start, stop, step)
+            if step == 1 and stop > start:
+                return np.arange(start // chunk, (stop - 1) // chunk + 1)
+        elif np.isscalar(index):
+            rows = np.asarray([int(index) % self.n]) if -self.n <= int(index) < self.n else np.zeros(0, int)
+        else:
+            rows = np.asarray(index, dtype=np.int64)
+            rows = rows[(rows >= 0) & (rows < self.n)]
+        return np.unique(rows // chunk)
+
+    def _read(self, arr: zarr.Array, index) -> np.ndarray:
         if isinstance(index, slice):
             start, stop, step = index.indices(self.n)
             if step == 1:

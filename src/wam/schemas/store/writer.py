@@ -14,6 +14,7 @@ import zarr
 
 from wam.errors import InputError, StoreError
 from wam.schemas.atomic_store import AtomicLocalStore, WriterLock, remove_stale_temp_files
+from wam.schemas.digest import sample_digests
 from wam.schemas.invariants import check_samples
 from wam.schemas.sample import ARRAYS, SCHEMA_VERSION
 from wam.schemas.splits import check_fractions, split_code, split_of_group
@@ -24,8 +25,7 @@ from wam.schemas.store.layout import (
     EPISODE_CHUNK,
     EPISODE_COLUMNS,
     EPISODE_GROUP,
-    KNOWN_SCHEMA_VERSIONS,
-    chunk_compressor,
+    chunk_codecs,
     create_store,
     default_fill_value,
     empty_rows,
@@ -33,6 +33,7 @@ from wam.schemas.store.layout import (
     member_doc,
     open_group,
     sample_chunk_length,
+    schema_version_problem,
     store_exists,
     truncate_array,
     write_root,
@@ -41,6 +42,12 @@ from wam.schemas.store.layout import (
 __all__ = ["StoreWriter"]
 
 _INT32 = np.iinfo(np.int32)
+
+
+def _writable(arr: zarr.Array) -> zarr.Array:
+    # Every committed chunk is written, even one holding only the fill value (zarr skips those by
+    # default), so a deleted chunk is a missing file, never a silent block of fill values.
+    return arr.with_config({"write_empty_chunks": True})
 
 class StoreWriter:
     """Create or resume a sample store and append episodes to it (single writer, crash safe).
@@ -188,8 +195,9 @@ class StoreWriter:
         attrs = dict(group.attrs)
         if "committed" not in attrs:
             raise StoreError(f"{path}: not a wam sample store (no 'committed' attribute)")
-        if attrs.get("schema_version") not in KNOWN_SCHEMA_VERSIONS:
-            raise StoreError(f"{path}: unknown schema_version {attrs.get('schema_version')!r}")
+        problem = schema_version_problem(attrs.get("schema_version"))
+        if problem:
+            raise StoreError(f"{path}: {problem}")
         if params is not None:
             for key in (
                 "domain",
@@ -215,11 +223,11 @@ class StoreWriter:
         self._group = group
         self._attrs = attrs
         try:
-            self._arrays = {name: group[name] for name in ARRAYS}
+            self._arrays = {name: _writable(group[name]) for name in ARRAYS}
             table = group[EPISODE_GROUP]
             self._table_group = table
-            self._table = {name: table[name] for name in EPISODE_COLUMNS}
-            self._context = {name: table[name] for name in attrs.get("context_fields", {})}
+            self._table = {name: _writable(table[name]) for name in EPISODE_COLUMNS}
+            self._context = {name: _writable(table[name]) for name in attrs.get("context_fields", {})}
         except KeyError as err:
             raise StoreError(f"{path}: array {err} is missing; the store is damaged") from None
         for name, arr in self._arrays.items():
@@ -384,6 +392,7 @@ class StoreWriter:
                 except ValueError as err:
                     raise InputError(f"{where}: {err}") from None
             data["split"] = np.full(data["height"].shape[0], code, dtype=np.uint8)
+            data["digest"] = sample_digests(data)
             first = self._n_episodes + len(self._pending) + len(prepared) == 0
             row, fields = self._context_row(context, where, fields, first=first)
             prepared.append((eid, data, code, row))
@@ -487,7 +496,8 @@ class StoreWriter:
                 dtype=dtype,
                 dimension_names=("episode",),
                 fill_value=default_fill_value(np.dtype(dtype)),
-                compressors=chunk_compressor(np.dtype("float64")),
+                compressors=chunk_codecs(np.dtype("float64")),
+                config={"write_empty_chunks": True},
             )
             self._tails[f"{EPISODE_GROUP}/{name}"] = empty_rows(self._context[name])
             self._docs.pop(f"{EPISODE_GROUP}/{name}", None)
