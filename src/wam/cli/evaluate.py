@@ -22,10 +22,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--png", metavar="FILE", default=None,
                         help="also draw predicted beside true delta_h for --samples samples of the split")
     parser.add_argument("--samples", type=int, default=4, metavar="K", help="samples to draw with --png (4)")
+    parser.add_argument("--skip-checks", action="store_true", help="use a store its checks refuse")
 
 
 def run(args: argparse.Namespace) -> int:
+    from wam.schemas.validate import check_store
+    from wam.train.config import TrainConfig
     from wam.train.evaluate import evaluate_run, metrics_path
+
+    if not args.skip_checks:
+        check_store(args.data or TrainConfig.load(f"{args.run_dir}/config.json")[0].data, for_training=False)
 
     record = evaluate_run(args.run_dir, data=args.data, split=args.split, device=args.device,
                           batch_size=args.batch_size, out=args.out, latency=not args.no_latency)

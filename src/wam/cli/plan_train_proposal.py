@@ -30,6 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--explore", type=float, default=0.3, help="share of uniform random admissible actions"
     )
+    parser.add_argument("--skip-checks", action="store_true", help="use a store its checks refuse")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -56,6 +57,10 @@ def run(args: argparse.Namespace) -> int:
             save_transitions(data, cache)
             print(f"train-proposal: simulated {len(data)} transitions -> {cache}")
     else:
+        from wam.schemas.validate import check_store
+
+        if not args.skip_checks:
+            check_store(args.data, domain="minslope")
         data = ProposalData.from_store(args.data)
     cfg = TrainConfig(
         coverage_steps=args.coverage_steps,

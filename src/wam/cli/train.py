@@ -37,11 +37,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="capture the whole training step in a CUDA graph (CUDA only; default on)")
     parser.add_argument("--channels-last", action=argparse.BooleanOptionalAction, default=False,
                         help="NHWC memory format on CUDA (default off: measured slower)")
+    parser.add_argument("--skip-checks", action="store_true", help="use a store its checks refuse")
 
 
 def run(args: argparse.Namespace) -> int:
+    from wam.schemas.validate import check_store
     from wam.train.config import TrainConfig
     from wam.train.trainer import train
+
+    if not args.skip_checks:
+        check_store(args.data)
 
     config = TrainConfig(model=args.model, data=args.data, inputs=args.inputs, epochs=args.epochs,
                          batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device,

@@ -1,4 +1,7 @@
-"""``wam validate PATH``: check every invariant of a sample store; exit 1 when any is broken."""
+"""``wam validate PATH``: check every invariant of a sample store; exit 1 when any is broken.
+
+``--repair`` first re-derives what can be (see :func:`wam.schemas.repair.repair_store`) and says what
+it did; what remains is reported as usual."""
 
 from __future__ import annotations
 
@@ -12,8 +15,11 @@ DESCRIPTION = (
     "heights, normals and terrain change on valid cells; masks in {0,1}; dig depth >= 0 and 0 outside the "
     "sweep; unit normals; volume >= 0 and <= 1.5 x the bucket capacity; actions in [-1,1] or all NaN; "
     "group-disjoint splits; the episode table and the committed marker; the normalization recomputed "
-    "from the train split. Reads the store block by block (bounded memory). Lists each kind of "
-    "violation with its count and first sample indices, and exits 1 if there is any."
+    "from the train split; a checksum on every chunk, every committed chunk present, the consolidated "
+    "metadata against the schema, the per-sample content digests and no scoop in two splits. Reads the "
+    "store block by block (bounded memory). Lists each kind of violation with its count and first sample "
+    "indices, and exits 1 if there is any. --repair drops what a killed writer left past the commit "
+    "marker, rewrites stale consolidated metadata and recomputes a stale norm, then validates."
 )
 
 
@@ -21,11 +27,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("path", help="store directory (a zarr v3 group written by wam)")
     parser.add_argument("--json", action="store_true", help="print the violations as one JSON object")
     parser.add_argument("--quiet", "-q", action="store_true", help="print nothing when the store is valid")
+    parser.add_argument("--repair", action="store_true", help="first repair what can be re-derived")
 
 
 def run(args: argparse.Namespace) -> int:
     from wam.schemas.validate import validate_store
 
+    repaired: list[str] = []
+    if args.repair:
+        from wam.schemas.repair import repair_store
+
+        repaired = repair_store(args.path)
+        if not args.json:
+            for line in repaired or ["nothing to repair"]:
+                print(f"{args.path}: repair: {line}")
     violations = validate_store(args.path)
     if args.json:
         print(
@@ -33,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
                 {
                     "path": str(args.path),
                     "valid": not violations,
+                    "repaired": repaired,
                     "violations": [v.__dict__ for v in violations],
                 },
                 indent=2,

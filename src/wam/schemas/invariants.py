@@ -26,6 +26,7 @@ __all__ = [
     "ACTION_TOL",
     "MAX_TERRAIN_CHANGE_M",
     "NORMAL_TOL",
+    "SAMPLE_KINDS",
     "VOLUME_CAPACITY_FACTOR",
     "Violation",
     "check_samples",
@@ -39,6 +40,30 @@ VOLUME_CAPACITY_FACTOR = 1.5  # label noise aside, no scoop carries more than 1.
 # larger change is broken data (an MPM map once read -965 m where particles fell through the ground).
 MAX_TERRAIN_CHANGE_M = 10.0
 MAX_LISTED = 5
+
+# Every kind check_samples reports, with what it means (the validator's corruption table lists them).
+SAMPLE_KINDS: dict[str, str] = {
+    "valid_not_binary": "valid mask value other than 0 or 1",
+    "sweep_not_binary": "sweep mask value other than 0 or 1",
+    "volume_valid_not_binary": "volume_valid value other than 0 or 1",
+    "height_not_finite": "NaN or inf height on a valid cell",
+    "delta_h_not_finite": "NaN or inf terrain change on a valid cell",
+    "delta_h_implausible": f"|delta_h| above {MAX_TERRAIN_CHANGE_M:g} m on a valid cell",
+    "normals_not_finite": "NaN or inf normal on a valid cell",
+    "normals_not_unit": "normal not of unit length",
+    "normals_not_up": "normal pointing down (n_z <= 0)",
+    "dig_depth_not_finite": "NaN or inf dig depth",
+    "dig_depth_negative": "negative dig depth",
+    "dig_depth_outside_sweep": "dig depth non-zero outside the sweep",
+    "volume_not_finite": "NaN or inf volume",
+    "volume_negative": "negative volume",
+    "volume_above_capacity": f"volume above {VOLUME_CAPACITY_FACTOR:g} x the bucket capacity",
+    "volume_without_label": "non-zero volume where volume_valid is 0",
+    "action_out_of_range": "action outside [-1, 1] or partly NaN",
+    "remaining_ratio_out_of_range": "remaining_ratio outside [0, 1.01]",
+    "roi_pose_not_finite": "NaN or inf ROI pose",
+    "step_negative": "negative step index",
+}
 
 
 @dataclass

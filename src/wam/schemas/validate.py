@@ -1,37 +1,57 @@
 """Check every invariant of a sample store: :func:`validate_store` returns the violations found.
 
-Structure: the root ``zarr.json`` parses; the attributes (``schema_version`` known, ``domain``,
-``resolution_m``, ``roi_size_m``, ``roi_cells``, ``bucket_capacity_m3``, ``tau_h_m``, ``norm``,
-``norm_accumulator``, ``provenance``, ``committed``) are present; every array of the schema exists with
-its own readable ``zarr.json``, its dtype, its dimension names, its shape for R and at least the
-committed number of samples; one chunk length along the sample axis; the consolidated metadata agrees
-with the committed count; no unknown arrays; no interrupted resplit.
+One ``_check_*`` per section, in order; each adds what it learns to a :class:`_Store` for the next:
 
-Values (only the committed samples ``[0:n]``, read block by block so memory stays bounded whatever the
-store's size): the per-sample invariants of :mod:`wam.schemas.invariants`, ``split`` in {0, 1, 2},
-every sample of an ``episode`` in one split (group-disjoint), the episode table consistent with the
-samples (ids, first sample, counts, splits, the committed marker), and the stored ``norm`` equal to the
-one computed from the train split.
+- root: the root ``zarr.json`` parses and is a zarr v3 group;
+- attributes: present, ``schema_version`` current (an older one names ``wam migrate``), ``domain`` a
+  name, ``committed`` a count, no interrupted resplit;
+- arrays: every array of the schema has its own readable ``zarr.json`` with the schema's dtype,
+  dimension names, shape for R, chunk shape and checksummed codecs; the consolidated metadata (what
+  readers such as xarray use) agrees with it and gives the committed count; one chunk length; no
+  unknown arrays;
+- chunks: every committed chunk file exists (a deleted one would read back as fill values);
+- episode table: consistent with the committed marker;
+- values (the committed samples ``[0:n]``, block by block, so memory stays bounded): every chunk
+  passes its checksum and decodes, the per-sample invariants of :mod:`wam.schemas.invariants`,
+  ``split`` in {0, 1, 2} and group-disjoint, the samples agree with the episode table, each stored
+  ``digest`` equals the sample's content, and no content appears in two splits;
+- norm: the stored ``norm`` and accumulator equal those computed from the train split, with
+  positive std and ``s_V`` from the store's ``bucket_capacity_m3``.
 
-Each violation names its kind and the first few sample indices (with the total count).
+Each violation names its kind (:data:`KINDS`), the first few sample indices and the total count.
+:func:`check_store` runs the cheap sections (everything but the values) before training or
+evaluation; :func:`repair_store` fixes what can be re-derived.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import zarr
 from tqdm.auto import tqdm
 
-from wam.schemas.invariants import MAX_LISTED, Violation, check_samples, merge_violations
+from wam.errors import StoreError
+from wam.schemas.digest import sample_digests
+from wam.schemas.invariants import MAX_LISTED, SAMPLE_KINDS, Violation, check_samples, merge_violations
 from wam.schemas.sample import ARRAYS, array_shape
 from wam.schemas.stats import NORM_INPUTS, NormAccumulator, norm_close
-from wam.schemas.store import EPISODE_COLUMNS, EPISODE_GROUP, KNOWN_SCHEMA_VERSIONS
+from wam.schemas.store.integrity import committed_problem, locate_read_error
+from wam.schemas.store.layout import (
+    EPISODE_COLUMNS,
+    EPISODE_GROUP,
+    KNOWN_SCHEMA_VERSIONS,
+    MIGRATABLE_SCHEMA_VERSIONS,
+    chunk_count,
+    chunk_file,
+    schema_version_problem,
+)
 
-__all__ = ["REQUIRED_ATTRS", "Violation", "validate_store"]
+__all__ = ["KINDS", "REQUIRED_ATTRS", "Violation", "check_store", "validate_store"]
 
 REQUIRED_ATTRS = (
     "schema_version",
@@ -46,7 +66,66 @@ REQUIRED_ATTRS = (
     "provenance",
     "committed",
 )
+
+# Every kind of violation the validator reports, with what it means (docs/store.md lists them all).
+KINDS: dict[str, str] = {
+    "store_missing": "the store path is not a directory",
+    "zarr_json_invalid": "the root zarr.json is missing, unreadable or not a zarr v3 group",
+    "attrs_missing": "required group attributes are missing",
+    "schema_version_old": "the store has an older schema version (run `wam migrate`)",
+    "schema_version_unknown": "the schema version is not one this wam knows",
+    "domain_invalid": "the domain attribute is not a lower-case name, or not the one a command needs",
+    "committed_invalid": "the committed marker is not a count",
+    "resplit_interrupted": "a resplit was interrupted (run it again)",
+    "array_missing": "an array of the schema is missing",
+    "array_metadata_invalid": "an array's own zarr.json is missing or unreadable",
+    "array_wrong_shape": "an array's shape does not fit the schema for R",
+    "array_wrong_dtype": "an array's dtype is not the schema's",
+    "array_wrong_dims": "an array's dimension names are not the schema's",
+    "array_wrong_chunks": "an array's chunk shape is not one sample-axis block of whole samples",
+    "array_no_checksum": "an array's codecs carry no crc32c checksum",
+    "consolidated_stale": "the consolidated metadata does not give the committed count",
+    "consolidated_mismatch": "the consolidated metadata disagrees with the array's own (dtype, chunks, ...)",
+    "chunks_inconsistent": "arrays use different chunk lengths along the sample axis",
+    "unknown_array": "an array that is not in the schema",
+    "chunk_missing": "a committed chunk file is missing (it would read as fill values)",
+    "chunk_corrupt": "a chunk fails its checksum or cannot be decoded",
+    "committed_inconsistent": "the committed marker disagrees with the arrays or the episode table",
+    "episodes_table_invalid": "the episode table disagrees with itself or the samples",
+    "split_invalid": "a split code other than 0, 1, 2",
+    "split_leakage": "samples of one episode lie in different splits",
+    "duplicate_across_splits": "the same sample content (digest) lies in two splits",
+    "digest_mismatch": "a sample's content differs from its stored digest",
+    **SAMPLE_KINDS,
+    "norm_stale": "the stored norm differs from the one computed from the train split",
+    "norm_accumulator_stale": "the stored norm accumulator differs from the train split",
+    "norm_invalid": "the norm has a non-positive std or an s_V other than the bucket capacity",
+}
 _BLOCK_BYTES = 64 << 20  # bytes of all arrays read at once
+_DOMAIN = re.compile(r"^[a-z][a-z0-9_-]*$")
+
+
+@dataclass
+class _Store:
+    """What the checks have learned about a store so far."""
+
+    path: Path
+    root: dict = field(default_factory=dict)
+    attrs: dict = field(default_factory=dict)
+    n: int = 0
+    n_episodes: int = 0
+    roi_cells: int = 0
+    healthy: dict[str, zarr.Array] = field(default_factory=dict)
+    chunk_lengths: dict[str, int] = field(default_factory=dict)
+    table: dict[str, np.ndarray] = field(default_factory=dict)
+    expected_episode: np.ndarray | None = None
+    expected_split: np.ndarray | None = None
+    train_acc: NormAccumulator | None = None
+    stop: bool = False  # a later section cannot run
+
+    @property
+    def capacity(self):
+        return self.attrs.get("bucket_capacity_m3")
 
 
 def _read_json(path: Path) -> tuple[dict | None, str | None]:
@@ -62,50 +141,70 @@ def _listed(indices: np.ndarray) -> tuple[list[int], int]:
     return np.asarray(indices[:MAX_LISTED]).astype(int).tolist(), int(np.size(indices))
 
 
-def validate_store(path: str | os.PathLike, *, progress: bool | None = None) -> list[Violation]:
-    """All violations of the store at ``path`` (empty when it is valid).
+def _open(path: Path, name: str) -> zarr.Array:
+    return zarr.open_array(store=zarr.storage.LocalStore(path, read_only=True), path=name, mode="r")
 
-    Args:
-        path: Store directory.
-        progress: Show a progress bar over the sample blocks (default: only on a terminal).
-    """
-    path = Path(path)
+
+def _check_root(s: _Store) -> list[Violation]:
+    if not s.path.is_dir():
+        s.stop = True
+        return [Violation("store_missing", f"{s.path} is not a directory")]
+    root, err = _read_json(s.path / "zarr.json")
+    if root is None or root.get("zarr_format") != 3 or root.get("node_type") != "group":
+        s.stop = True
+        what = err if root is None else "not a zarr v3 group"
+        return [Violation("zarr_json_invalid", f"{s.path / 'zarr.json'} is {what}")]
+    s.root, s.attrs = root, root.get("attributes") or {}
+    return []
+
+
+def _check_attrs(s: _Store, *, domain: str | None = None) -> list[Violation]:
     out: list[Violation] = []
-    if not path.is_dir():
-        return [Violation("store_missing", f"{path} is not a directory")]
-    root, err = _read_json(path / "zarr.json")
-    if root is None:
-        return [Violation("zarr_json_invalid", f"{path / 'zarr.json'} is {err}")]
-    if root.get("zarr_format") != 3 or root.get("node_type") != "group":
-        return [Violation("zarr_json_invalid", f"{path / 'zarr.json'} is not a zarr v3 group")]
-    attrs = root.get("attributes") or {}
-    missing_attrs = [k for k in REQUIRED_ATTRS if k not in attrs]
-    if missing_attrs:
-        out.append(Violation("attrs_missing", f"group attributes missing: {missing_attrs}"))
-        if "committed" in missing_attrs or "roi_cells" in missing_attrs:
+    attrs = s.attrs
+    missing = [k for k in REQUIRED_ATTRS if k not in attrs]
+    if missing:
+        out.append(Violation("attrs_missing", f"group attributes missing: {missing}"))
+        if "committed" in missing or "roi_cells" in missing:
+            s.stop = True
             return out
-    if "schema_version" in attrs and attrs["schema_version"] not in KNOWN_SCHEMA_VERSIONS:
-        return [
-            *out,
-            Violation(
-                "schema_version_unknown",
-                f"schema_version {attrs['schema_version']!r} is not one of {KNOWN_SCHEMA_VERSIONS}",
-            ),
-        ]
+    version = attrs.get("schema_version")
+    if "schema_version" in attrs and version not in KNOWN_SCHEMA_VERSIONS:
+        kind = "schema_version_old" if version in MIGRATABLE_SCHEMA_VERSIONS else "schema_version_unknown"
+        s.stop = True
+        return [*out, Violation(kind, schema_version_problem(version))]
+    name = attrs.get("domain")
+    if "domain" in attrs and not (isinstance(name, str) and _DOMAIN.match(name)):
+        out.append(Violation("domain_invalid", f"domain {name!r} is not a lower-case name"))
+    elif domain is not None and name != domain:
+        out.append(Violation("domain_invalid", f"domain is {name!r}; this needs a {domain!r} store"))
     if attrs.get("resplit_in_progress"):
         out.append(Violation("resplit_interrupted", "a resplit was interrupted; run it again to complete it"))
-    try:
-        n = int(attrs["committed"]["n_samples"])
-        n_episodes = int(attrs["committed"]["n_episodes"])
-        roi_cells = int(attrs["roi_cells"])
-    except (KeyError, TypeError, ValueError) as err:
-        return [*out, Violation("committed_invalid", f"committed marker or roi_cells unreadable ({err})")]
-    capacity = attrs.get("bucket_capacity_m3")
+    problem = committed_problem(attrs["committed"])
+    roi_cells = attrs["roi_cells"]
+    if problem is None and not (isinstance(roi_cells, int) and roi_cells > 0):
+        problem = f"roi_cells is {roi_cells!r}, not a positive integer"
+    if problem:
+        s.stop = True
+        return [*out, Violation("committed_invalid", problem)]
+    s.n = attrs["committed"]["n_samples"]
+    s.n_episodes = attrs["committed"]["n_episodes"]
+    s.roi_cells = roi_cells
+    return out
 
-    # ---- structure of every array, from its own zarr.json
-    healthy: dict[str, zarr.Array] = {}
-    chunk_lengths: dict[str, int] = {}
-    consolidated = ((root.get("consolidated_metadata") or {}).get("metadata")) or {}
+
+def _has_checksum(codecs) -> bool:
+    return any(isinstance(c, dict) and c.get("name") == "crc32c" for c in codecs or ())
+
+
+def _chunk_shape(meta: dict) -> tuple[int, ...]:
+    return tuple(((meta.get("chunk_grid") or {}).get("configuration") or {}).get("chunk_shape") or ())
+
+
+def _check_arrays(s: _Store) -> list[Violation]:
+    """Each array's own metadata against the schema, and the consolidated copy against both."""
+    out: list[Violation] = []
+    path, n = s.path, s.n
+    consolidated = ((s.root.get("consolidated_metadata") or {}).get("metadata")) or {}
     for name, spec in ARRAYS.items():
         meta, err = _read_json(path / name / "zarr.json")
         if meta is None:
@@ -118,18 +217,16 @@ def validate_store(path: str | os.PathLike, *, progress: bool | None = None) -> 
             continue
         problems = []
         shape = tuple(meta.get("shape") or ())
-        expected = array_shape(spec, n, roi_cells)
+        expected = array_shape(spec, n, s.roi_cells)
         if len(shape) != len(expected) or shape[1:] != expected[1:]:
+            dims = ", ".join(map(str, expected[1:]))
             problems.append(
-                (
-                    "array_wrong_shape",
-                    f"shape {shape}, schema {spec.dims} needs (>= {n}, {', '.join(map(str, expected[1:]))})",
-                )
+                ("array_wrong_shape", f"shape {shape}, schema {spec.dims} needs (>= {n}, {dims})")
             )
         elif shape[0] < n:
             problems.append(("committed_inconsistent", f"{shape[0]} samples, {n} committed"))
         try:
-            arr = zarr.open_array(store=zarr.storage.LocalStore(path, read_only=True), path=name, mode="r")
+            arr = _open(path, name)
         except Exception as exc:  # a zarr.json zarr cannot parse
             out.append(Violation("array_metadata_invalid", f"array {name!r} cannot be opened ({exc})"))
             continue
@@ -142,33 +239,84 @@ def validate_store(path: str | os.PathLike, *, progress: bool | None = None) -> 
                     f"dimension_names {meta.get('dimension_names')}, schema needs {list(spec.dims)}",
                 )
             )
+        chunks = _chunk_shape(meta)
+        if len(chunks) != len(expected) or chunks[1:] != expected[1:] or not chunks[0] >= 1:
+            problems.append(("array_wrong_chunks", f"chunk shape {chunks}, needs (k, {expected[1:]})"))
+        if not _has_checksum(meta.get("codecs")):
+            problems.append(
+                ("array_no_checksum", "codecs carry no crc32c checksum (chunk damage would pass)")
+            )
         cons = consolidated.get(name)
         if cons is None or tuple(cons.get("shape") or ())[:1] != (n,):
             problems.append(
                 (
                     "consolidated_stale",
-                    "consolidated metadata does not give the committed "
-                    f"{n} samples (readers such as xarray would see another count)",
+                    f"consolidated metadata does not give the committed {n} samples "
+                    "(readers such as xarray would see another count)",
                 )
             )
+        else:
+            differ = sorted(k for k in set(meta) | set(cons) if k != "shape" and meta.get(k) != cons.get(k))
+            if differ:
+                problems.append(
+                    (
+                        "consolidated_mismatch",
+                        f"consolidated metadata differs from the array's own in {differ}",
+                    )
+                )
         for kind, msg in problems:
             out.append(Violation(kind, f"array {name!r}: {msg}"))
-        chunk_lengths[name] = int(arr.chunks[0])
-        if not any(kind != "consolidated_stale" for kind, _ in problems):
-            healthy[name] = arr
-    if len(set(chunk_lengths.values())) > 1:
-        out.append(Violation("chunks_inconsistent", f"sample-axis chunk lengths differ: {chunk_lengths}"))
+        if chunks and chunks[0] >= 1:
+            s.chunk_lengths[name] = int(chunks[0])
+        if not any(kind not in ("consolidated_stale", "consolidated_mismatch") for kind, _ in problems):
+            s.healthy[name] = arr
+    if len(set(s.chunk_lengths.values())) > 1:
+        out.append(Violation("chunks_inconsistent", f"sample-axis chunk lengths differ: {s.chunk_lengths}"))
     for entry in sorted(os.listdir(path)):
         if (path / entry / "zarr.json").is_file() and entry not in ARRAYS and entry != EPISODE_GROUP:
             out.append(Violation("unknown_array", f"{entry!r} is not an array of the schema"))
+    return out
 
-    # ---- the episode table
-    table: dict[str, np.ndarray] = {}
-    for name in (*EPISODE_COLUMNS, *(attrs.get("context_fields") or {})):
+
+def _check_chunks(s: _Store) -> list[Violation]:
+    """Every committed chunk of every array and episode column exists as a file."""
+    out: list[Violation] = []
+    columns = [*EPISODE_COLUMNS, *(s.attrs.get("context_fields") or {})]
+    items = [(name, arr, s.n) for name, arr in s.healthy.items()]
+    for col in columns:
+        key = f"{EPISODE_GROUP}/{col}"
         try:
-            col = zarr.open_array(
-                store=zarr.storage.LocalStore(path, read_only=True), path=f"{EPISODE_GROUP}/{name}", mode="r"
+            items.append((key, _open(s.path, key), s.n_episodes))
+        except Exception:  # reported by _check_episode_table
+            continue
+    for name, arr, rows in items:
+        chunk = arr.chunks[0]
+        missing = [
+            ci
+            for ci in range(chunk_count(rows, chunk))
+            if not chunk_file(s.path, name, ci, arr.ndim).is_file()
+        ]
+        if missing:
+            first = missing[0] * chunk
+            out.append(
+                Violation(
+                    "chunk_missing",
+                    f"array {name!r}: {len(missing)} committed chunk(s) missing, first chunk {missing[0]} "
+                    f"(from sample {first}); they would read as fill values",
+                    [int(m) * chunk for m in missing[:MAX_LISTED]] if name in ARRAYS else [],
+                    len(missing),
+                )
             )
+            s.healthy.pop(name, None)
+    return out
+
+
+def _check_episode_table(s: _Store) -> list[Violation]:
+    out: list[Violation] = []
+    n, n_episodes = s.n, s.n_episodes
+    for name in (*EPISODE_COLUMNS, *(s.attrs.get("context_fields") or {})):
+        try:
+            col = _open(s.path, f"{EPISODE_GROUP}/{name}")
         except Exception as exc:
             out.append(
                 Violation("episodes_table_invalid", f"episode column {name!r} cannot be opened ({exc})")
@@ -183,90 +331,124 @@ def validate_store(path: str | os.PathLike, *, progress: bool | None = None) -> 
             )
             continue
         if name in EPISODE_COLUMNS:
-            table[name] = np.asarray(col[:n_episodes])
-    expected_episode = expected_split = None
-    if len(table) == len(EPISODE_COLUMNS):
-        ids, first, counts = (
-            table["id"],
-            table["first_sample"].astype(np.int64),
-            table["n_samples"].astype(np.int64),
-        )
-        starts = np.concatenate([[0], np.cumsum(counts)[:-1]]) if n_episodes else np.zeros(0, np.int64)
-        if np.unique(ids).size != ids.size:
-            out.append(Violation("episodes_table_invalid", "episode ids repeat in the table"))
-        if counts.sum() != n or not np.array_equal(first, starts) or (counts <= 0).any():
-            out.append(
-                Violation(
-                    "episodes_table_invalid",
-                    f"table rows do not tile the {n} committed samples (first_sample/n_samples)",
-                )
-            )
-        elif not np.isin(table["split"], (0, 1, 2)).all():
-            out.append(Violation("episodes_table_invalid", "table split codes outside {0, 1, 2}"))
-        else:
-            expected_episode = np.repeat(ids, counts)
-            expected_split = np.repeat(table["split"], counts)
-        last = attrs["committed"].get("last_episode")
-        if n_episodes and last is not None and int(last) != int(ids[-1]):
-            out.append(
-                Violation(
-                    "committed_inconsistent", f"committed last_episode {last} but table ends at {ids[-1]}"
-                )
-            )
-
-    # ---- values, block by block
-    bytes_per_sample = sum(
-        int(np.prod(array_shape(spec, 1, roi_cells))) * spec.dtype.itemsize for spec in ARRAYS.values()
+            try:
+                s.table[name] = np.asarray(col[:n_episodes])
+            except Exception as exc:
+                chunks = range(chunk_count(n_episodes, col.chunks[0]))
+                msg = locate_read_error(s.path, f"{EPISODE_GROUP}/{name}", col, chunks, n_episodes, exc)
+                out.append(Violation("chunk_corrupt", msg.split(": ", 1)[1]))
+    if len(s.table) != len(EPISODE_COLUMNS):
+        return out
+    ids, first, counts = (
+        s.table["id"],
+        s.table["first_sample"].astype(np.int64),
+        s.table["n_samples"].astype(np.int64),
     )
-    chunk = max(chunk_lengths.values(), default=1)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]) if n_episodes else np.zeros(0, np.int64)
+    if np.unique(ids).size != ids.size:
+        out.append(Violation("episodes_table_invalid", "episode ids repeat in the table"))
+    if counts.sum() != n or not np.array_equal(first, starts) or (counts <= 0).any():
+        out.append(
+            Violation(
+                "episodes_table_invalid",
+                f"table rows do not tile the {n} committed samples (first_sample/n_samples)",
+            )
+        )
+    elif not np.isin(s.table["split"], (0, 1, 2)).all():
+        out.append(Violation("episodes_table_invalid", "table split codes outside {0, 1, 2}"))
+    else:
+        s.expected_episode = np.repeat(ids, counts)
+        s.expected_split = np.repeat(s.table["split"], counts)
+    last = s.attrs["committed"].get("last_episode")
+    if n_episodes and last is not None and int(last) != int(ids[-1]):
+        out.append(
+            Violation("committed_inconsistent", f"committed last_episode {last} but table ends at {ids[-1]}")
+        )
+    return out
+
+
+def _read_block(s: _Store, start: int, stop: int) -> tuple[dict[str, np.ndarray], list[Violation]]:
+    """The block's rows of every healthy array; a chunk that fails its checksum is named and its array
+    left out of this block's checks."""
+    data, found = {}, []
+    for name, arr in s.healthy.items():
+        try:
+            data[name] = np.asarray(arr[start:stop])
+        except Exception as exc:  # the crc32c codec raises ValueError, blosc RuntimeError, ...
+            chunk = arr.chunks[0]
+            chunks = range(start // chunk, chunk_count(stop, chunk))
+            msg = locate_read_error(s.path, name, arr, chunks, s.n, exc).split(": ", 1)[1]
+            ci = int(re.search(r"chunk (\d+)", msg).group(1)) if "chunk " in msg else start // chunk
+            found.append(Violation("chunk_corrupt", msg, [ci * chunk], 1))
+    return data, found
+
+
+def _check_values(s: _Store, *, progress: bool | None) -> list[Violation]:
+    n = s.n
+    bytes_per_sample = sum(
+        int(np.prod(array_shape(spec, 1, s.roi_cells))) * spec.dtype.itemsize for spec in ARRAYS.values()
+    )
+    chunk = max(s.chunk_lengths.values(), default=1)
     block = chunk * max(1, _BLOCK_BYTES // max(1, bytes_per_sample * chunk))
     group_split: dict[int, int] = {}
+    digest_split: dict[int, tuple[int, int]] = {}  # digest -> (split, first sample)
     leak: list[int] = []
+    duplicates: list[tuple[int, int]] = []
     acc = NormAccumulator()
-    can_norm = all(k in healthy for k in (*NORM_INPUTS, "split"))
+    can_norm = all(k in s.healthy for k in (*NORM_INPUTS, "split"))
     found: list[Violation] = []
-    # tqdm's disable=None hides the bar when stderr is not a terminal.
     blocks = tqdm(
         range(0, n, block),
-        desc=f"validate {path.name}",
+        desc=f"validate {s.path.name}",
         unit="block",
         leave=False,
-        disable=None if progress is None else not progress,
+        disable=None if progress is None else not progress,  # None: only on a terminal
     )
     for start in blocks:
         stop = min(start + block, n)
-        data = {name: np.asarray(arr[start:stop]) for name, arr in healthy.items()}
-        found += check_samples(data, bucket_capacity_m3=capacity, start=start)
-        split = data.get("split")
+        data, bad_chunks = _read_block(s, start, stop)
+        if bad_chunks:
+            can_norm = False
+            found += bad_chunks
+        found += check_samples(data, bucket_capacity_m3=s.capacity, start=start)
+        split, episode, digest = data.get("split"), data.get("episode"), data.get("digest")
         if split is not None:
             bad = np.flatnonzero(split > 2)
             if bad.size:
                 found.append(Violation("split_invalid", "split must be 0, 1 or 2", *_listed(bad + start)))
-        episode = data.get("episode")
         if split is not None and episode is not None:
-            for e, s, i in zip(episode.tolist(), split.tolist(), range(start, stop), strict=True):
-                if group_split.setdefault(e, s) != s:
+            for e, sp, i in zip(episode.tolist(), split.tolist(), range(start, stop), strict=True):
+                if group_split.setdefault(e, sp) != sp:
                     leak.append(i)
-        if expected_episode is not None and episode is not None:
-            bad = np.flatnonzero(episode != expected_episode[start:stop])
+        for expected, got, what in (
+            (s.expected_episode, episode, "episode ids"),
+            (s.expected_split, split, "split"),
+        ):
+            if expected is not None and got is not None:
+                bad = np.flatnonzero(got != expected[start:stop])
+                if bad.size:
+                    found.append(
+                        Violation(
+                            "episodes_table_invalid",
+                            f"{what} differ from the episode table",
+                            *_listed(bad + start),
+                        )
+                    )
+        if digest is not None and all(k in data for k in ARRAYS):
+            bad = np.flatnonzero(sample_digests(data) != digest)
             if bad.size:
                 found.append(
                     Violation(
-                        "episodes_table_invalid",
-                        "episode ids differ from the episode table",
+                        "digest_mismatch",
+                        "sample content differs from its stored digest",
                         *_listed(bad + start),
                     )
                 )
-        if expected_split is not None and split is not None:
-            bad = np.flatnonzero(split != expected_split[start:stop])
-            if bad.size:
-                found.append(
-                    Violation(
-                        "episodes_table_invalid",
-                        "split differs from the episode table",
-                        *_listed(bad + start),
-                    )
-                )
+        if digest is not None and split is not None:
+            for d, sp, i in zip(digest.tolist(), split.tolist(), range(start, stop), strict=True):
+                seen = digest_split.setdefault(d, (sp, i))
+                if seen[0] != sp:
+                    duplicates.append((i, seen[1]))
         if can_norm:
             sel = data["split"] == 0
             if sel.any():
@@ -279,39 +461,187 @@ def validate_store(path: str | os.PathLike, *, progress: bool | None = None) -> 
                 *_listed(np.asarray(leak)),
             )
         )
-    out += merge_violations(found)
+    if duplicates:
+        i, j = duplicates[0]
+        found.append(
+            Violation(
+                "duplicate_across_splits",
+                f"the same scoop lies in two splits (leakage): sample {i} repeats sample {j}",
+                *_listed(np.asarray([d[0] for d in duplicates])),
+            )
+        )
+    s.train_acc = acc if can_norm else None
+    return merge_violations(found)
 
-    # ---- normalization from the train split
-    if can_norm and "norm" in attrs:
-        fresh = acc.norm(bucket_capacity_m3=capacity, tau_h_m=attrs.get("tau_h_m"))
-        problems = norm_close(attrs["norm"], fresh)
-        if problems:
+
+def _norm_problems(s: _Store) -> list[Violation]:
+    """What the stored norm itself shows: positive std, ``s_V`` from this store's capacity."""
+    norm = s.attrs.get("norm")
+    if not isinstance(norm, dict):
+        return [Violation("norm_invalid", f"norm is {type(norm).__name__}, not a mapping")]
+    problems = []
+    for c, sd in enumerate(norm.get("std") or []):
+        if sd is not None and not (isinstance(sd, int | float) and np.isfinite(sd) and sd > 0):
+            problems.append(f"std[{c}] = {sd} is not positive")
+    capacity = s.capacity
+    if capacity is not None and (norm.get("s_V_source") != "capacity" or norm.get("s_V") != capacity):
+        problems.append(
+            f"s_V {norm.get('s_V')} ({norm.get('s_V_source')}) but bucket_capacity_m3 is {capacity}"
+        )
+    if capacity is None and norm.get("s_V_source") == "capacity":
+        problems.append("s_V comes from a bucket capacity the store does not have")
+    if problems:
+        return [Violation("norm_invalid", "; ".join(problems), [], len(problems))]
+    return []
+
+
+def _stale(kind: str, what: str, problems: list[str]) -> Violation:
+    more = f" (+{len(problems) - 2} more)" if len(problems) > 2 else ""
+    return Violation(kind, f"{what}: " + "; ".join(problems[:2]) + more, [], len(problems))
+
+
+def _check_norm(s: _Store) -> list[Violation]:
+    out = _norm_problems(s)
+    if s.train_acc is None or not isinstance(s.attrs.get("norm"), dict):
+        return out
+    fresh = s.train_acc.norm(bucket_capacity_m3=s.capacity, tau_h_m=s.attrs.get("tau_h_m"))
+    problems = norm_close(s.attrs["norm"], fresh)
+    if problems:
+        out.append(_stale("norm_stale", "stored norm differs from the train split", problems))
+    if "norm_accumulator" in s.attrs:
+        try:
+            from_acc = NormAccumulator.from_dict(s.attrs["norm_accumulator"]).norm(
+                bucket_capacity_m3=s.capacity, tau_h_m=s.attrs.get("tau_h_m")
+            )
+            acc_problems = norm_close(from_acc, fresh)
+        except (KeyError, TypeError, ValueError) as exc:
+            acc_problems = [f"unreadable ({exc})"]
+        if acc_problems:
             out.append(
-                Violation(
-                    "norm_stale",
-                    "stored norm differs from the train split: "
-                    + "; ".join(problems[:4])
-                    + (f" (+{len(problems) - 4} more)" if len(problems) > 4 else ""),
-                    [],
-                    len(problems),
+                _stale(
+                    "norm_accumulator_stale",
+                    "stored norm accumulator differs from the train split "
+                    "(the next append would write a wrong norm)",
+                    acc_problems,
                 )
             )
-        if "norm_accumulator" in attrs:
-            try:
-                from_acc = NormAccumulator.from_dict(attrs["norm_accumulator"]).norm(
-                    bucket_capacity_m3=capacity, tau_h_m=attrs.get("tau_h_m")
-                )
-                acc_problems = norm_close(from_acc, fresh)
-            except (KeyError, TypeError, ValueError) as exc:
-                acc_problems = [f"unreadable ({exc})"]
-            if acc_problems:
-                out.append(
-                    Violation(
-                        "norm_accumulator_stale",
-                        "stored norm accumulator differs from the train "
-                        "split (the next append would write a wrong norm): " + acc_problems[0],
-                        [],
-                        len(acc_problems),
-                    )
-                )
     return out
+
+
+def _check_norm_cheap(s: _Store) -> list[Violation]:
+    """The norm against the accumulator and against the digests and splits of the committed samples
+    (two small arrays), without reading the cell arrays."""
+    out = _norm_problems(s)
+    norm = s.attrs.get("norm")
+    if out or not isinstance(norm, dict):
+        return out
+    try:
+        from_acc = NormAccumulator.from_dict(s.attrs["norm_accumulator"]).norm(
+            bucket_capacity_m3=s.capacity, tau_h_m=s.attrs.get("tau_h_m")
+        )
+        problems = norm_close(norm, from_acc)
+    except (KeyError, TypeError, ValueError) as exc:
+        problems = [f"accumulator unreadable ({exc})"]
+    if problems:
+        return [_stale("norm_stale", "stored norm differs from its accumulator", problems)]
+    if "digest" in s.healthy and "split" in s.healthy:
+        try:
+            digest, split = np.asarray(s.healthy["digest"][: s.n]), np.asarray(s.healthy["split"][: s.n])
+        except Exception as exc:
+            return [
+                Violation("chunk_corrupt", f"digest or split cannot be read ({type(exc).__name__}: {exc})")
+            ]
+        train = split == 0
+        acc = NormAccumulator(n_samples=int(train.sum()))
+        acc.digest_sum = int(digest[train].sum(dtype=np.uint64))
+        fresh = {"n_train_samples": acc.n_samples, "train_digest": f"{acc.digest_sum:016x}"}
+        differ = [
+            f"{k}: stored {norm.get(k)!r}, from the train split {v!r}"
+            for k, v in fresh.items()
+            if norm.get(k) != v
+        ]
+        if differ:
+            out.append(_stale("norm_stale", "stored norm is not that of this store's train split", differ))
+    return out
+
+
+def _check_sample_values(s: _Store) -> list[Violation]:
+    """The value checks on the per-sample arrays only (volume, action, split, episode, digest ...: a few
+    dozen bytes a sample), not the cell arrays: cheap enough before every training run."""
+    cells = {k: v for k, v in s.healthy.items() if v.ndim > 2}
+    s.healthy = {k: v for k, v in s.healthy.items() if v.ndim <= 2}
+    try:
+        return _check_values(s, progress=False)
+    finally:
+        s.healthy.update(cells)
+
+
+def _run(s: _Store, sections) -> list[Violation]:
+    out: list[Violation] = []
+    for check in sections:
+        out += check(s)
+        if s.stop:
+            break
+    return out
+
+
+def validate_store(path: str | os.PathLike, *, progress: bool | None = None) -> list[Violation]:
+    """All violations of the store at ``path`` (empty when it is valid).
+
+    Args:
+        path: Store directory.
+        progress: Show a progress bar over the sample blocks (default: only on a terminal).
+    """
+    s = _Store(Path(path))
+    return _run(
+        s,
+        (
+            _check_root,
+            _check_attrs,
+            _check_arrays,
+            _check_chunks,
+            _check_episode_table,
+            lambda s: _check_values(s, progress=progress),
+            _check_norm,
+        ),
+    )
+
+
+def check_store(store, *, for_training: bool = True, domain: str | None = None) -> None:
+    """Refuse a store a consumer must not use: the cheap checks of :func:`validate_store`, in one line.
+
+    Reads the metadata, the commit marker, the episode table, the chunk listing and the per-sample
+    arrays (volume, action, split, episode, digest ...: a few dozen bytes a sample), not the cell
+    arrays. Checked: every section of :func:`validate_store` except the cell values, plus what the
+    arrays alone cannot show: the norm is that of this store's train split (the sum of its digests),
+    with positive std and ``s_V`` from the store's ``bucket_capacity_m3``; no interrupted resplit; the
+    ``domain`` a command needs.
+
+    Args:
+        store: A store directory or an open :class:`~wam.schemas.store.SampleStore`.
+        for_training: Also require a train split (a norm to normalise with).
+        domain: The domain the command needs, or None for any.
+
+    Raises:
+        StoreError: the first problem, naming the store, with ``wam validate`` for the full list.
+    """
+    path = Path(getattr(store, "path", store))
+    s = _Store(path)
+    found = _run(
+        s,
+        (
+            _check_root,
+            lambda s: _check_attrs(s, domain=domain),
+            _check_arrays,
+            _check_chunks,
+            _check_episode_table,
+            _check_sample_values,
+            _check_norm_cheap,
+        ),
+    )
+    if for_training and not found and not (s.attrs.get("norm") or {}).get("n_train_samples"):
+        found.append(Violation("norm_invalid", "the store has no train samples (no norm to train with)"))
+    if found:
+        v = found[0]
+        more = f" (+{len(found) - 1} more; run `wam validate {path}`)" if len(found) > 1 else ""
+        raise StoreError(f"{path}: {v.kind}: {v.message}{more}")

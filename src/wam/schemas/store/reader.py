@@ -39,6 +39,7 @@ class SampleStore:
         committed = attrs["committed"]
         self.n = int(committed["n_samples"])
         self.n_episodes = int(committed["n_episodes"])
+        self.schema_version = str(attrs.get("schema_version"))
         self._cache: dict[str, np.ndarray] = {}
 
     @classmethod
@@ -67,7 +68,6 @@ class SampleStore:
         if problem:
             raise StoreError(f"{path}: {problem}")
         self = cls(path, group, attrs)
-        self.schema_version = str(version)
         roi_cells, chunk = self.roi_cells, None
         for name in arrays_of_version(version):
             try:
@@ -153,7 +153,8 @@ class SampleStore:
         """
         arr = self.array(name)
         chunks = self._chunks_of(index, arr.chunks[0])
-        check_chunks(self.path, name, arr, chunks, self.n)
+        if self.schema_version in KNOWN_SCHEMA_VERSIONS:  # older writers left all-fill chunks unwritten
+            check_chunks(self.path, name, arr, chunks, self.n)
         try:
             return self._read(arr, index)
         except (IndexError, KeyError):

@@ -20,6 +20,7 @@ from wam.schemas.sample import ARRAYS, SCHEMA_VERSION
 from wam.schemas.splits import check_fractions, split_code, split_of_group
 from wam.schemas.stats import NORM_INPUTS, NormAccumulator
 from wam.schemas.store.coerce import coerce_samples, context_kind, flatten_context, jsonable
+from wam.schemas.store.integrity import locate_read_error
 from wam.schemas.store.layout import (
     EMPTY_GROUP_DOC,
     EPISODE_CHUNK,
@@ -250,7 +251,11 @@ class StoreWriter:
         self._tails: dict[str, np.ndarray] = {}
         for key, arr, n in self._all_arrays():
             start = (n // arr.chunks[0]) * arr.chunks[0]
-            self._tails[key] = np.asarray(arr[start:n]) if n > start else empty_rows(arr)
+            try:
+                self._tails[key] = np.asarray(arr[start:n]) if n > start else empty_rows(arr)
+            except Exception as err:  # a damaged committed chunk: name it, append nothing
+                chunks = [start // arr.chunks[0]]
+                raise StoreError(locate_read_error(self.path, key, arr, chunks, n, err)) from err
         self._docs: dict[str, dict] = {}  # metadata documents of the members, shape left as stored
 
     def _all_arrays(self):

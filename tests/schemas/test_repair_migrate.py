@@ -1,0 +1,118 @@
+"""``wam validate --repair`` re-derives what it can and says so; ``wam migrate`` updates a 1.0 store."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tarfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from tests.schemas.test_corruption import CHUNK, CORRUPTIONS, R
+
+from wam.errors import StoreError
+from wam.schemas.repair import migrate_store, repair_store
+from wam.schemas.stats import norm_close
+from wam.schemas.store import SampleStore, StoreWriter, resplit
+from wam.schemas.synthetic import write_synthetic_store
+from wam.schemas.validate import check_store, validate_store
+
+V1 = Path(__file__).parent / "data" / "store-v1.0.tar.gz"  # written by wam with schema 1.0
+
+
+@pytest.fixture
+def store(tmp_path):
+    path = tmp_path / "s.zarr"
+    write_synthetic_store(path, n_episodes=6, n=4, roi_cells=R, chunk_samples=CHUNK)
+    return path
+
+
+REDERIVED = ["norm_stale", "norm_accumulator_stale", "norm_invalid", "consolidated_stale"]
+
+
+@pytest.mark.parametrize("kind", REDERIVED)
+def test_repair_rederives(store, kind):
+    good = SampleStore.open(store).attrs["norm"]
+    CORRUPTIONS[kind](store)
+    assert kind in {v.kind for v in validate_store(store)}
+    done = repair_store(store)
+    assert done and all("\n" not in line for line in done)
+    assert validate_store(store) == []
+    assert SampleStore.open(store).attrs["norm"] == good  # the writer's bytes, not just close
+
+
+def test_repair_drops_an_unreadable_chunk_past_the_commit_marker(store):
+    # A killed writer's uncommitted chunk (samples 24-31), damaged: invisible to readers, dropped here.
+    src = store / "height" / "c" / "2" / "0" / "0"
+    past = store / "height" / "c" / "3" / "0" / "0"
+    past.parent.mkdir(parents=True)
+    past.write_bytes(src.read_bytes()[:-7] + b"garbage")
+    done = repair_store(store)
+    assert any("dropped 1 chunk file(s) past the commit marker" in line for line in done), done
+    assert not past.exists() and validate_store(store) == []
+
+
+def test_repair_leaves_what_it_cannot_rederive(store):
+    CORRUPTIONS["chunk_corrupt"](store)  # a committed chunk: its samples are lost, not re-derived
+    assert repair_store(store) == []
+    assert "chunk_corrupt" in {v.kind for v in validate_store(store)}
+
+
+def test_a_damaged_partial_chunk_stops_an_append_in_one_line(tmp_path):
+    path = tmp_path / "p.zarr"
+    write_synthetic_store(path, n_episodes=5, n=4, roi_cells=R, chunk_samples=CHUNK)  # 20: chunk 2 partial
+    chunk = path / "volume" / "c" / "2"
+    chunk.write_bytes(chunk.read_bytes()[:-1] + b"x")
+    with pytest.raises(StoreError, match=r"'volume': chunk 2 \(samples 16-19\) cannot be read"):
+        StoreWriter.resume(path)
+
+
+def test_a_good_store_needs_no_repair(store):
+    assert repair_store(store) == []
+
+
+def _v1(tmp_path) -> Path:
+    with tarfile.open(V1) as tar:
+        tar.extractall(tmp_path, filter="data")
+    return tmp_path / "v1.zarr"
+
+
+def test_old_store_names_what_to_run(tmp_path):
+    path = _v1(tmp_path)
+    [v] = validate_store(path)
+    assert v.kind == "schema_version_old" and "wam migrate STORE" in v.message
+    with pytest.raises(StoreError, match="wam migrate"):
+        SampleStore.open(path)
+    with pytest.raises(StoreError, match="wam migrate"):
+        check_store(path)
+
+
+def test_migrate_equals_a_store_written_by_the_current_writer(tmp_path):
+    path = _v1(tmp_path)
+    old = json.loads((path / "zarr.json").read_text())["attributes"]
+    message = migrate_store(path)
+    assert "1.0 -> 2.0" in message and validate_store(path) == []
+    # The 1.0 store was written as 5 episodes of 3 samples, R = 8, chunks of 4, then resplit(seed=3).
+    fresh = tmp_path / "fresh.zarr"
+    write_synthetic_store(fresh, n_episodes=5, n=3, roi_cells=8, chunk_samples=4)
+    resplit(fresh, seed=3)
+    a, b = SampleStore.open(path), SampleStore.open(fresh)
+    stats = ("norm", "norm_accumulator")
+    assert {k: v for k, v in a.attrs.items() if k not in stats} == {
+        k: v for k, v in b.attrs.items() if k not in stats
+    }
+    assert a.attrs["split"] == old["split"]
+    # resplit sums the train split block by block, the migration episode by episode: equal to rounding
+    assert norm_close(a.attrs["norm"], b.attrs["norm"], rtol=1e-9) == []
+    for name in a.load_all():
+        assert np.array_equal(a.read(name), b.read(name), equal_nan=True), name
+    assert migrate_store(path).endswith("nothing to migrate")
+
+
+def test_migrated_store_resumes(tmp_path):
+    path = _v1(tmp_path)
+    migrate_store(path)
+    with StoreWriter.resume(path) as w:
+        assert w.n_episodes == 5
+    shutil.rmtree(path)
