@@ -116,3 +116,18 @@ def test_migrated_store_resumes(tmp_path):
     with StoreWriter.resume(path) as w:
         assert w.n_episodes == 5
     shutil.rmtree(path)
+
+
+def test_cli_repair_says_what_it_did_and_migrate_names_the_versions(store, tmp_path, capsys):
+    from wam.cli.main import main
+
+    CORRUPTIONS["norm_stale"](store)
+    assert main(["validate", str(store)]) == 1
+    capsys.readouterr()
+    assert main(["validate", "--repair", str(store)]) == 0
+    out = capsys.readouterr().out
+    assert "repair: recomputed the norm from the" in out and ": valid (" in out
+    old = _v1(tmp_path)
+    assert main(["migrate", str(old)]) == 0
+    assert "1.0 -> 2.0" in capsys.readouterr().out
+    assert main(["validate", str(old)]) == 0

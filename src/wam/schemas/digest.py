@@ -26,7 +26,7 @@ def sample_digests(samples: Mapping[str, np.ndarray]) -> np.ndarray:
     for i in range(n):
         h = hashlib.blake2b(digest_size=8)
         for row in rows:
-            h.update(row[i].tobytes())
+            h.update(row[i])  # a C-contiguous row: hashed through the buffer protocol, no copy
         out[i] = int.from_bytes(h.digest(), "little")
     return out
 
