@@ -267,3 +267,23 @@ def test_docs_table_matches_this_run(template, tmp_path):
         DOCS.write_text(text)
         end = text.index(TABLE_END)
     assert text[start:end].strip() == table, "docs/store.md's corruption table is out of date (module doc)"
+
+
+def test_random_single_bit_flips_are_all_caught(template, tmp_path):
+    """30 single-bit flips, each in a random chunk of a random array: each is named, none a traceback."""
+    rng = np.random.default_rng(19)
+    files = sorted(f for f in template.rglob("*") if f.is_file() and "/c/" in f.as_posix())
+    assert len(files) > 40
+    for k in range(30):
+        p = tmp_path / f"flip{k}" / "s.zarr"
+        shutil.copytree(template, p)
+        target = p / files[int(rng.integers(len(files)))].relative_to(template)
+        data = bytearray(target.read_bytes())
+        bit = int(rng.integers(8 * len(data)))
+        data[bit // 8] ^= 1 << (bit % 8)
+        target.write_bytes(bytes(data))
+        found = validate_store(p)
+        name = target.relative_to(p).as_posix().split("/c/")[0]
+        hit = [v for v in found if v.kind == "chunk_corrupt" and f"'{name}'" in v.message]
+        assert hit, (target, [str(v) for v in found])
+        shutil.rmtree(p.parent)

@@ -330,13 +330,14 @@ def _check_episode_table(s: _Store) -> list[Violation]:
                 )
             )
             continue
-        if name in EPISODE_COLUMNS:
-            try:
-                s.table[name] = np.asarray(col[:n_episodes])
-            except Exception as exc:
-                chunks = range(chunk_count(n_episodes, col.chunks[0]))
-                msg = locate_read_error(s.path, f"{EPISODE_GROUP}/{name}", col, chunks, n_episodes, exc)
-                out.append(Violation("chunk_corrupt", msg.split(": ", 1)[1]))
+        try:  # context columns too: every committed chunk is read once
+            values = np.asarray(col[:n_episodes])
+            if name in EPISODE_COLUMNS:
+                s.table[name] = values
+        except Exception as exc:
+            chunks = range(chunk_count(n_episodes, col.chunks[0]))
+            msg = locate_read_error(s.path, f"{EPISODE_GROUP}/{name}", col, chunks, n_episodes, exc)
+            out.append(Violation("chunk_corrupt", msg.split(": ", 1)[1]))
     if len(s.table) != len(EPISODE_COLUMNS):
         return out
     ids, first, counts = (

@@ -215,7 +215,16 @@ class SampleStore:
         """Per-episode table: ``id``, ``first_sample``, ``n_samples``, ``split`` and the context columns."""
         table = self._group[EPISODE_GROUP]
         names = list(EPISODE_COLUMNS) + list(self.attrs.get("context_fields", {}))
-        return {name: np.asarray(table[name][: self.n_episodes]) for name in names}
+        out = {}
+        for name in names:
+            col = table[name]
+            try:
+                out[name] = np.asarray(col[: self.n_episodes])
+            except Exception as err:  # a damaged chunk of the table: name it
+                m, key = self.n_episodes, f"{EPISODE_GROUP}/{name}"
+                chunks = range(-(-m // col.chunks[0]))
+                raise StoreError(locate_read_error(self.path, key, col, chunks, m, err)) from err
+        return out
 
     def split_summary(self) -> dict[str, dict[str, int]]:
         """Samples and groups per split name."""
