@@ -338,3 +338,17 @@ def test_append_never_reads_a_chunk_back(tmp_path, monkeypatch):
     want = np.concatenate([episode(e, n=3)["height"] for e in range(9)])
     np.testing.assert_array_equal(s.read("height"), want)
     np.testing.assert_array_equal(s.episodes_table()["first_sample"], np.arange(9) * 3)
+
+
+def test_xarray_reads_a_checksummed_store_with_cf_flags(tmp_path):
+    import xarray as xr
+
+    path = tmp_path / "x.zarr"
+    write_synthetic_store(path)
+    ds = xr.open_zarr(path)
+    s = SampleStore.open(path)
+    assert ds.sizes["sample"] == s.n
+    assert np.array_equal(ds["height"].values, s.read("height"), equal_nan=True)
+    assert list(ds["split"].attrs["flag_values"]) == [0, 1, 2]
+    assert ds["split"].attrs["flag_meanings"] == "train val test"
+    assert ds["volume"].attrs["units"] == "m^3" and ds["volume"].attrs["long_name"]

@@ -36,6 +36,8 @@ class ArraySpec:
         fixed: Sizes of dimensions that do not depend on R (``{"component": 3}``).
         units: Physical units of the values.
         description: What the array holds.
+        flags: ``(value, meaning)`` pairs of a coded array (stored as CF ``flag_values`` and
+            ``flag_meanings`` attributes).
     """
 
     name: str
@@ -44,10 +46,27 @@ class ArraySpec:
     units: str
     description: str
     fixed: tuple[tuple[str, int], ...] = ()
+    flags: tuple[tuple[int, str], ...] = ()
+
+    def attributes(self) -> dict:
+        """The array's own zarr attributes: units, description and, for a coded array, its flags."""
+        attrs: dict = {"units": self.units, "long_name": self.description}
+        if self.flags:
+            attrs["flag_values"] = [v for v, _ in self.flags]
+            attrs["flag_meanings"] = " ".join(m for _, m in self.flags)
+        return attrs
+
+
+_FLAGS = {
+    "sweep": ((0, "outside_sweep"), (1, "swept")),
+    "valid": ((0, "invalid"), (1, "valid")),
+    "volume_valid": ((0, "unlabelled"), (1, "labelled")),
+    "split": ((0, "train"), (1, "val"), (2, "test")),
+}
 
 
 def _spec(name, dtype, dims, units, description, fixed=()):
-    return ArraySpec(name, np.dtype(dtype), dims, units, description, fixed)
+    return ArraySpec(name, np.dtype(dtype), dims, units, description, fixed, _FLAGS.get(name, ()))
 
 
 ARRAYS: dict[str, ArraySpec] = {

@@ -186,7 +186,7 @@ def create_store(path: Path, params: dict, *, durable: bool) -> None:
                 dimension_names=spec.dims,
                 fill_value=default_fill_value(spec.dtype),
                 compressors=chunk_codecs(spec.dtype),
-                attributes={"units": spec.units, "description": spec.description},
+                attributes=spec.attributes(),
             )
             members[name] = member_doc(arr)
         table = group.create_group(EPISODE_GROUP, attributes={"description": "one row per committed episode"})
