@@ -42,6 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--explore", type=options.fraction, default=0.3,
                         help="share of uniform random admissible actions in the behaviour episodes")
     options.add_progress(parser)
+    parser.add_argument("--skip-checks", action="store_true", help="use a store its checks refuse")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -66,6 +67,10 @@ def run(args: argparse.Namespace) -> int:
             save_transitions(data, cache)
             say(f"train-proposal: simulated {len(data)} transitions -> {cache}")
     else:
+        from wam.schemas.validate import check_store
+
+        if not args.skip_checks:
+            check_store(args.data, domain="minslope")
         data = ProposalData.from_store(args.data)
     model = train_proposal(data, train=cfg, device=args.device, progress=options.progress(args), log=say)
     model.meta["data"] = str(args.data)

@@ -23,15 +23,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="run folder to create or resume")
     options.add_config(parser, TrainConfig, required=("data",))
     options.add_progress(parser, quiet_help="print nothing but errors (no per-epoch lines, no summary)")
+    parser.add_argument("--skip-checks", action="store_true", help="use a store its checks refuse")
 
 
 def run(args: argparse.Namespace) -> int:
     from wam.errors import InputError
     from wam.progress import main_process
+    from wam.schemas.validate import check_store
     from wam.train.models import MODELS
     from wam.train.trainer import train
 
     config = options.config_from_args(TrainConfig, args)
+    if not args.skip_checks:
+        check_store(config.data)
     if config.model not in MODELS:  # before the run folder is created
         raise InputError(f"--model {config.model!r} is not a model; known: {', '.join(sorted(MODELS))}")
     result = train(config, out=args.out, progress=options.progress(args), log=None if args.quiet else print)

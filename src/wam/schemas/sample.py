@@ -10,9 +10,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ARRAYS", "SCHEMA_VERSION", "SPLIT_NAMES", "ArraySpec", "array_shape"]
+__all__ = [
+    "ARRAYS",
+    "CONTENT_ARRAYS",
+    "SCHEMA_VERSION",
+    "SPLIT_NAMES",
+    "WRITER_ARRAYS",
+    "ArraySpec",
+    "array_shape",
+]
 
-SCHEMA_VERSION = "1.0"
+# 2.0: every chunk carries a crc32c checksum, every committed chunk is written (none left to the fill
+# value) and each sample has a content ``digest``.
+SCHEMA_VERSION = "2.0"
 
 
 @dataclass(frozen=True)
@@ -26,6 +36,8 @@ class ArraySpec:
         fixed: Sizes of dimensions that do not depend on R (``{"component": 3}``).
         units: Physical units of the values.
         description: What the array holds.
+        flags: ``(value, meaning)`` pairs of a coded array (stored as CF ``flag_values`` and
+            ``flag_meanings`` attributes).
     """
 
     name: str
@@ -34,10 +46,27 @@ class ArraySpec:
     units: str
     description: str
     fixed: tuple[tuple[str, int], ...] = ()
+    flags: tuple[tuple[int, str], ...] = ()
+
+    def attributes(self) -> dict:
+        """The array's own zarr attributes: units, description and, for a coded array, its flags."""
+        attrs: dict = {"units": self.units, "long_name": self.description}
+        if self.flags:
+            attrs["flag_values"] = [v for v, _ in self.flags]
+            attrs["flag_meanings"] = " ".join(m for _, m in self.flags)
+        return attrs
+
+
+_FLAGS = {
+    "sweep": ((0, "outside_sweep"), (1, "swept")),
+    "valid": ((0, "invalid"), (1, "valid")),
+    "volume_valid": ((0, "unlabelled"), (1, "labelled")),
+    "split": ((0, "train"), (1, "val"), (2, "test")),
+}
 
 
 def _spec(name, dtype, dims, units, description, fixed=()):
-    return ArraySpec(name, np.dtype(dtype), dims, units, description, fixed)
+    return ArraySpec(name, np.dtype(dtype), dims, units, description, fixed, _FLAGS.get(name, ()))
 
 
 ARRAYS: dict[str, ArraySpec] = {
@@ -68,8 +97,16 @@ ARRAYS: dict[str, ArraySpec] = {
         _spec("roi_pose", "float32", ("sample", "pose"), "m, m, rad",
               "x, y and heading of the ROI frame in the world", (("pose", 3),)),
         _spec("split", "uint8", ("sample",), "1", "0 train, 1 val, 2 test; group-disjoint"),
+        _spec("digest", "uint64", ("sample",), "1",
+              "content digest of the sample (blake2b, 8 bytes, of every array but episode, step, split and "
+              "digest): equal digests are the same scoop"),
     )
 }
+
+# Arrays the store writer derives (an episode never gives them).
+WRITER_ARRAYS: tuple[str, ...] = ("split", "digest")
+# Arrays whose bytes make up a sample's content (its ``digest``): not its ids, split or digest.
+CONTENT_ARRAYS: tuple[str, ...] = tuple(n for n in ARRAYS if n not in ("episode", "step", *WRITER_ARRAYS))
 
 SPLIT_NAMES = ("train", "val", "test")
 

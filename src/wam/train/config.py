@@ -16,6 +16,7 @@ from typing import Any
 
 from wam.datasets.channels import INPUT_SETS
 from wam.errors import InputError, check_choice, check_device, check_range
+from wam.schemas.atomic_store import atomic_write_text
 
 __all__ = ["COMPILE_MODES", "DATA_MODES", "TrainConfig"]
 
@@ -128,9 +129,7 @@ class TrainConfig:
         """Write ``config.json`` atomically (with optional run-status keys beside the config)."""
         body = {"config": self.to_dict(), **(extra or {})}
         path = Path(path)
-        tmp = path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(body, indent=2, sort_keys=True))
-        os.replace(tmp, path)
+        atomic_write_text(path, json.dumps(body, indent=2, sort_keys=True))
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> tuple[TrainConfig, dict[str, Any]]:
