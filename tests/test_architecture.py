@@ -15,26 +15,19 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 # Packages on one rank do not depend on each other's order (datagen may use an adapter to write
 # its samples; geometry and io are independent leaves).
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("wam.errors",),
+    ("wam.errors", "wam.progress"),
     ("wam.geometry", "wam.io"),
     ("wam.schemas",),
     ("wam.datagen", "wam.adapters"),
-    ("wam.datasets",),
+    ("wam.datasets", "wam.check"),
     ("wam.train",),
     ("wam.plan",),
-    ("wam.cli",),
+    ("wam.cli", "wam.reproduce"),
 )
 
 # The package root only defines ``__version__`` eagerly (its public names load lazily), so any
 # layer may read the version from it.
 ROOT = "wam"
-
-# Edges the store restructuring removes (schemas reading the dataset layer's statistics and splits).
-_PENDING = {
-    ("wam.schemas.store", "wam.datasets.normalization"),
-    ("wam.schemas.store", "wam.datasets.splits"),
-    ("wam.schemas.validate", "wam.datasets.normalization"),
-}
 
 # Planner modules that must work on any domain through wam.plan.protocol.PlanningEnv. The others
 # are MinSlope-bound by definition: Table V's test episodes (evaluate), the proposal model's
@@ -100,7 +93,7 @@ def test_every_package_has_a_layer():
 def test_no_lower_layer_imports_a_higher_one():
     bad = []
     for src, dst in _edges():
-        if dst == ROOT or (src, dst) in _PENDING:
+        if dst == ROOT:
             continue
         rs, rd = _rank(src), _rank(dst)
         if rs is not None and rd is not None and rd > rs:

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from wam.adapters.field.kinematics import matrix_to_rpy
 from wam.errors import InputError
 from wam.geometry.bucket import DEFAULT_BUCKET, Bucket, BucketPose
+from wam.geometry.rotation import matrix_to_rpy
 
 from .formats import (
     check_header,

@@ -114,7 +114,7 @@ def simulate_episode(spec: EpisodeSpec, *, scoops: int, config: SimConfig, folde
     mat = sphere_material(spec.material)
     scene = SphereScene(terrain, material=mat, radius_m=cfg.radius_m, spread=cfg.spread, dt_s=cfg.dt_s,
                         bucket=bucket, seed=spec.seed, solver_iterations=cfg.solver_iterations)
-    rng = np.random.default_rng([spec.seed, spec.episode_id])
+    rng = np.random.default_rng([spec.seed, spec.episode])
     for f in folders.values():
         f.mkdir(parents=True, exist_ok=True)
     rec = _Recorder(scene, folders, cfg.frame_dt_s)
@@ -163,7 +163,7 @@ def simulate_episode(spec: EpisodeSpec, *, scoops: int, config: SimConfig, folde
     finally:
         scene.close()
     meta = {
-        "episode": int(spec.episode_id), "split": spec.split, "context": spec.context(), "actions": actions,
+        "episode": int(spec.episode), "split": spec.split, "context": spec.context(), "actions": actions,
         "simulator": {"name": "pybullet", "material": mat.to_dict(), "config": asdict(cfg),
                       "spheres": int(start_spheres), "frames": rec.frame, "loaded_m3": loads,
                       "removed_spheres": removed},

@@ -55,7 +55,7 @@ def _work(args) -> tuple[int, float]:
     simulate_episode(spec, scoops=scoops, config=config, folders=tmps, bucket=DEFAULT_BUCKET)
     for fmt, o in zip(formats, outs, strict=True):
         tmps[fmt].replace(o)
-    return spec.episode_id, time.perf_counter() - t0
+    return spec.episode, time.perf_counter() - t0
 
 
 def _results(jobs: list, workers: int) -> Iterator[tuple[int, float]]:
@@ -96,8 +96,8 @@ def generate_chrono_style(out: str | Path | Sequence[str | Path], *, formats: st
         o.mkdir(parents=True, exist_ok=True)
         (o / PROFILE_NAME).write_text(yaml.safe_dump(run_profile(config, fmt), sort_keys=False))
     specs: list[EpisodeSpec] = episode_specs(episodes, seed=seed)
-    todo = [s for s in specs if not all(_folder(o, s.episode_id).exists() for o in outs)]
-    jobs = [(s, scoops, config, formats, [_folder(o, s.episode_id) for o in outs]) for s in todo]
+    todo = [s for s in specs if not all(_folder(o, s.episode).exists() for o in outs)]
+    jobs = [(s, scoops, config, formats, [_folder(o, s.episode) for o in outs]) for s in todo]
     writer = None
     profile = load_profile(outs[0] / PROFILE_NAME)
     if store is not None:
@@ -108,8 +108,8 @@ def generate_chrono_style(out: str | Path | Sequence[str | Path], *, formats: st
         writer = store_writer(Path(store), profile, provenance=prov)
     # Episodes are converted in id order as their folders complete (any worker order, same bytes).
     done = set() if writer is None else writer.committed_episodes
-    order = [] if writer is None else [s.episode_id for s in specs if s.episode_id not in done]
-    ready = {s.episode_id for s in specs} - {s.episode_id for s in todo}
+    order = [] if writer is None else [s.episode for s in specs if s.episode not in done]
+    ready = {s.episode for s in specs} - {s.episode for s in todo}
     t0 = time.perf_counter()
     sim_s: list[float] = []
     report = ChronoReport(str(store), [str(o) for o in outs])
