@@ -18,7 +18,7 @@ import numpy as np
 
 from wam.errors import InputError
 from wam.geometry.bucket import DEFAULT_BUCKET, Bucket, BucketPose
-from wam.geometry.rotation import matrix_to_rpy
+from wam.geometry.rotation import matrix_to_rpy, quaternion_to_matrix
 
 from .formats import (
     check_header,
@@ -30,20 +30,10 @@ from .formats import (
 )
 from .profile import ChronoProfile
 
-__all__ = ["ChronoRun", "open_run", "quaternion_matrix"]
+__all__ = ["ChronoRun", "open_run"]
 
 _SUFFIXES = (".csv", ".h5", ".hdf5")
 _DIGITS = re.compile(r"(\d+)(?!.*\d)")
-
-
-def quaternion_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices ``(..., 3, 3)`` of unit quaternions ``(..., 4)`` (w, x, y, z)."""
-    w, x, y, z = np.moveaxis(np.asarray(q, float), -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
 
 
 def _numbered(folder: Path, paths: list[Path], what: str) -> tuple[list[Path], np.ndarray]:
@@ -162,7 +152,8 @@ def _tool_from_log(folder: Path, prof: ChronoProfile, numbers: np.ndarray):
         raise InputError(f"{path}: frame gap: no tool pose at frame {missing[0]} "
                          f"(t = {missing[0] * prof.frame_dt_s:.6g} s)")
     sel = rows[[where[n] for n in numbers.tolist()]]
-    rot = prof.rotation_to_world(quaternion_matrix(sel[:, 4:]))
+    # ChWriterCSV writes e0..e3 = (w, x, y, z); the geometry core takes (x, y, z, w).
+    rot = prof.rotation_to_world(quaternion_to_matrix(np.roll(sel[:, 4:], -1, axis=-1)))
     return rot, prof.to_world(sel[:, 1:4])
 
 
