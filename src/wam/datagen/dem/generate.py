@@ -1,0 +1,144 @@
+"""``wam generate dem``: episodes of Warp-DEM scoops on MinSlope pile sections, into a sample store.
+
+The episodes, sections, splits and actions are the MPM domain's
+(:func:`wam.datagen.mpm.generate.episode_specs`, :func:`wam.datagen.mpm.episode.pile_section`,
+:func:`~wam.datagen.mpm.episode.choose_action`): only the simulator differs. Episodes run in batches
+of ``envs`` piles simulated together; an episode is appended to the store (atomically) when its
+scoops are done, so a killed run resumes at the first batch not yet stored, and the same seed gives
+the same store. With ``usd_out`` every episode is also written as a USD stage
+(:func:`wam.adapters.isaac.write_episode_stage`) that ``wam convert isaac`` turns back into the same
+samples.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wam.adapters.core import make_sample
+from wam.adapters.isaac.write import write_episode_stage
+from wam.datagen.minslope.materials import MATERIALS
+from wam.datagen.mpm.episode import choose_action, pile_section
+from wam.datagen.mpm.generate import episode_specs, trim_approach
+from wam.datagen.mpm.paths import MPM_PATH_STYLE
+from wam.geometry.bucket import DEFAULT_BUCKET, Bucket
+from wam.geometry.grid import GridSpec
+from wam.geometry.roi import roi_spec
+from wam.schemas.store import StoreWriter
+
+from .materials import dem_material
+from .scene import RADIUS_SPREAD, DemScene
+from .scoop import run_scoops, surface
+
+__all__ = ["DEM_TAU_H_M", "generate_dem"]
+
+DEM_TAU_H_M = 0.1  # changed-region threshold [m]: a sphere's radius at the GPU setting
+
+
+def _provenance(*, seed: int, scoops: int, envs: int, device: str, section_m: float, radius_m: float,
+                settle_s: float) -> dict[str, Any]:
+    import warp as wp
+
+    return {
+        "generator": "wam.datagen.dem",
+        "config": {"radius_m": radius_m, "radius_spread": RADIUS_SPREAD, "scoops_per_episode": scoops,
+                   "section_m": section_m, "settle_s": settle_s, "path_style": asdict(MPM_PATH_STYLE),
+                   "materials": {k: dem_material(k).to_dict() for k in MATERIALS}},
+        "seed": int(seed),
+        "simulator": {"name": "wam.datagen.dem (Warp spring-dashpot DEM)", "warp": str(wp.config.version),
+                      "device": device, "envs": envs},
+    }
+
+
+def generate_dem(out: str | Path, *, episodes: int, scoops: int, device: str = "cpu", radius_m: float = 0.1,
+                 envs: int = 1, seed: int = 0, section_m: float = 12.0, roi: str = "roi10",
+                 settle_s: float = 3.0, usd_out: str | Path | None = None, bucket: Bucket = DEFAULT_BUCKET,
+                 log: Callable[[str], None] | None = None, progress: bool | None = None) -> dict[str, Any]:
+    """Simulate ``episodes`` x ``scoops`` DEM scoops and write them to the store at ``out``.
+
+    Returns a summary: samples written, episodes simulated, wall seconds, particles per pile,
+    particle-steps simulated.
+    """
+    from tqdm import tqdm
+
+    out = Path(out)
+    log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    show = sys.stderr.isatty() if progress is None else progress
+    writer = StoreWriter(out, domain="dem", roi_cells=roi_spec(roi).cells,
+                         bucket_capacity_m3=bucket.heaped_capacity_m3, tau_h_m=DEM_TAU_H_M,
+                         provenance=_provenance(seed=seed, scoops=scoops, envs=envs, device=device,
+                                                section_m=section_m, radius_m=radius_m, settle_s=settle_s))
+    specs = episode_specs(episodes, seed=seed)
+    done = writer.committed_episodes
+    todo = [s for s in specs if s.episode_id not in done]
+    t_wall = time.time()
+    written, particle_steps, closure = 0, 0, []
+    particles: list[int] = []
+    with writer:
+        for b0 in range(0, len(todo), envs):
+            batch = todo[b0:b0 + envs]
+            sections = [pile_section(s, section_m=section_m, bucket=bucket) for s in batch]
+            grids = [g for g, _ in sections]
+            anchors = [a for _, a in sections]
+            scene = DemScene(grids, material=[dem_material(s.material) for s in batch], radius_m=radius_m,
+                             bucket=bucket, device=device, seed=seed * 1_000_003 + batch[0].episode_id)
+            particles += [env.count for env in scene.envs]
+            rngs = [np.random.default_rng([seed, s.episode_id]) for s in batch]
+            scene.settle(max_time_s=settle_s)
+            samples: list[list[dict]] = [[] for _ in batch]
+            drafts: list[list[dict]] = [[] for _ in batch]
+            records: list[list[dict]] = [[] for _ in batch]
+            for k in range(scoops):
+                plans = [choose_action(surface(scene, e, grids[e]), anchors[e], rngs[e], bucket=bucket)
+                         for e in range(len(batch))]
+                remaining = scene.remaining_fractions()
+                steps0 = scene.steps
+                ids = [s.episode_id for s in batch]
+                with tqdm(disable=not show, desc=f"dem episodes {ids} scoop {k + 1}", leave=False) as bar:
+                    outcomes = run_scoops(scene, [trim_approach(p[1].trajectory) for p in plans], grids,
+                                          settle_s=settle_s, keep_frames=usd_out is not None,
+                                          progress=bar.update)
+                particle_steps += (scene.steps - steps0) * scene.particle_count
+                for e, ((action, path), oc) in enumerate(zip(plans, outcomes, strict=True)):
+                    sample = make_sample(oc.pre, oc.post, path.trajectory, bucket=bucket, spec=roi,
+                                         volume_m3=oc.loaded_volume_m3, action=action,
+                                         episode=batch[e].episode_id, step=k, remaining_ratio=remaining[e])
+                    samples[e].append(sample)
+                    drafts[e].append(oc.draft_summary())
+                    if usd_out is not None:
+                        records[e].append({"trajectory": path.trajectory, "frames": oc.frames})
+                    drop = _map_volume_drop(oc.pre, oc.post)
+                    closure.append((oc.loaded_volume_m3, drop))
+                    if path.face_found:
+                        anchors[e] = path.b_xy.copy()
+                    log(f"dem: episode {batch[e].episode_id} scoop {k + 1}/{scoops}: loaded "
+                        f"{oc.loaded_volume_m3:.2f} m^3 ({oc.removed_particles} spheres), map drop "
+                        f"{drop:.2f} m^3, peak draft {drafts[e][-1]['peak_n'] / 1e3:.1f} kN, "
+                        f"wall {time.time() - t_wall:.0f} s")
+            for e, spec in enumerate(batch):
+                context = {**spec.context(), "draft_force": drafts[e]}
+                if usd_out is not None:
+                    write_episode_stage(Path(usd_out) / f"episode_{spec.episode_id:05d}.usda", records[e],
+                                        radii_m=scene.radii(e, active_only=False), grid=GridSpec.of(grids[e]),
+                                        packing_fraction=scene.materials[e].packing_fraction, bucket=bucket,
+                                        episode=spec.episode_id, split=spec.split, context=spec.context())
+                stacked = {name: np.stack([r[name] for r in samples[e]]) for name in samples[e][0]}
+                writer.append_episode(spec.episode_id, stacked, context=context, split=spec.split)
+                written += len(samples[e])
+    loaded = np.array([c[0] for c in closure]) if closure else np.zeros(0)
+    drop = np.array([c[1] for c in closure]) if closure else np.zeros(0)
+    return {"samples": written, "episodes": len(todo), "wall_s": time.time() - t_wall,
+            "particles_per_pile": particles, "particle_steps": particle_steps,
+            "loaded_m3": float(loaded.sum()), "map_drop_m3": float(drop.sum())}
+
+
+def _map_volume_drop(pre, post) -> float:
+    """Volume the top-surface map lost in a scoop [m^3] (the closure check of the loaded volume)."""
+    d = np.nan_to_num(np.asarray(pre.z, float) - np.asarray(post.z, float))
+    return float(d.sum() * pre.resolution_m**2)

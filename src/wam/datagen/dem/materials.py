@@ -1,0 +1,103 @@
+"""wam materials as DEM contact parameters (the MinSlope presets mapped to spheres).
+
+A preset's repose angle is set by its particle friction and rolling resistance, its cohesive
+strength by a pull per contact; ``python -m wam.datagen.dem.calibrate`` measures the repose angle
+and packing fraction they give (docs/dem.md). ``packing_fraction`` turns the solid volume of loaded
+particles into the bulk volume of the label.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+from wam.datagen.minslope.materials import MATERIALS, Material
+from wam.errors import InputError
+
+__all__ = ["DEM_PRESETS", "DemMaterial", "dem_material"]
+
+
+@dataclass(frozen=True)
+class DemMaterial:
+    """Contact parameters of one granular material (SI units).
+
+    Attributes:
+        name: The MinSlope preset it stands for.
+        bulk_density_kg_m3: Bulk density of the preset [kg/m^3]; the spheres' solid density is this
+            over ``packing_fraction``.
+        packing_fraction: Solid share of a settled bed [-] (calibrated).
+        friction: Particle-particle Coulomb friction coefficient [-].
+        rolling_friction: Rolling-resistance coefficient (torque = coefficient * r * normal force) [-].
+        wall_friction: Particle-ground and particle-wall friction [-].
+        bucket_friction: Particle-steel friction, tan of the preset's wall friction angle [-].
+        cohesion_pa: Bulk cohesion of the preset [Pa]; a contact pulls with ``cohesion_pa * (2 r)^2``.
+        restitution: Normal coefficient of restitution [-] (sets the dashpot).
+        overlap: Overlap under a 5 m column over the radius [-] (sets the normal stiffness).
+        nominal_repose_deg: The preset's repose angle [deg], the calibration goal.
+    """
+
+    name: str
+    bulk_density_kg_m3: float
+    packing_fraction: float
+    friction: float
+    rolling_friction: float
+    wall_friction: float
+    bucket_friction: float
+    cohesion_pa: float
+    restitution: float = 0.3
+    overlap: float = 0.05
+    nominal_repose_deg: float = float("nan")
+
+    @property
+    def solid_density_kg_m3(self) -> float:
+        return self.bulk_density_kg_m3 / self.packing_fraction
+
+    @property
+    def damping_ratio(self) -> float:
+        """Dashpot damping ratio of the restitution: ``-ln e / sqrt(pi^2 + ln^2 e)``."""
+        le = math.log(self.restitution)
+        return -le / math.sqrt(math.pi**2 + le * le)
+
+    def normal_stiffness(self, radius_m: float) -> float:
+        """Spring constant [N/m] giving ``overlap * r`` under the weight of a 5 m column on (2r)^2."""
+        return self.bulk_density_kg_m3 * 9.81 * 5.0 * 4.0 * radius_m / self.overlap
+
+    def contact_time_s(self, radius_m: float) -> float:
+        """Duration of a collision of two mean spheres [s]; the time step is a fraction of it."""
+        m = self.solid_density_kg_m3 * 4.0 / 3.0 * math.pi * radius_m**3
+        return math.pi * math.sqrt(0.5 * m / self.normal_stiffness(radius_m))
+
+    def with_(self, **changes: Any) -> DemMaterial:
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+# Friction and rolling resistance per preset, from docs/dem.md's calibration table.
+_CONTACT = {  # friction, rolling friction, packing fraction
+    "dry_sand": (0.50, 0.10, 0.60),
+    "gravel": (0.60, 0.25, 0.59),
+    "iron_ore_fines": (0.55, 0.15, 0.60),
+    "moist_sand": (0.50, 0.15, 0.59),
+}
+
+
+def _preset(m: Material) -> DemMaterial:
+    mu, mu_r, phi = _CONTACT[m.name]
+    return DemMaterial(m.name, m.bulk_density_kg_m3, phi, mu, mu_r, wall_friction=0.6,
+                       bucket_friction=math.tan(m.wall_friction_rad), cohesion_pa=m.cohesion_pa,
+                       nominal_repose_deg=m.repose_angle_deg)
+
+
+DEM_PRESETS: dict[str, DemMaterial] = {name: _preset(m) for name, m in MATERIALS.items()}
+
+
+def dem_material(material: Material | str) -> DemMaterial:
+    """The DEM parameters of a MinSlope preset (by name or :class:`Material`)."""
+    name = material if isinstance(material, str) else material.name
+    try:
+        return DEM_PRESETS[name]
+    except KeyError:
+        raise InputError(f"unknown material {name!r}; known: {', '.join(DEM_PRESETS)}") from None
