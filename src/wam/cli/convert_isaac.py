@@ -20,7 +20,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("stages", nargs="+", metavar="STAGE_OR_DIR",
                         help=".usd/.usda/.usdc files or folders of them")
     parser.add_argument("--out", required=True, help="store directory to create (must not exist)")
-    parser.add_argument("--profile", default=None, metavar="PROFILE.yaml", help="stage profile (prims, units)")
+    parser.add_argument("--profile", default=None, metavar="PROFILE.yaml",
+                        help="stage profile (prims, units)")
     parser.add_argument("-q", "--quiet", action="store_true", help="no summary")
 
 

@@ -151,7 +151,8 @@ def stage_samples(data: StageData, profile: IsaacProfile, *, episode: int,
         tr = BucketTrajectory(data.bucket_t_s[a:b + 1] - t_a, lip, heading, pitch, roll, phase,
                               source=f"{data.source} motion {m}")
         samples.append(make_sample(pre, post, tr, bucket=bucket, spec=profile.roi, volume_m3=vol,
-                                   action=None, episode=episode, step=len(samples), remaining_ratio=remaining))
+                                   action=None, episode=episode, step=len(samples),
+                                   remaining_ratio=remaining))
     return samples, skipped
 
 
