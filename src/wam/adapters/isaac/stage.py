@@ -4,7 +4,8 @@ Particles: the profile's prim, else the first prim with ``physxParticle:simulati
 ``UsdGeom.Points``' ``points``, else a ``PointInstancer``'s ``positions``; read at every time sample
 and moved to the world by ``ComputeLocalToWorldTransform`` at that time. The bucket: the profile's
 prim, its world transform at every time sample of its xform ops. ``metersPerUnit`` scales both; a
-Y-up stage is turned Z up (``x, y, z -> x, -z, y``, the bucket's local axes likewise).
+Y-up stage is turned Z up (world ``x, y, z -> x, -z, y``); the bucket prim's local frame is the
+bucket frame (origin at the lip, x forward, y left, z up of the bucket) in any stage.
 """
 
 from __future__ import annotations
@@ -131,7 +132,9 @@ def read_stage(path: str | Path, profile: IsaacProfile) -> StageData:
         if len(w) not in (1, n):
             raise InputError(f"{src}: {prim.GetPath()}.widths has {len(w)} values for {n} particles; "
                              f"set particle_radius_m in the profile")
-        radii = np.broadcast_to(0.5 * w * mpu, (n,)).copy()
+        # Widths are in the prim's local units: the world transform's scale applies too.
+        scale = float(np.cbrt(abs(np.linalg.det(_world(stage, prim, codes[0])[:3, :3]))))
+        radii = np.broadcast_to(0.5 * w * scale * mpu, (n,)).copy()
 
     bucket = stage.GetPrimAtPath(profile.bucket_prim)
     if not bucket.IsValid():
@@ -144,7 +147,7 @@ def read_stage(path: str | Path, profile: IsaacProfile) -> StageData:
         m = _world(stage, bucket, code)
         rot = m[:3, :3].T / np.linalg.norm(m[:3, :3], axis=1)[None, :]  # columns: the bucket's axes
         lips.append(to_z @ (m[3, :3] * mpu))
-        rots.append(to_z @ rot @ to_z.T)
+        rots.append(to_z @ rot)
 
     grid, phi = None, None
     g_origin, g_shape, g_res = (prim.GetAttribute(k) for k in ("wam:gridOrigin", "wam:gridShape",

@@ -1,0 +1,68 @@
+"""The Warp DEM scene: a tiny pile keeps its spheres, comes to rest on the ground, between its walls."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("warp")
+
+from wam.geometry.grid import HeightGrid
+
+
+def _block(height_m: float = 1.6) -> HeightGrid:
+    """A 2.4 m square block on a 3.6 m section: walls on no side (its edges are at ground level)."""
+    z = np.zeros((18, 18))
+    z[3:15, 3:15] = height_m
+    return HeightGrid(z, 0.0, 0.0, 0.2)
+
+
+def test_fcc_fill_has_the_material_packing():
+    from wam.datagen.dem.scene import fcc_particles
+
+    d = 0.25
+    pts = fcc_particles(HeightGrid(np.full((20, 20), 2.0), 0.0, 0.0, 0.2), distance_m=d)
+    assert pts[:, 2].max() < 2.0 and pts[:, 2].min() > 0.5 * d  # under the terrain, above the ground
+    # Away from the edges an FCC lattice of spheres of diameter d fills pi / (3 sqrt 2) = 0.74 of space.
+    core = np.all((pts > [1.0, 1.0, 0.5]) & (pts < [3.0, 3.0, 1.5]), axis=1)
+    solid = core.sum() * np.pi / 6 * d**3 / (2.0 * 2.0 * 1.0)
+    assert solid == pytest.approx(np.pi / (3 * np.sqrt(2)), rel=0.08)
+    gaps = np.linalg.norm(pts[:, None] - pts[None], axis=2) + np.eye(len(pts)) * 9
+    assert gaps.min() == pytest.approx(d, rel=1e-9)  # nearest neighbours exactly d apart: no overlap
+
+
+def test_tiny_pile_keeps_its_spheres_and_comes_to_rest():
+    from wam.datagen.dem.materials import dem_material
+    from wam.datagen.dem.scene import DemScene
+
+    scene = DemScene([_block()], material=dem_material("gravel"), radius_m=0.2, device="cpu", seed=1)
+    n0 = scene.particle_count
+    top0 = scene.positions(0)[:, 2].max()
+    t = scene.settle(max_time_s=6.0, speed_m_s=0.05)
+    pts = scene.positions(0)
+    assert len(pts) == n0 == int(scene.active_mask(0).sum())  # nothing lost, nothing created
+    assert np.all(np.isfinite(pts))
+    assert pts[:, 2].min() > 0.5 * 0.2 * 0.85  # none sank through the ground plane
+    assert scene.max_speeds_m_s().max() < 0.05, f"still moving after {t:.1f} s"
+    assert t < 6.0
+    # At rest the block has slumped (a 1.6 m vertical face does not stand) but not flattened.
+    top = pts[:, 2].max()
+    assert 0.5 < top < top0
+
+
+def test_same_seed_same_run_and_walls_hold_a_section():
+    from wam.datagen.dem.materials import dem_material
+    from wam.datagen.dem.scene import DemScene
+
+    z = np.full((12, 12), 1.2)  # material up to every edge: all four sides get walls
+    grid = HeightGrid(z, 10.0, -3.0, 0.2)
+    runs = []
+    for _ in range(2):
+        scene = DemScene([grid, grid], material=dem_material("dry_sand"), radius_m=0.2, device="cpu", seed=4)
+        assert np.isfinite(scene.walls_m[:, :, 1]).all()
+        scene.step(300)
+        runs.append(scene.positions(1))
+    assert np.array_equal(runs[0], runs[1])
+    pts = runs[0]
+    assert pts[:, 0].min() > 10.0 and pts[:, 0].max() < 12.4
+    assert pts[:, 1].min() > -3.0 and pts[:, 1].max() < -0.6
