@@ -32,6 +32,7 @@ class Params:
     mu_wall: float  # particle-ground/wall friction [-]
     mu_bucket: float  # particle-bucket friction [-]
     mu_roll: float  # rolling-resistance coefficient [-]
+    mu_roll_wall: float  # rolling resistance on the ground and the walls (a rough floor) [-]
     cohesion_n: float  # cohesive pull of a particle-particle contact [N]
     search_radius: float  # hash-grid query radius [m] (2 r_max + skin)
     bucket_reach: float  # bounding-sphere radius of the bucket mesh around its frame origin [m]
@@ -40,7 +41,7 @@ class Params:
 @wp.func
 def contact(
     n: wp.vec3, delta: float, v_rel: wp.vec3, w_rel: wp.vec3, xi_old: wp.vec3, m_eff: float,
-    r_eff: float, mu: float, cohesion: float, p: Params,
+    r_eff: float, mu: float, mu_roll: float, cohesion: float, p: Params,
 ):
     """Force on the particle (normal ``n`` points to it), its new elongation, and the rolling torque."""
     vn = wp.dot(v_rel, n)
@@ -59,7 +60,7 @@ def contact(
     torque = wp.vec3(0.0)
     wl = wp.length(w_rel)
     if wl > 1.0e-9:
-        torque = -(p.mu_roll * r_eff * fn / wl) * w_rel
+        torque = -(mu_roll * r_eff * fn / wl) * w_rel
     return (fn - cohesion) * n + ft, xi, torque
 
 
@@ -134,7 +135,8 @@ def forces(
             h = xi_old[i, k_old]
         r_eff = ri * radius[j] / rsum
         m_eff = mi * mass[j] / (mi + mass[j])
-        fc, h_new, tr = contact(n, rsum - dist, vrel, w[i] - w[j], h, m_eff, r_eff, p.mu, p.cohesion_n, p)
+        fc, h_new, tr = contact(n, rsum - dist, vrel, w[i] - w[j], h, m_eff, r_eff, p.mu, p.mu_roll,
+                                p.cohesion_n, p)
         f += fc
         t += wp.cross(-ri * n, fc)
         tr_sum += tr
@@ -145,7 +147,8 @@ def forces(
     if xi_[2] < ri:
         n = wp.vec3(0.0, 0.0, 1.0)
         vrel = v[i] - wp.cross(w[i], n) * ri
-        fc, h_new, tr = contact(n, ri - xi_[2], vrel, w[i], bxi_old[i, 0], mi, ri, p.mu_wall, 0.0, p)
+        fc, h_new, tr = contact(n, ri - xi_[2], vrel, w[i], bxi_old[i, 0], mi, ri, p.mu_wall, p.mu_roll_wall,
+                                0.0, p)
         f += fc
         t += wp.cross(-ri * n, fc)
         tr_sum += tr
@@ -162,7 +165,8 @@ def forces(
             n = wp.vec3(0.0)
             n[axis] = wall[2]
             vrel = v[i] - wp.cross(w[i], n) * ri
-            fc, h_new, tr = contact(n, ri - dist, vrel, w[i], bxi_old[i, 1 + s], mi, ri, p.mu_wall, 0.0, p)
+            fc, h_new, tr = contact(n, ri - dist, vrel, w[i], bxi_old[i, 1 + s], mi, ri, p.mu_wall,
+                                    p.mu_roll_wall, 0.0, p)
             f += fc
             t += wp.cross(-ri * n, fc)
             tr_sum += tr
@@ -188,7 +192,7 @@ def forces(
                 vb = bucket_v[s_idx, e] + wp.cross(bucket_w[s_idx, e], arm)
                 vrel = v[i] - wp.cross(w[i], n) * ri - vb
                 fc, h_new, tr = contact(n, delta, vrel, w[i] - bucket_w[s_idx, e], bxi_old[i, 5], mi, ri,
-                                        p.mu_bucket, 0.0, p)
+                                        p.mu_bucket, p.mu_roll, 0.0, p)
                 f += fc
                 t += wp.cross(-ri * n, fc)
                 tr_sum += tr

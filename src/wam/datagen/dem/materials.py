@@ -30,6 +30,8 @@ class DemMaterial:
         friction: Particle-particle Coulomb friction coefficient [-].
         rolling_friction: Rolling-resistance coefficient (torque = coefficient * r * normal force) [-].
         wall_friction: Particle-ground and particle-wall friction [-].
+        wall_rolling_friction: Rolling resistance on the ground and the walls [-]: a floor of
+            packed grains, not a polished plane, on which a sphere does not roll away freely.
         bucket_friction: Particle-steel friction, tan of the preset's wall friction angle [-].
         cohesion_pa: Bulk cohesion of the preset [Pa]; a contact pulls with ``cohesion_pa * (2 r)^2``.
         restitution: Normal coefficient of restitution [-] (sets the dashpot).
@@ -43,6 +45,7 @@ class DemMaterial:
     friction: float
     rolling_friction: float
     wall_friction: float
+    wall_rolling_friction: float
     bucket_friction: float
     cohesion_pa: float
     restitution: float = 0.3
@@ -86,7 +89,7 @@ _CONTACT = {  # friction, rolling friction, packing fraction
 
 def _preset(m: Material) -> DemMaterial:
     mu, mu_r, phi = _CONTACT[m.name]
-    return DemMaterial(m.name, m.bulk_density_kg_m3, phi, mu, mu_r, wall_friction=0.6,
+    return DemMaterial(m.name, m.bulk_density_kg_m3, phi, mu, mu_r, wall_friction=0.6, wall_rolling_friction=1.0,
                        bucket_friction=math.tan(m.wall_friction_rad), cohesion_pa=m.cohesion_pa,
                        nominal_repose_deg=m.repose_angle_deg)
 

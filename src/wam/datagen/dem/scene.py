@@ -105,12 +105,14 @@ class DemScene:
         dt_fraction: Time step as a fraction of the contact time of two mean spheres.
         rebuild_every: Steps between hash-grid rebuilds.
         particles: Optional explicit initial particles per pile (world frame), instead of filling ``piles``.
+        explicit_grow: Start explicit particles shrunk too (they come from an FCC fill of the same fill
+            distance).
     """
 
     def __init__(self, piles: Sequence[HeightGrid], *, material: DemMaterial | Sequence[DemMaterial],
                  radius_m: float = 0.1, bucket: Bucket | None = None, device: str = "cpu", seed: int = 0,
                  walls: bool = True, dt_fraction: float = 1.0 / 12.0, rebuild_every: int = 8,
-                 particles: Sequence[np.ndarray] | None = None):
+                 particles: Sequence[np.ndarray] | None = None, explicit_grow: bool = False):
         init_warp()
         import warp as wp
 
@@ -137,7 +139,7 @@ class DemScene:
         width = max(max(p.shape[0], p.shape[1]) * p.resolution_m for p in self.piles)
         stride = width + 8.0
         side = math.ceil(math.sqrt(len(self.piles)))
-        xs, rs, ms, envs = [], [], [], []
+        xs, rs, ms, envs, shrink = [], [], [], [], []
         self.envs: list[_Env] = []
         first = 0
         for e, (pile, pts, mat) in enumerate(zip(self.piles, particles, mats, strict=True)):
@@ -146,6 +148,10 @@ class DemScene:
                 raise InputError(f"pile {e}: no particles (empty or flat terrain?)")
             offset = np.array([(e % side) * stride - pile.x0_m, (e // side) * stride - pile.y0_m, 0.0])
             rad = r * (1.0 + rng.uniform(-RADIUS_SPREAD, RADIUS_SPREAD, len(pts)))
+            # The spheres start shrunk so that none overlaps (``grow`` brings them to size): stored
+            # overlap energy, or a loose lattice's free fall, blew a 60-degree cone flat in a second.
+            shrink.append(np.full(len(pts), min(1.0, fill[e] / (2.0 * r * (1.0 + RADIUS_SPREAD)))
+                                  if particles is None or explicit_grow else 1.0))
             xs.append(pts + offset)
             rs.append(rad)
             ms.append(mat.solid_density_kg_m3 * 4.0 / 3.0 * math.pi * rad**3)
@@ -158,7 +164,9 @@ class DemScene:
         self.x = wp.array(np.concatenate(xs).astype(f32), dtype=wp.vec3, device=device)
         self.v = wp.zeros(n, dtype=wp.vec3, device=device)
         self.w = wp.zeros(n, dtype=wp.vec3, device=device)
-        self.radius = wp.array(self._radius_host, dtype=float, device=device)
+        self._shrink = np.concatenate(shrink)
+        self.radius = wp.array((self._radius_host * self._shrink).astype(f32), dtype=float, device=device)
+        self.grown = bool(np.all(self._shrink == 1.0))
         self.mass = wp.array(np.concatenate(ms).astype(f32), dtype=float, device=device)
         self.active = wp.ones(n, dtype=wp.int32, device=device)
         self.env = wp.array(np.concatenate(envs), dtype=wp.int32, device=device)
@@ -205,6 +213,7 @@ class DemScene:
         p.damping = m.damping_ratio
         p.mu, p.mu_wall, p.mu_bucket = m.friction, m.wall_friction, m.bucket_friction
         p.mu_roll = m.rolling_friction
+        p.mu_roll_wall = m.wall_rolling_friction
         p.cohesion_n = m.cohesion_pa * (2.0 * r) ** 2
         p.search_radius = self._search
         p.bucket_reach = self._bucket_reach
@@ -327,15 +336,27 @@ class DemScene:
                         inputs=[self.v, self.active, self.env, out])
         return np.sqrt(out.numpy().astype(np.float64))
 
+    def grow(self, *, time_s: float = 0.4, stages: int = 8) -> None:
+        """Bring shrunk spheres to their radius in ``stages`` steps over ``time_s`` (buckets parked)."""
+        self.park_all()
+        chunk = max(1, round(time_s / stages / self.dt_s))
+        for k in range(1, stages + 1):
+            s = self._shrink + (1.0 - self._shrink) * k / stages
+            self.radius.assign((self._radius_host * s).astype(np.float32))
+            self.step(chunk)
+        self.grown = True
+
     def settle(self, *, max_time_s: float = 4.0, speed_m_s: float = 0.05, min_time_s: float = 0.5,
                check_s: float = 0.25) -> float:
         """Step (buckets parked) until every particle is slower than ``speed_m_s`` or time runs out.
 
         Returns the simulated settling time [s].
         """
+        t0 = self.sim_time_s
+        if not self.grown:
+            self.grow()
         self.park_all()
         chunk = max(1, round(check_s / self.dt_s))
-        t0 = self.sim_time_s
         while self.sim_time_s - t0 < max_time_s - 1e-9:
             self.step(chunk)
             if self.sim_time_s - t0 >= min_time_s and self.max_speeds_m_s().max() < speed_m_s:

@@ -1,0 +1,125 @@
+"""Repose angle and packing fraction of the DEM presets: ``python -m wam.datagen.dem.calibrate``.
+
+Protocol (docs/dem.md): ``--spheres`` spheres are poured onto the rough ground, a batch of nine
+(a 3 x 3 patch) every 0.35 s, each batch released three radii above the heap's current top, so
+the heap grows by avalanches on its flanks like a stockpile under a conveyor. After the last batch
+the heap settles until it is at rest, i.e. every sphere is slower than ``--rest-speed`` (or
+``--max-time`` runs out, which the table says). Then
+
+* the repose angle is the slope of a straight line fitted to the top-surface heights against the
+  distance from the pile's axis, over the flank between 20 % and 80 % of the pile's height;
+* the packing fraction is the spheres' solid volume inside a core cylinder (radius a quarter of the
+  flank's foot, from 3 radii above the ground to 3 radii below the surface there) over its volume.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+
+import numpy as np
+
+from wam.geometry.grid import GridSpec, HeightGrid
+
+from .materials import DEM_PRESETS, DemMaterial
+
+__all__ = ["main", "measure"]
+
+
+def measure(material: DemMaterial, *, radius_m: float, spheres: int, device: str = "cpu",
+            rest_speed_m_s: float = 0.02, max_time_s: float = 12.0, seed: int = 0) -> dict:
+    """Pour one heap of ``material`` and measure it at rest; returns the row of the table."""
+    from .scene import DemScene
+    from .scoop import particle_surface
+
+    r = radius_m
+    batch = 9
+    spacing = 2.4 * r
+    patch = np.array([(i * spacing, j * spacing, 0.0) for i in (-1, 0, 1) for j in (-1, 0, 1)])
+    reach = 3.0 * (spheres * 4.19 * r**3 / 0.6) ** (1 / 3)  # a generous heap radius [m]
+    cells = 2 * math.ceil(reach / r)
+    floor = HeightGrid(np.zeros((cells, cells)), -0.5 * cells * r, -0.5 * cells * r, r)
+    start = np.tile(patch, (math.ceil(spheres / batch), 1))[:spheres] + [0.0, 0.0, 1.0]
+    scene = DemScene([floor], material=material, radius_m=r, device=device, seed=seed, walls=False,
+                     particles=[start])
+    active = np.zeros(scene.particle_count, np.int32)
+    scene.active.assign(active)
+    off = scene.envs[0].offset
+    t0 = time.perf_counter()
+    every = max(1, round(0.35 / scene.dt_s))  # the last batch has landed
+    rng = np.random.default_rng(seed)
+    for b0 in range(0, spheres, batch):
+        pts = scene.positions(0, active_only=False)
+        on = active != 0
+        near = on & (np.hypot(pts[:, 0], pts[:, 1]) < 2.0 * spacing)
+        top = float(pts[near, 2].max()) if near.any() else 0.0
+        x = scene.x.numpy()
+        # A random shift per batch: batches dropped on one spot stack into balanced columns.
+        shift = np.append(rng.uniform(-0.5 * r, 0.5 * r, 2), top + 3.0 * r)
+        x[b0:b0 + batch] = patch[:min(batch, spheres - b0)] + off + shift
+        scene.x.assign(x)
+        active[b0:b0 + batch] = 1
+        scene.active.assign(active)
+        scene._host_cache.clear()
+        scene.step(every)
+    poured = scene.sim_time_s
+    settled = scene.settle(max_time_s=max_time_s, speed_m_s=rest_speed_m_s, min_time_s=0.5)
+    wall = time.perf_counter() - t0
+    speed = float(scene.max_speeds_m_s().max())
+    pts, rad = scene.positions(0), scene.radii(0)
+    top = particle_surface(pts, rad, GridSpec.of(floor))
+    centre = pts[:, :2].mean(axis=0)
+    nx, ny = top.shape
+    cx = top.x0_m + (np.arange(nx) + 0.5) * r
+    cy = top.y0_m + (np.arange(ny) + 0.5) * r
+    rho = np.hypot(cx[:, None] - centre[0], cy[None, :] - centre[1]).ravel()
+    h = np.nan_to_num(top.z).ravel()
+    peak = float(np.percentile(h[rho < 2.0 * r], 50)) if (rho < 2.0 * r).any() else float(h.max())
+    band = (h > 0.2 * peak) & (h < 0.8 * peak)
+    slope = np.polyfit(rho[band], h[band], 1)[0] if band.sum() > 3 else float("nan")
+    foot = float(rho[h > 0.2 * peak].max()) if (h > 0.2 * peak).any() else 0.0
+    core_r = 0.3 * foot
+    z_lo, z_hi = 3.0 * r, peak - 3.0 * r - core_r * abs(slope)
+    d = np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1])
+    core = (d < core_r) & (pts[:, 2] > z_lo) & (pts[:, 2] < z_hi)
+    vol = math.pi * core_r**2 * max(z_hi - z_lo, 0.0)
+    packing = float((4.0 / 3.0 * math.pi * rad[core] ** 3).sum() / vol) if vol > 0 else float("nan")
+    return {"material": material.name, "nominal_deg": material.nominal_repose_deg,
+            "repose_deg": math.degrees(math.atan(-slope)), "packing": packing, "spheres": spheres,
+            "height_m": peak, "settle_s": poured + settled, "max_speed_m_s": speed,
+            "at_rest": speed < rest_speed_m_s, "friction": material.friction,
+            "rolling_friction": material.rolling_friction, "wall_s": wall}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m wam.datagen.dem.calibrate", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--presets", nargs="*", default=list(DEM_PRESETS), help="preset names")
+    parser.add_argument("--radius", type=float, default=0.1, help="mean sphere radius [m]")
+    parser.add_argument("--spheres", type=int, default=4000, help="spheres poured per heap")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--rest-speed", type=float, default=0.02, help="at rest: every sphere slower [m/s]")
+    parser.add_argument("--max-time", type=float, default=12.0, help="longest slump [s]")
+    parser.add_argument("--friction", type=float, default=None, help="override the presets' friction")
+    parser.add_argument("--rolling", type=float, default=None, help="override the presets' rolling friction")
+    args = parser.parse_args(argv)
+    print("| preset | nominal [deg] | repose [deg] | packing | spheres | at rest (max speed) | friction / rolling "
+          "| slump [s] | wall [s] |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for name in args.presets:
+        mat = DEM_PRESETS[name]
+        changes = {k: v for k, v in (("friction", args.friction), ("rolling_friction", args.rolling))
+                   if v is not None}
+        row = measure(mat.with_(**changes), radius_m=args.radius, spheres=args.spheres, device=args.device,
+                      rest_speed_m_s=args.rest_speed, max_time_s=args.max_time)
+        print(f"| {row['material']} | {row['nominal_deg']:.0f} | {row['repose_deg']:.1f} | {row['packing']:.3f} "
+              f"| {row['spheres']} | {'yes' if row['at_rest'] else 'no'} ({row['max_speed_m_s']:.3f} m/s) "
+              f"| {row['friction']:.2f} / {row['rolling_friction']:.2f} | {row['settle_s']:.1f} "
+              f"| {row['wall_s']:.0f} |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
