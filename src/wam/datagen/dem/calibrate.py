@@ -41,7 +41,7 @@ def measure(material: DemMaterial, *, radius_m: float, spheres: int, device: str
     reach = 3.0 * (spheres * 4.19 * r**3 / 0.6) ** (1 / 3)  # a generous heap radius [m]
     cells = 2 * math.ceil(reach / r)
     floor = HeightGrid(np.zeros((cells, cells)), -0.5 * cells * r, -0.5 * cells * r, r)
-    start = np.tile(patch, (math.ceil(spheres / batch), 1))[:spheres] + [0.0, 0.0, 1.0]
+    start = np.tile(patch, (math.ceil(spheres / batch), 1))[:spheres] + np.array([0.0, 0.0, 1.0])
     scene = DemScene([floor], material=material, radius_m=r, device=device, seed=seed, walls=False,
                      particles=[start])
     active = np.zeros(scene.particle_count, np.int32)
@@ -105,17 +105,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--friction", type=float, default=None, help="override the presets' friction")
     parser.add_argument("--rolling", type=float, default=None, help="override the presets' rolling friction")
     args = parser.parse_args(argv)
-    print("| preset | nominal [deg] | repose [deg] | packing | spheres | at rest (max speed) | friction / rolling "
-          "| slump [s] | wall [s] |")
+    print("| preset | nominal [deg] | repose [deg] | packing | spheres | at rest (max speed) "
+          "| friction / rolling | pour + settle [s] | wall [s] |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for name in args.presets:
         mat = DEM_PRESETS[name]
         changes = {k: v for k, v in (("friction", args.friction), ("rolling_friction", args.rolling))
                    if v is not None}
-        row = measure(mat.with_(**changes), radius_m=args.radius, spheres=args.spheres, device=args.device,
-                      rest_speed_m_s=args.rest_speed, max_time_s=args.max_time)
-        print(f"| {row['material']} | {row['nominal_deg']:.0f} | {row['repose_deg']:.1f} | {row['packing']:.3f} "
-              f"| {row['spheres']} | {'yes' if row['at_rest'] else 'no'} ({row['max_speed_m_s']:.3f} m/s) "
+        row = measure(mat.with_(**changes), radius_m=args.radius, spheres=args.spheres,
+                      device=args.device, rest_speed_m_s=args.rest_speed, max_time_s=args.max_time)
+        print(f"| {row['material']} | {row['nominal_deg']:.0f} | {row['repose_deg']:.1f} "
+              f"| {row['packing']:.3f} | {row['spheres']} | {'yes' if row['at_rest'] else 'no'} "
+              f"({row['max_speed_m_s']:.3f} m/s) "
               f"| {row['friction']:.2f} / {row['rolling_friction']:.2f} | {row['settle_s']:.1f} "
               f"| {row['wall_s']:.0f} |", flush=True)
     return 0

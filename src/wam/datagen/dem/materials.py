@@ -78,20 +78,22 @@ class DemMaterial:
         return asdict(self)
 
 
-# Friction and rolling resistance per preset, from docs/dem.md's calibration table.
+# Friction, rolling resistance and packing fraction per preset (docs/dem.md's calibration table:
+# poured heaps of spheres flatten out near 27 degrees whatever the friction above 0.9 and rolling
+# resistance above 0.8, so the cohesionless presets stay below their nominal angles).
 _CONTACT = {  # friction, rolling friction, packing fraction
-    "dry_sand": (0.50, 0.10, 0.60),
-    "gravel": (0.60, 0.25, 0.59),
-    "iron_ore_fines": (0.55, 0.15, 0.60),
-    "moist_sand": (0.50, 0.15, 0.59),
+    "dry_sand": (0.70, 0.40, 0.59),
+    "gravel": (0.90, 0.80, 0.56),
+    "iron_ore_fines": (0.80, 0.60, 0.58),
+    "moist_sand": (0.70, 0.40, 0.58),
 }
 
 
 def _preset(m: Material) -> DemMaterial:
     mu, mu_r, phi = _CONTACT[m.name]
-    return DemMaterial(m.name, m.bulk_density_kg_m3, phi, mu, mu_r, wall_friction=0.6, wall_rolling_friction=1.0,
-                       bucket_friction=math.tan(m.wall_friction_rad), cohesion_pa=m.cohesion_pa,
-                       nominal_repose_deg=m.repose_angle_deg)
+    return DemMaterial(m.name, m.bulk_density_kg_m3, phi, mu, mu_r, wall_friction=0.6,
+                       wall_rolling_friction=1.0, bucket_friction=math.tan(m.wall_friction_rad),
+                       cohesion_pa=m.cohesion_pa, nominal_repose_deg=m.repose_angle_deg)
 
 
 DEM_PRESETS: dict[str, DemMaterial] = {name: _preset(m) for name, m in MATERIALS.items()}
