@@ -41,9 +41,14 @@ class Params:
 @wp.func
 def contact(
     n: wp.vec3, delta: float, v_rel: wp.vec3, w_rel: wp.vec3, xi_old: wp.vec3, m_eff: float,
-    r_eff: float, mu: float, mu_roll: float, cohesion: float, p: Params,
+    r_eff: float, i_eff: float, mu: float, mu_roll: float, cohesion: float, p: Params,
 ):
-    """Force on the particle (normal ``n`` points to it), its new elongation, and the rolling torque."""
+    """Force on the particle (normal ``n`` points to it), its new elongation, and the rolling torque.
+
+    The rolling torque is capped by the one that stops the relative spin in one step (``i_eff`` the
+    pair's effective moment of inertia): a constant torque on a nearly still pair overshoots, the
+    spins chatter from step to step and a heap never comes to rest.
+    """
     vn = wp.dot(v_rel, n)
     vt = v_rel - vn * n
     c = 2.0 * p.damping * wp.sqrt(p.kn * m_eff)
@@ -60,7 +65,7 @@ def contact(
     torque = wp.vec3(0.0)
     wl = wp.length(w_rel)
     if wl > 1.0e-9:
-        torque = -(mu_roll * r_eff * fn / wl) * w_rel
+        torque = -(wp.min(mu_roll * r_eff * fn, i_eff * wl / p.dt) / wl) * w_rel
     return (fn - cohesion) * n + ft, xi, torque
 
 
@@ -114,6 +119,7 @@ def forces(
     ri = radius[i]
     mi = mass[i]
     f = wp.vec3(0.0, 0.0, -p.gravity * mi)
+    inertia = 0.4 * mi * ri * ri
     t = wp.vec3(0.0)
     tr_sum = wp.vec3(0.0)
     slot = int(0)  # noqa: RUF046, UP018 (Warp: a mutable loop variable)
@@ -135,8 +141,10 @@ def forces(
             h = xi_old[i, k_old]
         r_eff = ri * radius[j] / rsum
         m_eff = mi * mass[j] / (mi + mass[j])
-        fc, h_new, tr = contact(n, rsum - dist, vrel, w[i] - w[j], h, m_eff, r_eff, p.mu, p.mu_roll,
-                                p.cohesion_n, p)
+        ij = 0.4 * mass[j] * radius[j] * radius[j]
+        i_eff = inertia * ij / (inertia + ij)
+        fc, h_new, tr = contact(n, rsum - dist, vrel, w[i] - w[j], h, m_eff, r_eff, i_eff, p.mu,
+                                p.mu_roll, p.cohesion_n, p)
         f += fc
         t += wp.cross(-ri * n, fc)
         tr_sum += tr
@@ -147,8 +155,8 @@ def forces(
     if xi_[2] < ri:
         n = wp.vec3(0.0, 0.0, 1.0)
         vrel = v[i] - wp.cross(w[i], n) * ri
-        fc, h_new, tr = contact(n, ri - xi_[2], vrel, w[i], bxi_old[i, 0], mi, ri, p.mu_wall, p.mu_roll_wall,
-                                0.0, p)
+        fc, h_new, tr = contact(n, ri - xi_[2], vrel, w[i], bxi_old[i, 0], mi, ri, inertia, p.mu_wall,
+                                p.mu_roll_wall, 0.0, p)
         f += fc
         t += wp.cross(-ri * n, fc)
         tr_sum += tr
@@ -165,7 +173,7 @@ def forces(
             n = wp.vec3(0.0)
             n[axis] = wall[2]
             vrel = v[i] - wp.cross(w[i], n) * ri
-            fc, h_new, tr = contact(n, ri - dist, vrel, w[i], bxi_old[i, 1 + s], mi, ri, p.mu_wall,
+            fc, h_new, tr = contact(n, ri - dist, vrel, w[i], bxi_old[i, 1 + s], mi, ri, inertia, p.mu_wall,
                                     p.mu_roll_wall, 0.0, p)
             f += fc
             t += wp.cross(-ri * n, fc)
@@ -192,7 +200,7 @@ def forces(
                 vb = bucket_v[s_idx, e] + wp.cross(bucket_w[s_idx, e], arm)
                 vrel = v[i] - wp.cross(w[i], n) * ri - vb
                 fc, h_new, tr = contact(n, delta, vrel, w[i] - bucket_w[s_idx, e], bxi_old[i, 5], mi, ri,
-                                        p.mu_bucket, p.mu_roll, 0.0, p)
+                                        inertia, p.mu_bucket, p.mu_roll, 0.0, p)
                 f += fc
                 t += wp.cross(-ri * n, fc)
                 tr_sum += tr
