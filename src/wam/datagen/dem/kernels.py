@@ -72,8 +72,11 @@ def contact(
 @wp.func
 def _find(ids: wp.array2d(dtype=wp.int32), i: int, j: int) -> int:
     for k in range(MAX_NEIGHBOURS):
-        if ids[i, k] == j:
+        idk = ids[i, k]
+        if idk == j:
             return k
+        if idk < 0:  # slots fill from the front: the rest are empty
+            return -1
     return -1
 
 
@@ -96,7 +99,7 @@ def forces(
     bucket_v: wp.array2d(dtype=wp.vec3),  # (step, env): lip velocity [m/s]
     bucket_w: wp.array2d(dtype=wp.vec3),  # (step, env): angular velocity [rad/s]
     step: wp.array(dtype=wp.int32),
-    p: Params,
+    params: wp.array(dtype=Params),  # one per pile (its material); dt is the same in all
     ids_new: wp.array2d(dtype=wp.int32),
     xi_new: wp.array2d(dtype=wp.vec3),
     bxi_new: wp.array2d(dtype=wp.vec3),
@@ -106,6 +109,8 @@ def forces(
     draft: wp.array2d(dtype=wp.vec3),  # (step, env): force of the particles on the bucket [N]
 ):
     i = wp.tid()
+    e = env[i]
+    p = params[e]
     for k in range(MAX_NEIGHBOURS):
         ids_new[i, k] = -1
     for k in range(BOUNDARY_SLOTS):
@@ -116,6 +121,8 @@ def forces(
         roll[i] = wp.vec3(0.0)
         return
     xi_ = x[i]
+    vi = v[i]
+    wi = w[i]
     ri = radius[i]
     mi = mass[i]
     f = wp.vec3(0.0, 0.0, -p.gravity * mi)
@@ -134,7 +141,8 @@ def forces(
         if dist >= rsum or dist < 1.0e-9 or slot >= MAX_NEIGHBOURS:
             continue
         n = d / dist
-        vrel = v[i] - v[j] - wp.cross(w[i], n) * ri - wp.cross(w[j], n) * radius[j]
+        wj = w[j]
+        vrel = vi - v[j] - wp.cross(wi, n) * ri - wp.cross(wj, n) * radius[j]
         k_old = _find(ids_old, i, j)
         h = wp.vec3(0.0)
         if k_old >= 0:
@@ -143,7 +151,7 @@ def forces(
         m_eff = mi * mass[j] / (mi + mass[j])
         ij = 0.4 * mass[j] * radius[j] * radius[j]
         i_eff = inertia * ij / (inertia + ij)
-        fc, h_new, tr = contact(n, rsum - dist, vrel, w[i] - w[j], h, m_eff, r_eff, i_eff, p.mu,
+        fc, h_new, tr = contact(n, rsum - dist, vrel, wi - wj, h, m_eff, r_eff, i_eff, p.mu,
                                 p.mu_roll, p.cohesion_n, p)
         f += fc
         t += wp.cross(-ri * n, fc)
@@ -154,14 +162,13 @@ def forces(
     # Ground plane z = 0.
     if xi_[2] < ri:
         n = wp.vec3(0.0, 0.0, 1.0)
-        vrel = v[i] - wp.cross(w[i], n) * ri
-        fc, h_new, tr = contact(n, ri - xi_[2], vrel, w[i], bxi_old[i, 0], mi, ri, inertia, p.mu_wall,
+        vrel = vi - wp.cross(wi, n) * ri
+        fc, h_new, tr = contact(n, ri - xi_[2], vrel, wi, bxi_old[i, 0], mi, ri, inertia, p.mu_wall,
                                 p.mu_roll_wall, 0.0, p)
         f += fc
         t += wp.cross(-ri * n, fc)
         tr_sum += tr
         bxi_new[i, 0] = h_new
-    e = env[i]
     # Section walls: vertical half-spaces holding the cut sides of a section.
     for s in range(4):
         wall = walls[e, s]
@@ -172,8 +179,8 @@ def forces(
         if dist < ri:
             n = wp.vec3(0.0)
             n[axis] = wall[2]
-            vrel = v[i] - wp.cross(w[i], n) * ri
-            fc, h_new, tr = contact(n, ri - dist, vrel, w[i], bxi_old[i, 1 + s], mi, ri, inertia, p.mu_wall,
+            vrel = vi - wp.cross(wi, n) * ri
+            fc, h_new, tr = contact(n, ri - dist, vrel, wi, bxi_old[i, 1 + s], mi, ri, inertia, p.mu_wall,
                                     p.mu_roll_wall, 0.0, p)
             f += fc
             t += wp.cross(-ri * n, fc)
@@ -198,8 +205,8 @@ def forces(
                 # Velocity of the bucket's surface at the contact: v + omega x r.
                 arm = c_world - wp.transform_get_translation(pose)
                 vb = bucket_v[s_idx, e] + wp.cross(bucket_w[s_idx, e], arm)
-                vrel = v[i] - wp.cross(w[i], n) * ri - vb
-                fc, h_new, tr = contact(n, delta, vrel, w[i] - bucket_w[s_idx, e], bxi_old[i, 5], mi, ri,
+                vrel = vi - wp.cross(wi, n) * ri - vb
+                fc, h_new, tr = contact(n, delta, vrel, wi - bucket_w[s_idx, e], bxi_old[i, 5], mi, ri,
                                         inertia, p.mu_bucket, p.mu_roll, 0.0, p)
                 f += fc
                 t += wp.cross(-ri * n, fc)

@@ -194,11 +194,11 @@ class DemScene:
         dims = int(np.clip(np.ceil(n ** (1.0 / 3.0)), 8, 128))
         self.grid = wp.HashGrid(dims, dims, dims, device=device)
         self._since_build = self.rebuild_every
-        # One material per scene sets the contact law (stiffness, dashpot); piles may differ in
-        # friction only through the first material in this version of the kernel.
-        m0 = mats[0]
-        self.dt_s = dt_fraction * m0.contact_time_s(r)
-        self.params = self._params(m0)
+        # One contact law per pile (its material); the time step suits the stiffest of them.
+        self.dt_s = dt_fraction * min(m.contact_time_s(r) for m in mats)
+        per_pile = [self._params(m) for m in mats]
+        self.params = per_pile[0]
+        self.pile_params = wp.array(per_pile, dtype=kernels.Params, device=device)
         self.sim_time_s, self.steps = 0.0, 0
         self._host_cache: dict[str, np.ndarray] = {}
         self.park_all()
@@ -318,7 +318,7 @@ class DemScene:
             wp.launch(k.forces, dim=count, device=self.device, inputs=[
                 self.grid.id, self.x, self.v, self.w, self.radius, self.mass, self.active, self.env,
                 old[0], old[1], old[2], self.walls, self.mesh.id, self.bucket_pose, self.bucket_v,
-                self.bucket_w, self.step_index, self.params, new[0], new[1], new[2], self.force,
+                self.bucket_w, self.step_index, self.pile_params, new[0], new[1], new[2], self.force,
                 self.torque, self.roll, self.draft])
             wp.launch(k.integrate, dim=count, device=self.device, inputs=[
                 self.x, self.v, self.w, self.radius, self.mass, self.active, self.force, self.torque,
