@@ -8,8 +8,12 @@ the heap settles until it is at rest, i.e. every sphere is slower than ``--rest-
 
 * the repose angle is the slope of a straight line fitted to the top-surface heights against the
   distance from the pile's axis, over the flank between 20 % and 80 % of the pile's height;
-* the packing fraction is the spheres' solid volume inside a core cylinder (radius a quarter of the
-  flank's foot, from 3 radii above the ground to 3 radii below the surface there) over its volume.
+* the heap's packing fraction is the spheres' solid volume inside a core cylinder (radius 0.3 of the
+  flank's foot, from 3 radii above the ground to 3 radii below the surface there) over its volume
+  (a small heap holds few spheres there: noisy);
+* the bulk packing fraction, the one the loaded-volume label divides by, is measured as the maps see
+  it: a 3 m x 3 m box between walls filled 2 m high settles, and the solid volume of its spheres
+  over the volume under its top-surface map (``z + r`` per 0.2 m cell) is the fraction.
 """
 
 from __future__ import annotations
@@ -25,7 +29,20 @@ from wam.geometry.grid import GridSpec, HeightGrid
 
 from .materials import DEM_PRESETS, DemMaterial
 
-__all__ = ["main", "measure"]
+__all__ = ["bulk_packing", "main", "measure"]
+
+
+def bulk_packing(material: DemMaterial, *, radius_m: float, device: str = "cpu", seed: int = 0) -> float:
+    """Solid volume over the volume under the top-surface map of a settled 3 m box of spheres."""
+    from .scene import DemScene
+    from .scoop import surface
+
+    box = HeightGrid(np.full((15, 15), 2.0), 0.0, 0.0, 0.2)
+    scene = DemScene([box], material=material, radius_m=radius_m, device=device, seed=seed, walls=True)
+    scene.settle(max_time_s=4.0, speed_m_s=0.02)
+    top = surface(scene, 0, box)
+    solid = float((4.0 / 3.0 * math.pi * scene.radii(0) ** 3).sum())
+    return solid / float(np.nansum(top.z) * 0.2**2)
 
 
 def measure(material: DemMaterial, *, radius_m: float, spheres: int, device: str = "cpu",
@@ -105,17 +122,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--friction", type=float, default=None, help="override the presets' friction")
     parser.add_argument("--rolling", type=float, default=None, help="override the presets' rolling friction")
     args = parser.parse_args(argv)
-    print("| preset | nominal [deg] | repose [deg] | packing | spheres | at rest (max speed) "
-          "| friction / rolling | pour + settle [s] | wall [s] |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| preset | nominal [deg] | repose [deg] | heap packing | bulk packing | spheres "
+          "| at rest (max speed) | friction / rolling | pour + settle [s] | wall [s] |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for name in args.presets:
         mat = DEM_PRESETS[name]
         changes = {k: v for k, v in (("friction", args.friction), ("rolling_friction", args.rolling))
                    if v is not None}
+        bulk = bulk_packing(mat.with_(**changes), radius_m=args.radius, device=args.device)
         row = measure(mat.with_(**changes), radius_m=args.radius, spheres=args.spheres,
                       device=args.device, rest_speed_m_s=args.rest_speed, max_time_s=args.max_time)
         print(f"| {row['material']} | {row['nominal_deg']:.0f} | {row['repose_deg']:.1f} "
-              f"| {row['packing']:.3f} | {row['spheres']} | {'yes' if row['at_rest'] else 'no'} "
+              f"| {row['packing']:.3f} | {bulk:.3f} | {row['spheres']} | {'yes' if row['at_rest'] else 'no'} "
               f"({row['max_speed_m_s']:.3f} m/s) "
               f"| {row['friction']:.2f} / {row['rolling_friction']:.2f} | {row['settle_s']:.1f} "
               f"| {row['wall_s']:.0f} |", flush=True)
