@@ -2,12 +2,13 @@
 
 Every contact (particle-particle, ground plane, section wall, bucket mesh) goes through one
 :func:`contact` function: a linear spring-dashpot normal force with optional cohesion, a tangential
-spring whose elongation is the contact's history (Coulomb-capped, the spring slips at the cap), and a
-constant rolling-resistance torque. Each particle gathers its own forces (no atomics on particles),
+spring whose elongation is the contact's history (Coulomb-capped, the spring slips at the cap), and an
+elastic-plastic rolling-resistance spring. Each particle gathers its own forces (no atomics on particles),
 so a step is deterministic on the CPU and on the GPU; only the bucket's draft force is an atomic sum.
 
-History: a particle keeps ``MAX_NEIGHBOURS`` (neighbour id, tangential elongation) slots and one
-slot per boundary (ground, four walls, bucket). The force kernel reads last step's slots and writes
+History: a particle keeps ``MAX_NEIGHBOURS`` (neighbour id, tangential elongation, rolling angle)
+slots and one per boundary (ground, four walls, bucket); elongations sit in the first half of the
+history arrays' columns, rolling angles in the second. The force kernel reads last step's slots and writes
 this step's into a second buffer; the caller swaps them.
 """
 
@@ -40,14 +41,16 @@ class Params:
 
 @wp.func
 def contact(
-    n: wp.vec3, delta: float, v_rel: wp.vec3, w_rel: wp.vec3, xi_old: wp.vec3, m_eff: float,
-    r_eff: float, i_eff: float, mu: float, mu_roll: float, cohesion: float, p: Params,
+    n: wp.vec3, delta: float, v_rel: wp.vec3, w_rel: wp.vec3, xi_old: wp.vec3, rho_old: wp.vec3,
+    m_eff: float, r_eff: float, i_eff: float, mu: float, mu_roll: float, cohesion: float, p: Params,
 ):
-    """Force on the particle (normal ``n`` points to it), its new elongation, and the rolling torque.
+    """Force on the particle (normal ``n`` points to it), the new tangential elongation, the rolling
+    torque and the new rolling angle.
 
-    The rolling torque is capped by the one that stops the relative spin in one step (``i_eff`` the
-    pair's effective moment of inertia): a constant torque on a nearly still pair overshoots, the
-    spins chatter from step to step and a heap never comes to rest.
+    Rolling resistance is an elastic-plastic spring on the relative rolling angle (Ai et al. 2011,
+    stiffness ``2.25 mu_r^2 r_eff^2 k_n``, damped, capped at ``mu_r r_eff f_n``): it holds a sphere
+    still on a slope, where a constant torque that only opposes a spin lets it creep and a heap
+    never comes to rest (``i_eff`` is the pair's effective moment of inertia, for the damper).
     """
     vn = wp.dot(v_rel, n)
     vt = v_rel - vn * n
@@ -62,11 +65,18 @@ def contact(
         if ftl > 0.0:
             ft = ft * (cap / ftl)
         xi = -ft / p.kt  # the spring slips to the Coulomb cap
-    torque = wp.vec3(0.0)
-    wl = wp.length(w_rel)
-    if wl > 1.0e-9:
-        torque = -(wp.min(mu_roll * r_eff * fn, i_eff * wl / p.dt) / wl) * w_rel
-    return (fn - cohesion) * n + ft, xi, torque
+    wt = w_rel - wp.dot(w_rel, n) * n  # rolling, not twisting
+    rho = rho_old - wp.dot(rho_old, n) * n + wt * p.dt
+    kr = 2.25 * mu_roll * mu_roll * r_eff * r_eff * p.kn
+    torque = -kr * rho - 2.0 * p.damping * wp.sqrt(kr * i_eff) * wt
+    rcap = mu_roll * r_eff * fn
+    tl = wp.length(torque)
+    if tl > rcap:
+        if tl > 0.0:
+            torque = torque * (rcap / tl)
+        if kr > 0.0:
+            rho = -torque / kr
+    return (fn - cohesion) * n + ft, xi, torque, rho
 
 
 @wp.func
@@ -113,7 +123,7 @@ def forces(
     p = params[e]
     for k in range(MAX_NEIGHBOURS):
         ids_new[i, k] = -1
-    for k in range(BOUNDARY_SLOTS):
+    for k in range(2 * BOUNDARY_SLOTS):
         bxi_new[i, k] = wp.vec3(0.0)
     if active[i] == 0:
         force[i] = wp.vec3(0.0)
@@ -145,30 +155,34 @@ def forces(
         vrel = vi - v[j] - wp.cross(wi, n) * ri - wp.cross(wj, n) * radius[j]
         k_old = _find(ids_old, i, j)
         h = wp.vec3(0.0)
+        hr = wp.vec3(0.0)
         if k_old >= 0:
             h = xi_old[i, k_old]
+            hr = xi_old[i, MAX_NEIGHBOURS + k_old]
         r_eff = ri * radius[j] / rsum
         m_eff = mi * mass[j] / (mi + mass[j])
         ij = 0.4 * mass[j] * radius[j] * radius[j]
         i_eff = inertia * ij / (inertia + ij)
-        fc, h_new, tr = contact(n, rsum - dist, vrel, wi - wj, h, m_eff, r_eff, i_eff, p.mu,
-                                p.mu_roll, p.cohesion_n, p)
+        fc, h_new, tr, hr_new = contact(n, rsum - dist, vrel, wi - wj, h, hr, m_eff, r_eff, i_eff, p.mu,
+                                        p.mu_roll, p.cohesion_n, p)
         f += fc
         t += wp.cross(-ri * n, fc)
         tr_sum += tr
         ids_new[i, slot] = j
         xi_new[i, slot] = h_new
+        xi_new[i, MAX_NEIGHBOURS + slot] = hr_new
         slot += 1
     # Ground plane z = 0.
     if xi_[2] < ri:
         n = wp.vec3(0.0, 0.0, 1.0)
         vrel = vi - wp.cross(wi, n) * ri
-        fc, h_new, tr = contact(n, ri - xi_[2], vrel, wi, bxi_old[i, 0], mi, ri, inertia, p.mu_wall,
-                                p.mu_roll_wall, 0.0, p)
+        fc, h_new, tr, hr_new = contact(n, ri - xi_[2], vrel, wi, bxi_old[i, 0], bxi_old[i, BOUNDARY_SLOTS],
+                                        mi, ri, inertia, p.mu_wall, p.mu_roll_wall, 0.0, p)
         f += fc
         t += wp.cross(-ri * n, fc)
         tr_sum += tr
         bxi_new[i, 0] = h_new
+        bxi_new[i, BOUNDARY_SLOTS] = hr_new
     # Section walls: vertical half-spaces holding the cut sides of a section.
     for s in range(4):
         wall = walls[e, s]
@@ -180,12 +194,14 @@ def forces(
             n = wp.vec3(0.0)
             n[axis] = wall[2]
             vrel = vi - wp.cross(wi, n) * ri
-            fc, h_new, tr = contact(n, ri - dist, vrel, wi, bxi_old[i, 1 + s], mi, ri, inertia, p.mu_wall,
-                                    p.mu_roll_wall, 0.0, p)
+            fc, h_new, tr, hr_new = contact(n, ri - dist, vrel, wi, bxi_old[i, 1 + s],
+                                            bxi_old[i, BOUNDARY_SLOTS + 1 + s], mi, ri, inertia, p.mu_wall,
+                                            p.mu_roll_wall, 0.0, p)
             f += fc
             t += wp.cross(-ri * n, fc)
             tr_sum += tr
             bxi_new[i, 1 + s] = h_new
+            bxi_new[i, BOUNDARY_SLOTS + 1 + s] = hr_new
     # The kinematic bucket: the closest point of its mesh, queried in the bucket frame.
     s_idx = step[0]
     pose = bucket_pose[s_idx, e]
@@ -206,12 +222,14 @@ def forces(
                 arm = c_world - wp.transform_get_translation(pose)
                 vb = bucket_v[s_idx, e] + wp.cross(bucket_w[s_idx, e], arm)
                 vrel = vi - wp.cross(wi, n) * ri - vb
-                fc, h_new, tr = contact(n, delta, vrel, wi - bucket_w[s_idx, e], bxi_old[i, 5], mi, ri,
-                                        inertia, p.mu_bucket, p.mu_roll, 0.0, p)
+                fc, h_new, tr, hr_new = contact(n, delta, vrel, wi - bucket_w[s_idx, e], bxi_old[i, 5],
+                                                bxi_old[i, BOUNDARY_SLOTS + 5], mi, ri, inertia, p.mu_bucket,
+                                                p.mu_roll, 0.0, p)
                 f += fc
                 t += wp.cross(-ri * n, fc)
                 tr_sum += tr
                 bxi_new[i, 5] = h_new
+                bxi_new[i, BOUNDARY_SLOTS + 5] = hr_new
                 wp.atomic_add(draft, s_idx, e, -fc)
     force[i] = f
     torque[i] = t
@@ -243,11 +261,7 @@ def integrate(
     inertia = 0.4 * m * radius[i] * radius[i]
     v[i] = v[i] + force[i] * (p.dt / m)
     w1 = w[i] + torque[i] * (p.dt / inertia)
-    # Rolling resistance may stop a spin, never reverse it within one step.
-    wn = w1 + roll[i] * (p.dt / inertia)
-    if wp.dot(wn, w1) < 0.0:
-        wn = wp.vec3(0.0)
-    w[i] = wn
+    w[i] = w1 + roll[i] * (p.dt / inertia)
     x[i] = x[i] + v[i] * p.dt
 
 

@@ -171,8 +171,9 @@ class DemScene:
         self.active = wp.ones(n, dtype=wp.int32, device=device)
         self.env = wp.array(np.concatenate(envs), dtype=wp.int32, device=device)
         self._hist = [(wp.full((n, kernels.MAX_NEIGHBOURS), -1, dtype=wp.int32, device=device),
-                       wp.zeros((n, kernels.MAX_NEIGHBOURS), dtype=wp.vec3, device=device),
-                       wp.zeros((n, kernels.BOUNDARY_SLOTS), dtype=wp.vec3, device=device)) for _ in range(2)]
+                       wp.zeros((n, 2 * kernels.MAX_NEIGHBOURS), dtype=wp.vec3, device=device),
+                       wp.zeros((n, 2 * kernels.BOUNDARY_SLOTS), dtype=wp.vec3, device=device))
+                      for _ in range(2)]
         self.force = wp.zeros(n, dtype=wp.vec3, device=device)
         self.torque = wp.zeros(n, dtype=wp.vec3, device=device)
         self.roll = wp.zeros(n, dtype=wp.vec3, device=device)
