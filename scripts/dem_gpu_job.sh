@@ -4,15 +4,16 @@
 #   bash scripts/dem_gpu_job.sh [OUT_DIR]
 # Every phase resumes: a call that runs out of its time budget leaves a store (complete episode
 # batches), a run folder (complete epochs); the next call goes on from there. The store is trained
-# on only once it holds every episode. Budgets keep one call under 10 minutes.
+# on only once it holds every episode. TOTAL_S (default 540 s) bounds one call: generation gets what
+# the bench left, training what is left less 90 s for the evaluation.
 # Knobs (env vars): EPISODES (192), SCOOPS (8), ENVS (16), RADIUS (0.1), SECTION (12), SETTLE (1.5),
-#   SEED (0), GEN_S (generation budget per call, 420 s), TRAIN_S (training budget per call, 360 s).
+#   SEED (0), TOTAL_S (540).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-${OUT:-out/dem_gpu}}"
 EPISODES="${EPISODES:-192}"; SCOOPS="${SCOOPS:-8}"; ENVS="${ENVS:-16}"; RADIUS="${RADIUS:-0.1}"
 SECTION="${SECTION:-12}"; SETTLE="${SETTLE:-1.5}"; SEED="${SEED:-0}"
-GEN_S="${GEN_S:-420}"; TRAIN_S="${TRAIN_S:-360}"
+TOTAL_S="${TOTAL_S:-540}"
 mkdir -p "$OUT"
 export WARP_CACHE_PATH="${WARP_CACHE_PATH:-$HOME/.cache/wam/warp}"
 export PYTHONPATH="$PWD/src${PYTHONPATH:+:$PYTHONPATH}"
@@ -29,7 +30,9 @@ fi
 have() { python -c "from wam.schemas.store import SampleStore as S; print(len(S.open('$STORE')))" 2>/dev/null || echo 0; }
 want=$((EPISODES * SCOOPS))
 if [ "$(have)" -lt "$want" ]; then
-  timeout --signal=INT "$GEN_S" python -m wam.cli.main generate dem --out "$STORE" --device cuda \
+  left=$((TOTAL_S - SECONDS))
+  if [ "$left" -lt 60 ]; then echo "rerun this script to generate the store"; exit 0; fi
+  timeout --signal=INT "$left" python -m wam.cli.main generate dem --out "$STORE" --device cuda \
     --radius "$RADIUS" --episodes "$EPISODES" --scoops "$SCOOPS" --envs "$ENVS" --section "$SECTION" \
     --settle "$SETTLE" --seed "$SEED" --no-progress 2>&1 | grep -v '^Module' | tee -a "$OUT/generate.log" || true
   n="$(have)"
@@ -37,8 +40,9 @@ if [ "$(have)" -lt "$want" ]; then
   if [ "$n" -lt "$want" ]; then echo "rerun this script to continue the store"; exit 0; fi
 fi
 python -m wam.cli.main validate "$STORE" 2>&1 | tee "$OUT/validate.txt"
+if [ "$((TOTAL_S - 90 - SECONDS))" -lt 60 ]; then echo "store complete; rerun this script to train"; exit 0; fi
 # 2) dignet-l on it (resumes its run folder), then the test split with the model-free baselines.
 python -m wam.cli.main train --data "$STORE" --model dignet-l --out "$OUT/dignet-l" --device cuda \
-  --time-budget-s "$TRAIN_S" 2>&1 | tee -a "$OUT/train.log"
+  --time-budget-s "$((TOTAL_S - 90 - SECONDS))" 2>&1 | tee -a "$OUT/train.log"
 python -m wam.cli.main evaluate "$OUT/dignet-l" --device cuda --png "$OUT/dignet-l/prediction.png" \
   2>&1 | tee "$OUT/evaluate.txt"

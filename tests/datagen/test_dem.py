@@ -35,7 +35,7 @@ def test_tiny_pile_keeps_its_spheres_and_comes_to_rest():
     from wam.datagen.dem.materials import dem_material
     from wam.datagen.dem.scene import DemScene
 
-    scene = DemScene([_block()], material=dem_material("gravel"), radius_m=0.2, device="cpu", seed=1)
+    scene = DemScene([_block()], material=dem_material("dry_sand"), radius_m=0.2, device="cpu", seed=1)
     n0 = scene.particle_count
     top0 = scene.positions(0)[:, 2].max()
     t = scene.settle(max_time_s=6.0, speed_m_s=0.05)

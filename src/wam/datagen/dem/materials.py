@@ -78,12 +78,14 @@ class DemMaterial:
         return asdict(self)
 
 
-# Friction, rolling resistance and packing fraction per preset (docs/dem.md's calibration table:
-# poured heaps of spheres flatten out near 27 degrees whatever the friction above 0.9 and rolling
-# resistance above 0.8, so the cohesionless presets stay below their nominal angles).
+# Friction and rolling resistance per preset from docs/dem.md's calibration (poured heaps at radius
+# 0.15 m). The packing fraction of the label is a little above the bulk fraction a settled box shows
+# the maps (0.53-0.57): a scoop's map drop is smaller than its load's bulk volume (the bucket
+# loosens the surface), and at 0.53-0.57 the labels of a CPU run stood 17 % above the drop, at
+# these 8 %.
 _CONTACT = {  # friction, rolling friction, packing fraction
-    "dry_sand": (0.70, 0.40, 0.59),
-    "gravel": (0.90, 0.80, 0.56),
+    "dry_sand": (0.80, 0.60, 0.59),
+    "gravel": (1.00, 1.00, 0.56),  # 1.50 stood at 37.3 deg but left a small block creeping at 0.2 m
     "iron_ore_fines": (0.80, 0.60, 0.58),
     "moist_sand": (0.70, 0.40, 0.58),
 }
