@@ -82,7 +82,7 @@ class DemMaterial:
 # 0.15 m). The packing fraction of the label is a little above the bulk fraction a settled box shows
 # the maps (0.53-0.57): a scoop's map drop is smaller than its load's bulk volume (the bucket
 # loosens the surface), and at 0.53-0.57 the labels of a CPU run stood 17 % above the drop, at
-# these 8 %.
+# these 6-8 %.
 _CONTACT = {  # friction, rolling friction, packing fraction
     "dry_sand": (0.80, 0.60, 0.59),
     "gravel": (1.00, 1.00, 0.56),  # 1.50 stood at 37.3 deg but left a small block creeping at 0.2 m
