@@ -152,3 +152,42 @@ def test_unknown_profile_key_is_an_error(tmp_path):
     prof.write_text("segmentation:\n  min_dwel_s: 1\n")
     with pytest.raises(InputError, match="min_dwel_s"):
         load_profile(prof)
+
+
+def test_particle_attribute_priority_and_point_instancer(tmp_path):
+    """simulationPoints wins over points; a PointInstancer's positions are read when nothing else is;
+    every time sample is read and moved to the world by the prim's transform."""
+    from pxr import Gf, Sdf, Usd, UsdGeom, Vt
+
+    from wam.adapters.isaac.profile import load_profile
+    from wam.adapters.isaac.stage import read_stage
+
+    sim = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]], np.float32)
+    for kind in ("physx", "instancer"):
+        path = tmp_path / f"{kind}.usda"
+        stage = Usd.Stage.CreateNew(str(path))
+        UsdGeom.SetStageUpAxis(stage, "Z")
+        UsdGeom.SetStageMetersPerUnit(stage, 1.0)  # unauthored, a stage is in centimetres
+        if kind == "physx":
+            pts = UsdGeom.Points.Define(stage, "/World/Set")
+            pts.CreateWidthsAttr(Vt.FloatArray([0.2, 0.2]))
+            pts.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy(sim * 0), 0.0)
+            attr = pts.GetPrim().CreateAttribute("physxParticle:simulationPoints",
+                                                 Sdf.ValueTypeNames.Point3fArray)
+        else:
+            inst = UsdGeom.PointInstancer.Define(stage, "/World/Set")
+            inst.GetPrim().CreateAttribute("widths", Sdf.ValueTypeNames.FloatArray).Set(Vt.FloatArray([0.2]))
+            attr = inst.GetPositionsAttr()
+        UsdGeom.Xformable(stage.GetPrimAtPath("/World/Set")).AddTranslateOp().Set(Gf.Vec3d(10.0, 0.0, 0.0))
+        for t in (0.0, 24.0):
+            attr.Set(Vt.Vec3fArray.FromNumpy(sim + t / 24.0), t)
+        op = UsdGeom.Xform.Define(stage, "/World/Bucket").AddTranslateOp()
+        op.Set(Gf.Vec3d(0, 0, 0), 0.0)
+        op.Set(Gf.Vec3d(1, 0, 0), 24.0)
+        stage.GetRootLayer().Save()
+        data = read_stage(path, load_profile())
+        assert data.particles.shape == (2, 2, 3)
+        np.testing.assert_allclose(data.particles[1], sim + 1.0 + [10.0, 0.0, 0.0])
+        np.testing.assert_allclose(data.particle_t_s, [0.0, 24.0 / stage.GetTimeCodesPerSecond()])
+        np.testing.assert_allclose(data.radii_m, 0.1, rtol=1e-6)
+        np.testing.assert_allclose(data.bucket_lip[:, 0], [0.0, 1.0])
