@@ -79,7 +79,7 @@ PAPER_CROSS_DOMAIN: dict[str, tuple[str, int, int, float, float, float]] = {
 }
 _DOMAIN_ALIASES = {"minslope": "minslope", "chrono": "chrono", "isaac": "isaac", "isaacsim": "isaac",
                    "mpm": "mpm", "newton": "mpm", "newton-mpm": "mpm", "field": "field", "real": "field",
-                   "real-loader": "field", "loader": "field", "dem": "dem"}
+                   "real-loader": "field", "loader": "field", "dem": "isaac"}
 
 
 @dataclass
