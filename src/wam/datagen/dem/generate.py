@@ -76,7 +76,7 @@ def generate_dem(out: str | Path, *, episodes: int, scoops: int, device: str = "
                                                 section_m=section_m, radius_m=radius_m, settle_s=settle_s))
     specs = episode_specs(episodes, seed=seed)
     done = writer.committed_episodes
-    todo = [s for s in specs if s.episode_id not in done]
+    todo = [s for s in specs if s.episode not in done]
     t_wall = time.time()
     written, particle_steps, closure = 0, 0, []
     particles: list[int] = []
@@ -87,9 +87,9 @@ def generate_dem(out: str | Path, *, episodes: int, scoops: int, device: str = "
             grids = [g for g, _ in sections]
             anchors = [a for _, a in sections]
             scene = DemScene(grids, material=[dem_material(s.material) for s in batch], radius_m=radius_m,
-                             bucket=bucket, device=device, seed=seed * 1_000_003 + batch[0].episode_id)
+                             bucket=bucket, device=device, seed=seed * 1_000_003 + batch[0].episode)
             particles += [env.count for env in scene.envs]
-            rngs = [np.random.default_rng([seed, s.episode_id]) for s in batch]
+            rngs = [np.random.default_rng([seed, s.episode]) for s in batch]
             scene.settle(max_time_s=settle_s)
             samples: list[list[dict]] = [[] for _ in batch]
             drafts: list[list[dict]] = [[] for _ in batch]
@@ -99,7 +99,7 @@ def generate_dem(out: str | Path, *, episodes: int, scoops: int, device: str = "
                          for e in range(len(batch))]
                 remaining = scene.remaining_fractions()
                 steps0 = scene.steps
-                ids = [s.episode_id for s in batch]
+                ids = [s.episode for s in batch]
                 with tqdm(disable=not show, desc=f"dem episodes {ids} scoop {k + 1}", leave=False) as bar:
                     outcomes = run_scoops(scene, [trim_approach(p[1].trajectory) for p in plans], grids,
                                           settle_s=settle_s, keep_frames=usd_out is not None,
@@ -108,7 +108,7 @@ def generate_dem(out: str | Path, *, episodes: int, scoops: int, device: str = "
                 for e, ((action, path), oc) in enumerate(zip(plans, outcomes, strict=True)):
                     sample = make_sample(oc.pre, oc.post, path.trajectory, bucket=bucket, spec=roi,
                                          volume_m3=oc.loaded_volume_m3, action=action,
-                                         episode=batch[e].episode_id, step=k, remaining_ratio=remaining[e])
+                                         episode=batch[e].episode, step=k, remaining_ratio=remaining[e])
                     samples[e].append(sample)
                     drafts[e].append(oc.draft_summary())
                     if usd_out is not None:
@@ -117,19 +117,19 @@ def generate_dem(out: str | Path, *, episodes: int, scoops: int, device: str = "
                     closure.append((oc.loaded_volume_m3, drop))
                     if path.face_found:
                         anchors[e] = path.b_xy.copy()
-                    log(f"dem: episode {batch[e].episode_id} scoop {k + 1}/{scoops}: loaded "
+                    log(f"dem: episode {batch[e].episode} scoop {k + 1}/{scoops}: loaded "
                         f"{oc.loaded_volume_m3:.2f} m^3 ({oc.removed_particles} spheres), map drop "
                         f"{drop:.2f} m^3, peak draft {drafts[e][-1]['peak_n'] / 1e3:.1f} kN, "
                         f"wall {time.time() - t_wall:.0f} s")
             for e, spec in enumerate(batch):
                 context = {**spec.context(), "draft_force": drafts[e]}
                 if usd_out is not None:
-                    write_episode_stage(Path(usd_out) / f"episode_{spec.episode_id:05d}.usda", records[e],
+                    write_episode_stage(Path(usd_out) / f"episode_{spec.episode:05d}.usda", records[e],
                                         radii_m=scene.radii(e, active_only=False), grid=GridSpec.of(grids[e]),
                                         packing_fraction=scene.materials[e].packing_fraction, bucket=bucket,
-                                        episode=spec.episode_id, split=spec.split, context=spec.context())
+                                        episode=spec.episode, split=spec.split, context=spec.context())
                 stacked = {name: np.stack([r[name] for r in samples[e]]) for name in samples[e][0]}
-                writer.append_episode(spec.episode_id, stacked, context=context, split=spec.split)
+                writer.append_episode(spec.episode, stacked, context=context, split=spec.split)
                 written += len(samples[e])
     loaded = np.array([c[0] for c in closure]) if closure else np.zeros(0)
     drop = np.array([c[1] for c in closure]) if closure else np.zeros(0)
