@@ -15,16 +15,20 @@ Two ways to feed a trainer, with the same ``batches(order, batch_size=...)`` int
   chunk, windows of chunks are read in a background thread and shuffled within the window.
 
 :func:`open_split` picks one by the estimated footprint. :class:`SampleDataset` is a plain map-style
-``torch.utils.data.Dataset`` for users who want a DataLoader (it opens the store lazily, inside the
-worker, because zarr 3 does not survive ``fork`` with an open store).
+``torch.utils.data.Dataset`` for users who want a DataLoader: it decodes a whole store chunk at a time
+and caches it, and its :meth:`~SampleDataset.loader` orders each epoch by chunk
+(:class:`ChunkBatchSampler`) so every chunk is decoded once. It opens the store lazily, in each worker
+process, because zarr 3 does not survive ``fork`` with an open store.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import queue
 import threading
+from collections import OrderedDict
 from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -45,6 +49,7 @@ __all__ = [
     "CHANNELS",
     "INPUT_SETS",
     "Batch",
+    "ChunkBatchSampler",
     "Normalization",
     "ResidentSplit",
     "SampleDataset",
@@ -540,6 +545,13 @@ def _host_available_bytes() -> int:
 class SampleDataset(torch.utils.data.Dataset):
     """Map-style dataset over one split of a store, for use with a DataLoader.
 
+    A store chunk holds ``store.chunk_samples`` samples (128 at R = 50) of every array, and reading one
+    sample decodes its whole chunk of each of the 8 arrays. So the dataset decodes and normalizes a
+    whole chunk at a time and keeps the last ``cache_chunks`` chunks, and :meth:`loader` (or a
+    :class:`ChunkBatchSampler`) orders an epoch chunk by chunk, shuffled across chunks and within
+    windows of chunks, with each DataLoader worker reading its own chunks: every chunk is decoded once
+    per epoch. Any other sampler still gives correct items, decoding a chunk per cache miss.
+
     The store is opened on first access in each process (zarr 3 must not be forked while open).
     Items are dicts of tensors: ``x`` ``[C, R, R]``, ``delta_h`` ``[R, R]``, ``valid``, ``volume``,
     ``volume_valid``, ``index`` (store index).
@@ -548,9 +560,12 @@ class SampleDataset(torch.utils.data.Dataset):
         path: Store path.
         split: Split name.
         inputs: Input subset name.
+        cache_chunks: Decoded chunks kept per process (at least a sampler window plus one, so a batch
+            that spans two windows does not decode a chunk twice).
     """
 
-    def __init__(self, path: str | os.PathLike, split: str = "train", *, inputs: str = "H+N+A"):
+    def __init__(self, path: str | os.PathLike, split: str = "train", *, inputs: str = "H+N+A",
+                 cache_chunks: int = 8):
         self.path = os.fspath(path)
         self.split = split
         self.channels = channel_indices(inputs)
@@ -558,7 +573,13 @@ class SampleDataset(torch.utils.data.Dataset):
         self.norm = Normalization.from_store(store)
         self.store_index = np.sort(np.asarray(store.split_indices(split), dtype=np.int64))
         self.groups = np.asarray(store.read("episode", self.store_index))
+        self.chunk_samples = int(store.chunk_samples)
+        # Store chunk of each split position; positions of one chunk are contiguous (the index is sorted).
+        self.chunk_of = self.store_index // self.chunk_samples
+        self.cache_chunks = max(1, int(cache_chunks))
         self._store = None  # reopened lazily in each worker
+        self._pid: int | None = None
+        self._cache: OrderedDict[int, tuple[int, tuple[np.ndarray, ...]]] = OrderedDict()
 
     def _open(self):
         from wam.schemas.store import SampleStore
@@ -568,17 +589,169 @@ class SampleDataset(torch.utils.data.Dataset):
     def __len__(self) -> int:
         return len(self.store_index)
 
-    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
-        if self._store is None:
-            self._store = self._open()
-        idx = self.store_index[[i]]
-        x, dh, valid, vol, vv = _prepare(_read_block(self._store, idx), norm=self.norm,
-                                         channels=self.channels, source=self.path)
-        return {"x": torch.from_numpy(x[0]), "delta_h": torch.from_numpy(dh[0]),
-                "valid": torch.from_numpy(valid[0]), "volume": torch.from_numpy(vol)[0],
-                "volume_valid": torch.from_numpy(vv)[0], "index": torch.tensor(int(idx[0]))}
+    def _decoded(self, chunk: int) -> tuple[int, tuple[np.ndarray, ...]]:
+        """``(first split position, normalized arrays)`` of the split's samples in store chunk ``chunk``."""
+        hit = self._cache.get(chunk)
+        if hit is not None:
+            self._cache.move_to_end(chunk)
+            return hit
+        if self._store is None or self._pid != os.getpid():
+            self._store, self._pid = self._open(), os.getpid()
+        lo, hi = np.searchsorted(self.chunk_of, [chunk, chunk + 1])
+        idx = self.store_index[lo:hi]
+        # One contiguous read per array (whole chunks decode once); rows of other splits are dropped.
+        rows = slice(int(idx[0]), int(idx[-1]) + 1)
+        keep = idx - idx[0]
+        whole = len(keep) == rows.stop - rows.start
+        arrays = {}
+        for name in _READ:
+            block = self._store.read(name, rows)
+            arrays[name] = block if whole else block[keep]
+        parts = _prepare(arrays, norm=self.norm, channels=self.channels,
+                         source=f"{self.path} (samples {rows.start}..{rows.stop - 1})")
+        self._cache[chunk] = (int(lo), parts)
+        if len(self._cache) > self.cache_chunks:
+            self._cache.popitem(last=False)
+        return int(lo), parts
+
+    def __getitem__(self, i: int | Sequence[int] | np.ndarray) -> dict[str, torch.Tensor]:
+        """The item at split position ``i``, or the stacked batch at positions ``i`` (a sequence)."""
+        if np.ndim(i) == 0:
+            return {k: v[0] for k, v in self.batch([int(i)]).items()}
+        return self.batch(i)
+
+    def __getitems__(self, positions: Sequence[int]) -> list[dict[str, torch.Tensor]]:
+        """The items at ``positions`` (a DataLoader's batched fetch: gathered once, then split)."""
+        b = self.batch(positions)
+        return [{k: v[j] for k, v in b.items()} for j in range(len(b["index"]))]
+
+    def batch(self, positions: Sequence[int] | np.ndarray) -> dict[str, torch.Tensor]:
+        """The stacked batch at split ``positions``: ``x`` ``[B, C, R, R]``, ``delta_h``, ``valid``
+        ``[B, R, R]``, ``volume``, ``volume_valid``, ``index`` ``[B]``, gathered chunk by chunk."""
+        pos = np.asarray(positions, dtype=np.int64).reshape(-1)
+        n = len(self)
+        if pos.size and (pos.min() < -n or pos.max() >= n):
+            raise IndexError(f"{self.path}: positions out of range for the {self.split} split ({n} samples)")
+        pos = pos % n if n else pos
+        chunk = self.chunk_of[pos]
+        out: list[np.ndarray] | None = None
+        for c in np.unique(chunk):
+            sel = np.flatnonzero(chunk == c)
+            lo, parts = self._decoded(int(c))
+            if out is None:
+                out = [np.empty((len(pos), *p.shape[1:]), dtype=p.dtype) for p in parts]
+            for dst, src in zip(out, parts, strict=True):
+                dst[sel] = src[pos[sel] - lo]
+        if out is None:  # no positions
+            r, ch = self._shape()
+            out = [np.zeros((0, ch, r, r), np.float32), np.zeros((0, r, r), np.float32),
+                   np.zeros((0, r, r), bool), np.zeros(0, np.float32), np.zeros(0, bool)]
+        keys = ("x", "delta_h", "valid", "volume", "volume_valid")
+        batch = {k: torch.from_numpy(a) for k, a in zip(keys, out, strict=True)}
+        batch["index"] = torch.from_numpy(self.store_index[pos])
+        return batch
+
+    def _shape(self) -> tuple[int, int]:
+        if self._store is None or self._pid != os.getpid():
+            self._store, self._pid = self._open(), os.getpid()
+        return int(self._store.roi_cells), len(self.channels)
+
+    def loader(self, *, batch_size: int = 32, num_workers: int = 2, shuffle: bool = True, seed: int = 0,
+               window_chunks: int = 4, drop_last: bool = False, **kwargs: Any) -> torch.utils.data.DataLoader:
+        """A DataLoader of stacked batches that reads every chunk once per epoch.
+
+        Its sampler is a :class:`ChunkBatchSampler` (call ``loader.sampler.set_epoch(e)`` for a new
+        shuffle each epoch) and each of its elements is fetched as one :meth:`batch`, so no per-sample
+        collation. Workers are forked where the platform allows it (each opens its own store).
+        ``kwargs`` go to the DataLoader (``pin_memory``, ``persistent_workers``, ...).
+        """
+        self.cache_chunks = max(self.cache_chunks, int(window_chunks) + 1)
+        sampler = ChunkBatchSampler(self.chunk_of, batch_size=batch_size, shuffle=shuffle, seed=seed,
+                                    window_chunks=window_chunks, streams=max(1, int(num_workers)),
+                                    drop_last=drop_last)
+        # batch_size=None: each sampler element (a list of positions) is one dataset[...] call.
+        return torch.utils.data.DataLoader(self, sampler=sampler, batch_size=None,
+                                           num_workers=int(num_workers), **kwargs)
 
     def __getstate__(self):
         state = dict(self.__dict__)
         state["_store"] = None
+        state["_pid"] = None
+        state["_cache"] = OrderedDict()
         return state
+
+
+class ChunkBatchSampler(torch.utils.data.Sampler):
+    """Batches of split positions ordered by store chunk, so each chunk is decoded once per epoch.
+
+    An epoch shuffles the chunk order, groups chunks into windows of ``window_chunks`` and shuffles the
+    positions within each window (the shuffle horizon: ``window_chunks`` x chunk samples). Windows are
+    dealt to ``streams`` streams (each to the one with fewest samples so far), each stream is cut into
+    batches, and the streams' batches are interleaved (stream 0's first batch, stream 1's first, ...).
+    A DataLoader with ``streams`` workers hands batch ``b`` to worker ``b % num_workers``, so each
+    worker reads only its own chunks (until the shortest stream ends: the last window or so is
+    shared). Every position appears exactly once per epoch; each stream's last batch may be short
+    (dropped with ``drop_last``).
+
+    Args:
+        chunk_of: ``[N]`` store chunk of each position, non-decreasing (``SampleDataset.chunk_of``).
+        batch_size: Samples per batch.
+        shuffle: Shuffle chunks and positions (off: store order).
+        seed: Seed of the shuffle; epoch ``e`` uses ``(seed, e)`` (see :meth:`set_epoch`).
+        window_chunks: Chunks shuffled together.
+        streams: Independent chunk streams: the DataLoader's ``num_workers`` (1 without workers).
+        drop_last: Drop each stream's short last batch.
+    """
+
+    def __init__(self, chunk_of: np.ndarray, *, batch_size: int, shuffle: bool = True, seed: int = 0,
+                 window_chunks: int = 4, streams: int = 1, drop_last: bool = False):
+        if int(batch_size) < 1:
+            raise InputError(f"batch_size must be >= 1, got {batch_size}")
+        self.chunk_of = np.asarray(chunk_of, dtype=np.int64)
+        self.batch_size = int(batch_size)
+        self.shuffle = bool(shuffle)
+        self.seed = int(seed)
+        self.window_chunks = max(1, int(window_chunks))
+        self.streams = max(1, int(streams))
+        self.drop_last = bool(drop_last)
+        self.epoch = 0
+        self._memo: tuple[int, list[np.ndarray]] | None = None
+        self._chunks, starts = np.unique(self.chunk_of, return_index=True)
+        self._bounds = np.append(starts, len(self.chunk_of))
+
+    def set_epoch(self, epoch: int) -> None:
+        """Use epoch ``epoch``'s shuffle on the next iteration."""
+        self.epoch = int(epoch)
+
+    def _stream_positions(self) -> list[np.ndarray]:
+        if self._memo is not None and self._memo[0] == self.epoch:
+            return self._memo[1]
+        rng = np.random.default_rng([self.seed, self.epoch])
+        order = rng.permutation(len(self._chunks)) if self.shuffle else np.arange(len(self._chunks))
+        w = self.window_chunks
+        windows = [order[k:k + w] for k in range(0, len(order), w)]
+        streams: list[list[np.ndarray]] = [[] for _ in range(self.streams)]
+        sizes = np.zeros(self.streams, dtype=np.int64)
+        for window in windows:
+            pos = np.concatenate([np.arange(self._bounds[c], self._bounds[c + 1]) for c in window])
+            k = int(np.argmin(sizes))  # the emptiest stream: streams end at about the same batch
+            streams[k].append(rng.permutation(pos) if self.shuffle else pos)
+            sizes[k] += len(pos)
+        out = [np.concatenate(s) if s else np.zeros(0, dtype=np.int64) for s in streams]
+        self._memo = (self.epoch, out)
+        return out
+
+    def _batches(self, positions: np.ndarray) -> list[list[int]]:
+        b = self.batch_size
+        stop = len(positions) - (len(positions) % b if self.drop_last else 0)
+        return [positions[k:k + b].tolist() for k in range(0, stop, b)]
+
+    def _stream_batches(self) -> list[list[list[int]]]:
+        return [self._batches(p) for p in self._stream_positions()]
+
+    def __iter__(self) -> Iterator[list[int]]:
+        for round_ in itertools.zip_longest(*self._stream_batches()):
+            yield from (batch for batch in round_ if batch is not None)
+
+    def __len__(self) -> int:
+        return sum(len(b) for b in self._stream_batches())
