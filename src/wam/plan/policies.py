@@ -273,9 +273,9 @@ def make_policy(
 
         proposal = ProposalModel.load(proposal, device=device)
     if isinstance(world_model, (str, Path)):
-        from wam.train.checkpoint import WorldModel
+        from wam.train.onnx_predictor import load_world_model  # a run folder, or an ONNX export
 
-        world_model = WorldModel.load(world_model, device=device)
+        world_model = load_world_model(world_model, device=device)
     if isinstance(sac, (str, Path)):
         from wam.plan.sac import SacActor
 
