@@ -117,3 +117,12 @@ def test_two_forked_workers_deliver_the_split_once(chunked_store):
         torch.testing.assert_close(batch["x"], resident.x[pos])
         seen += pos
     assert sorted(seen) == list(range(len(resident)))
+
+
+def test_bench_data_prints_samples_per_second(chunked_store, capsys):
+    from wam.cli.main import main
+
+    assert main(["bench", "data", str(chunked_store.path), "--batch-size", "4", "--workers", "0",
+                 "--seconds", "0.3"]) == 0
+    out = capsys.readouterr().out
+    assert "load average" in out and "samples/s" in out

@@ -168,3 +168,26 @@ def test_bad_paths_formats_and_folders_are_one_line_errors(tmp_path, exported, s
         with pytest.raises(InputError, match="tensorrt needs"):
             export(run, fmt="tensorrt", out=tmp_path / "trt")
         assert not (tmp_path / "trt").exists()
+
+
+def test_the_cli_exports_and_names_what_tensorrt_lacks(exported, tmp_path, capsys):
+    from wam.cli.main import main
+
+    run, _, _ = exported
+    assert main(["export", str(run), "--format", "onnx", "--out", str(tmp_path / "e"), "--samples", "4"]) == 0
+    line = capsys.readouterr().out
+    assert "opset 17" in line and "max |error|" in line
+    assert OnnxWorldModel(tmp_path / "e").config.roi_cells == 50
+    if tensorrt_missing():
+        assert main(["export", str(run), "--format", "tensorrt", "--out", str(tmp_path / "t")]) == 1
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "tensorrt" in err and not (tmp_path / "t").exists()
+
+
+def test_bench_infer_times_the_onnxruntime_backend(capsys):
+    from wam.cli.main import main
+
+    assert main(["bench", "infer", "--model", "dignet-s", "--device", "cpu", "--roi", "25", "--repeats", "2",
+                 "--backend", "onnxruntime"]) == 0
+    out = capsys.readouterr().out
+    assert "onnxruntime: batch-1" in out and "batch-5" in out

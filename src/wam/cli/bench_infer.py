@@ -1,4 +1,5 @@
-"""``wam bench infer``: median batch-1 and batch-5 forward latency of a world model, eager and graphed."""
+"""``wam bench infer``: median batch-1 and batch-5 forward latency of a world model, eager and graphed,
+or exported and run by onnxruntime or TensorRT (``--backend``)."""
 
 from __future__ import annotations
 
@@ -17,6 +18,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--roi", type=int, default=50, help="ROI side in cells")
     parser.add_argument("--repeats", type=int, default=200)
     parser.add_argument("--bf16", action="store_true", help="bf16 autocast (the paper's figures are FP32)")
+    parser.add_argument("--backend", default="torch", choices=("torch", "onnxruntime", "tensorrt"),
+                        help="torch (eager and CUDA graph), or the model exported to ONNX and run by "
+                             "onnxruntime or TensorRT (--bf16 there: an FP16 engine)")
 
 
 def _fmt(lat) -> str:
@@ -38,6 +42,16 @@ def run(args: argparse.Namespace) -> int:
         from wam.train.models import build_model
 
         model, name, channels, roi = build_model(args.model), args.model, 6, args.roi
+    if args.backend != "torch":
+        from wam.export.latency import exported_latency
+
+        lat = exported_latency(model, backend=args.backend, in_channels=channels, roi_cells=roi,
+                               device=str(dev), repeats=args.repeats, fp16=args.bf16)
+        precision = ("fp16" if args.bf16 else "fp32") if args.backend == "tensorrt" else "fp32"
+        print(f"{name} infer on {device_name(dev)}, {args.backend} ({precision}, ROI {roi}, "
+              f"median of {args.repeats}):")
+        print(f"  {args.backend}: {_fmt(lat)}")
+        return 0
     lat = measure_latency_modes(model, in_channels=channels, roi_cells=roi, device=dev, repeats=args.repeats,
                                 autocast=args.bf16)
     print(f"{name} infer on {device_name(dev)} ({'bf16' if args.bf16 else 'fp32'}, ROI {roi}, "

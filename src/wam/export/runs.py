@@ -48,7 +48,9 @@ __all__ = [
     "WORLD_MODEL_ONNX",
     "ExportCheckError",
     "TensorRTForward",
+    "build_tensorrt_engine",
     "export",
+    "export_onnx_graph",
     "exporters",
     "path_kind",
     "register_exporter",
@@ -139,8 +141,9 @@ def _publish(tmp: Path, out: Path, manifest: dict) -> dict:
     return manifest
 
 
-def _onnx_export(module: torch.nn.Module, args: tuple, path: Path, *, inputs: list[str], outputs: list[str],
-                 opset: int) -> None:
+def export_onnx_graph(module: torch.nn.Module, args: tuple, path: Path, *, inputs: list[str],
+                      outputs: list[str], opset: int) -> None:
+    """Trace ``module`` on ``args`` into an ONNX file with a dynamic batch axis on every input and output."""
     try:
         import onnx  # noqa: F401  (torch.onnx.export needs it)
     except ImportError as err:
@@ -221,7 +224,7 @@ def _export_world_model_onnx(run: Path, out: Path, *, store: str | None = None, 
     tmp = _staging(out)
     try:
         example = torch.from_numpy(x[: min(2, len(x))])
-        _onnx_export(model, (example,), tmp / WORLD_MODEL_ONNX, inputs=["x"],
+        export_onnx_graph(model, (example,), tmp / WORLD_MODEL_ONNX, inputs=["x"],
                      outputs=["delta_h_n", "volume_n"], opset=opset)
         with torch.inference_mode():
             dh, vol = model(torch.from_numpy(x))
@@ -317,7 +320,8 @@ def _export_proposal_onnx(run: Path, out: Path, *, samples: int = 64, opset: int
         example = tuple(torch.from_numpy(a[:2]) for a in (x, k, height, cond))
         names = ["x", "k", "height_m", "cond"]
         with _traceable_gradient():
-            _onnx_export(module, example, tmp / DENOISER_ONNX, inputs=names, outputs=["eps"], opset=opset)
+            export_onnx_graph(module, example, tmp / DENOISER_ONNX, inputs=names, outputs=["eps"],
+                              opset=opset)
         with torch.inference_mode():
             ref = module(*(torch.from_numpy(a) for a in (x, k, height, cond))).numpy()
         (got,) = _ort_session(tmp / DENOISER_ONNX).run(None, dict(zip(names, (x, k, height, cond),
@@ -358,7 +362,9 @@ def _shape_profile(inputs: dict[str, list], batch: int) -> dict[str, tuple[int, 
     return {name: tuple(batch if d == "batch" else int(d) for d in dims) for name, dims in inputs.items()}
 
 
-def _build_engine(onnx_path: Path, inputs: dict[str, list], *, fp16: bool, max_batch: int) -> bytes:
+def build_tensorrt_engine(onnx_path: Path, inputs: dict[str, list], *, fp16: bool, max_batch: int) -> bytes:
+    """A serialized TensorRT engine of an ONNX file, for batches 1 to ``max_batch`` (``inputs``: name ->
+    dims with ``"batch"`` for the batch axis)."""
     import tensorrt as trt
 
     logger = trt.Logger(trt.Logger.WARNING)
@@ -437,7 +443,7 @@ def _export_tensorrt(path: Path, out: Path, *, fp16: bool = False, max_batch: in
         path, out, **options)
     onnx_name = manifest["files"]["onnx"]
     engine_name = WORLD_MODEL_ENGINE if kind == "world-model" else DENOISER_ENGINE
-    engine = _build_engine(out / onnx_name, manifest["inputs"], fp16=fp16, max_batch=int(max_batch))
+    engine = build_tensorrt_engine(out / onnx_name, manifest["inputs"], fp16=fp16, max_batch=int(max_batch))
     # The engine against the ONNX check's reference: onnxruntime's outputs on a batch of up to max_batch.
     session = _ort_session(out / onnx_name)
     rng = np.random.default_rng(0)
