@@ -165,7 +165,7 @@ def test_bad_paths_formats_and_folders_are_one_line_errors(tmp_path, exported, s
         export(run, fmt="onnx", out=busy, samples=2)
     assert (busy / "notes.txt").read_text() == "mine"
     if tensorrt_missing():
-        with pytest.raises(InputError, match="tensorrt needs"):
+        with pytest.raises(InputError, match="tensorrt: this machine lacks"):
             export(run, fmt="tensorrt", out=tmp_path / "trt")
         assert not (tmp_path / "trt").exists()
 

@@ -436,8 +436,8 @@ def _export_tensorrt(path: Path, out: Path, *, fp16: bool = False, max_batch: in
                      **options: Any) -> dict:
     missing = tensorrt_missing()
     if missing:
-        raise InputError(f"--format tensorrt needs {missing}; this machine lacks it "
-                         "(--format onnx works without them)")
+        raise InputError(f"--format tensorrt: this machine lacks {missing} "
+                         "(--format onnx needs neither)")
     kind = path_kind(path)
     manifest = (_export_world_model_onnx if kind == "world-model" else _export_proposal_onnx)(
         path, out, **options)
