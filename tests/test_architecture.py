@@ -22,6 +22,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("wam.datasets", "wam.check"),
     ("wam.train",),
     ("wam.plan",),
+    ("wam.export",),
     ("wam.cli", "wam.reproduce"),
 )
 
