@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from wam.cli import options
+
 __all__ = ["COMMAND", "HELP", "add_arguments", "run"]
 
 COMMAND = ("bench", "data")
@@ -12,12 +14,14 @@ HELP = "samples/s of a torch DataLoader over a store split (chunk-ordered; optio
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("store", help="sample store directory")
-    parser.add_argument("--split", default="train")
+    parser.add_argument("--split", default="train", choices=("train", "val", "test"), help="split to read")
     parser.add_argument("--inputs", default="H+N+A", help="input channel subset")
-    parser.add_argument("--batch-size", type=int, default=32)
-    parser.add_argument("--workers", type=int, default=2, help="DataLoader worker processes")
-    parser.add_argument("--window-chunks", type=int, default=4, help="store chunks shuffled together")
-    parser.add_argument("--seconds", type=float, default=20.0, help="stop timing after this long")
+    parser.add_argument("--batch-size", type=options.count(1), default=32, help="samples per batch")
+    parser.add_argument("--workers", type=options.count(0), default=2, help="DataLoader worker processes")
+    parser.add_argument("--window-chunks", type=options.count(1), default=4,
+                        help="store chunks shuffled together")
+    parser.add_argument("--seconds", type=options.positive, default=20.0,
+                        help="stop timing after this long [s]")
     parser.add_argument("--random", action="store_true",
                         help="also time a plain shuffled DataLoader (random order: a chunk decoded per miss)")
 

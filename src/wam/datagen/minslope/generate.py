@@ -29,7 +29,7 @@ from wam.datagen.minslope.behaviour import BehaviourPolicy, volume_stratum
 from wam.datagen.minslope.env import MinSlopeEnv
 from wam.datagen.minslope.materials import MATERIALS
 from wam.datagen.minslope.piles import geometries
-from wam.errors import InputError
+from wam.errors import InputError, StoreError
 from wam.geometry.bucket import Bucket
 from wam.geometry.roi import roi_spec
 
@@ -229,7 +229,7 @@ def generate(
 def _refuse_other_version(out: Path) -> None:
     """An existing store at ``out`` must come from this generator version: old and new physics
     never share a store."""
-    from wam.schemas.store import SampleStore, StoreError
+    from wam.schemas.store import SampleStore
 
     if not out.exists():
         return
