@@ -20,6 +20,7 @@ GROUPS: dict[str, str] = {
     "convert": "convert recorded or exported files of a domain into a sample store",
     "bench": "measure the speed of a stage and print the figure",
     "plan": "train proposal models and policies, and evaluate closed-loop depletion",
+    "import": "rebuild a sample store from an exported HDF5 file or Hugging Face folder",
 }
 # Order in which top-level commands are listed; unknown ones follow alphabetically.
 ORDER = ("demo", "generate", "convert", "validate", "inspect", "models", "train", "evaluate", "table",
