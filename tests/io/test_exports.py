@@ -116,7 +116,8 @@ def test_cli_export_then_import_both_formats(source, tmp_path, capsys):
     parser = argparse.ArgumentParser()
     add_store_export_options(parser, with_common=True)
     for fmt, out in (("hdf5", tmp_path / "s.h5"), ("hf", tmp_path / "hf")):
-        assert run_store_export(parser.parse_args([str(source.path), "--format", fmt, "--out", str(out)])) == 0
+        args = parser.parse_args([str(source.path), "--format", fmt, "--out", str(out)])
+        assert run_store_export(args) == 0
         assert main(["import", fmt, str(out), "--out", str(tmp_path / f"back-{fmt}")]) == 0
         assert_same_store(source, SampleStore.open(tmp_path / f"back-{fmt}"))
     assert main(["import", "hf", str(tmp_path / "s.h5"), "--out", str(tmp_path / "x")]) == 1
