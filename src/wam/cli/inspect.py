@@ -171,6 +171,8 @@ def draw_samples(store, path: str, *, k: int = 4) -> list[int]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from wam.train.picture import roi_axes, roi_extent
+
     k = max(1, min(int(k), store.n))
     idx = np.unique(np.linspace(0, store.n - 1, k).round().astype(int)).tolist()
     data = {
@@ -187,7 +189,7 @@ def draw_samples(store, path: str, *, k: int = 4) -> list[int]:
             "volume_valid",
         )
     }
-    extent = (0.0, store.roi_size_m, 0.0, store.roi_size_m)
+    extent = roi_extent(store.roi_cells)
     fig, axes = plt.subplots(len(idx), 5, figsize=(15, 3.0 * len(idx)), squeeze=False)
     dmax = float(np.nanmax(np.abs(data["delta_h"]))) if np.isfinite(data["delta_h"]).any() else 1.0
     titles = ("height H [m]", "normals (n+1)/2 as RGB", "sweep m", "dig depth d [m]", "delta_h [m]")
@@ -211,8 +213,7 @@ def draw_samples(store, path: str, *, k: int = 4) -> list[int]:
             if kw is not None:
                 fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
             ax.set_title(titles[col] if row == 0 else "", fontsize=9)
-            ax.set_xticks([])
-            ax.set_yticks([])
+            roi_axes(ax, store.roi_cells, labels=col > 0 and row == len(idx) - 1)
         vol = f"V = {data['volume'][row]:.2f} m^3" if data["volume_valid"][row] else "V unlabelled"
         axes[row, 0].set_ylabel(
             f"#{i} ep {data['episode'][row]}\n{('train', 'val', 'test')[data['split'][row]]}, {vol}",

@@ -12,7 +12,30 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["draw_predictions"]
+__all__ = ["draw_predictions", "roi_axes", "roi_extent"]
+
+
+def roi_extent(roi_cells: int) -> tuple[float, float, float, float]:
+    """``imshow`` extent (x_min, x_max, y_min, y_max) [m] of an R x R ROI in its frame."""
+    from wam.geometry.roi import roi_spec
+
+    spec = roi_spec(int(roi_cells))
+    return (spec.x_min_m, spec.x_min_m + spec.size_m, spec.y_min_m, spec.y_min_m + spec.size_m)
+
+
+def roi_axes(ax: Any, roi_cells: int, *, labels: bool = True) -> None:
+    """Axes in metres of the ROI frame and, for a local ROI, an arrow along the approach heading (+x)."""
+    from wam.geometry.roi import roi_spec
+
+    spec = roi_spec(int(roi_cells))
+    ax.tick_params(labelsize=6)
+    if labels:
+        ax.set_xlabel("world x [m]" if spec.world_fixed else "x [m] (approach)", fontsize=7)
+        ax.set_ylabel("world y [m]" if spec.world_fixed else "y [m]", fontsize=7)
+    if not spec.world_fixed:
+        x0, y0 = spec.x_min_m + 0.05 * spec.size_m, spec.y_min_m + 0.08 * spec.size_m
+        ax.annotate("", xy=(x0 + 0.3 * spec.size_m, y0), xytext=(x0, y0),
+                    arrowprops={"arrowstyle": "->", "color": "orange", "lw": 1.5})
 
 
 def draw_predictions(run_dir: str | os.PathLike, store: Any, split: str, path: str | os.PathLike, *,
@@ -43,7 +66,7 @@ def draw_predictions(run_dir: str | os.PathLike, store: Any, split: str, path: s
     valid = data["valid"].astype(bool)
     true_dh = np.where(valid, data["delta_h"], np.nan)
     scale = float(np.nanmax(np.abs(true_dh))) if np.isfinite(true_dh).any() else 1.0
-    extent = (0.0, store.roi_size_m, 0.0, store.roi_size_m)
+    extent = roi_extent(store.roi_cells)
     fig, axes = plt.subplots(len(pick), 4, figsize=(12, 3.0 * len(pick)), squeeze=False)
     titles = ("height H [m], sweep outlined", "true delta_h [m]", "predicted delta_h [m]",
               "predicted - true [m]")
@@ -61,8 +84,7 @@ def draw_predictions(run_dir: str | os.PathLike, store: Any, split: str, path: s
                 ax.contour(data["sweep"][row].T, levels=[0.5], colors="w", linewidths=0.8, origin="lower",
                            extent=extent)
             ax.set_title(titles[col] if row == 0 else "", fontsize=9)
-            ax.set_xticks([])
-            ax.set_yticks([])
+            roi_axes(ax, store.roi_cells, labels=col > 0 and row == len(pick) - 1)
         truth = f"{data['volume'][row]:.2f}" if data["volume_valid"][row] else "-"
         axes[row, 0].set_ylabel(f"#{pick[row]} ep {data['episode'][row]}\nV true {truth}, "
                                 f"pred {pred_v[row]:.2f} m^3", fontsize=8)
