@@ -46,3 +46,45 @@ def test_episode_truncates_at_the_scoop_limit():
     env.reset(seed=1)
     flags = [env.step(env.action_space.sample())[2:4] for _ in range(3)]
     assert flags[-1] == (False, True) and all(f == (False, False) for f in flags[:-1])
+
+
+def test_make_without_importing_wam_first_and_the_entry_point(tmp_path):
+    import subprocess
+    import sys
+    import tomllib
+    from importlib.metadata import EntryPoint
+    from pathlib import Path
+
+    code = ("import gymnasium, sys; env = gymnasium.make('wam.datagen.minslope.gym_env:wam/MinSlope-v0', "
+            "max_scoops=2); print(env.spec.max_episode_steps, env.reset(seed=0)[0].shape)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                         check=True)
+    assert out.stdout.split() == ["1600", "(231,)"]
+    assert gym.spec(ENV_ID).max_episode_steps == 1600
+    pyproject = tomllib.loads((Path(__file__).parents[2] / "pyproject.toml").read_text())
+    entries = pyproject["project"]["entry-points"]["gymnasium.envs"]
+    for name, value in entries.items():
+        EntryPoint(name, value, "gymnasium.envs").load()()  # resolves and registers (idempotent)
+    assert ENV_ID in gym.registry
+
+
+def test_rgb_array_render_shows_the_last_scoop_and_both_checkers_pass():
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make(ENV_ID, max_scoops=4, render_mode="rgb_array")
+    check_env(env.unwrapped)
+    sb3 = pytest.importorskip("stable_baselines3.common.env_checker")
+    sb3.check_env(env.unwrapped, warn=True)
+    env.reset(seed=2)
+    before = env.render()
+    assert before.shape == (300, 300, 3) and before.dtype == np.uint8
+    red = before[..., 0].astype(int) - before[..., 1]
+    for _ in range(4):
+        *_, info = env.step(np.array([0, 0, 0, 0.5, 0.5, 0, 0], np.float32))
+        if info["volume_m3"] > 0.5:
+            break
+    after = env.render()
+    assert info["volume_m3"] > 0.5
+    changed = (after[..., 0].astype(int) - after[..., 1] > 100) & ~(red > 100)
+    assert changed.sum() > 20  # the scoop's cells are tinted red
+    assert (after == 255).all(axis=-1).sum() > 10  # the approach line is drawn in white
