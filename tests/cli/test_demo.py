@@ -23,6 +23,6 @@ def test_every_demo_step_parses_as_a_wam_command(tmp_path: Path, size: str):
 @pytest.mark.slow
 def test_tiny_demo_runs_end_to_end(tmp_path: Path):
     assert main(["demo", "--out", str(tmp_path), "--size", "tiny", "--device", "cpu"]) == 0
-    for produced in ("minslope.zarr/zarr.json", "samples.png", "plan/table5.md", "tables/arch.md",
-                     "tables/cross_domain.md"):
+    for produced in ("minslope.zarr/zarr.json", "samples.png", "plan/table5.md", "plan/progress.md",
+                     "tables/arch.md", "tables/cross_domain.md"):
         assert (tmp_path / produced).exists(), produced

@@ -69,6 +69,15 @@ def test_outputs_written(results, tmp_path):
     assert len(rows) == 8 and {r["policy"] for r in rows} == {"wam", "diffusion-direct"}
     assert "Diffusion-5+WM | 3/4" in (tmp_path / "table5.md").read_text()
     assert json.loads((tmp_path / "paired.json").read_text())["pairs"][0]["a"] == "wam"
+    # The equal-scoop table: every episode compared after the fewest scoops any ran (380).
+    progress = (tmp_path / "progress.md").read_text()
+    assert "after the first 380 scoops" in progress and "wam reproduce table5" in progress
+    wam = [r for r in results if r.policy == "wam"]
+    row = next(line for line in progress.splitlines() if line.startswith("| Diffusion-5+WM |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == "4" and cells[4:] == ["9.0", "3/4"]
+    assert float(cells[2]) == pytest.approx(sum(100 * r.remaining[379] for r in wam) / 4, abs=0.05)
+    assert float(cells[3]) == pytest.approx(sum(r.mean_load_m3 for r in wam) / 4, abs=0.005)
     for png in ("paired_n10.png", "residual_vs_scoops.png"):
         assert (tmp_path / png).stat().st_size > 1000
     # Only pairs with episodes of both policies get a scatter.

@@ -116,7 +116,10 @@ def run(args: argparse.Namespace) -> int:
             raise WamError(f"demo step {k} ({title}) failed with exit status {rc}")
         print(f"   ({time.perf_counter() - t:.1f} s)", flush=True)
     print(f"\n== wam demo finished in {time.perf_counter() - t0:.0f} s; everything is in {out}/", flush=True)
-    for path in (out / "tables" / "arch.md", out / "tables" / "cross_domain.md", out / "plan" / "table5.md"):
+    # The closed loops are too short to reach the 10 % threshold, so the demo shows the policies after
+    # equal scoop counts (plan/progress.md), not Table V's success and N10.
+    tables = (out / "tables" / "arch.md", out / "tables" / "cross_domain.md", out / "plan" / "progress.md")
+    for path in tables:
         if path.is_file():
             print(f"\n{path}:\n{path.read_text()}")
     sys.stdout.flush()

@@ -7,6 +7,8 @@ Outputs in ``out_dir``:
 - ``episodes.csv``: the per-episode table (success, N10, scoops, terminal residual, mean load, decision ms);
 - ``table5.csv`` / ``table5.md``: success, mean N10 over successes (failures right-censored, counted
   apart), mean terminal residual % and mean load over all episodes, per policy;
+- ``progress.md``: every policy after the same number of scoops K (the fewest any episode ran):
+  remaining volume, mean load and decision time, what a run too short to reach the threshold shows;
 - ``paired.json``: the paired N10 comparison of WAM with Diffusion-direct (and of Geometric-5+WM with
   Geometric-heuristic);
 - ``paired_n10.png`` (WAM vs diffusion-direct), ``paired_n10_A_vs_B.png`` for the other pairs, and
@@ -37,6 +39,7 @@ from wam.plan.policies import POLICY_NAMES, POLICY_NEEDS
 __all__ = [
     "DISPLAY_NAMES",
     "EvalSettings",
+    "equal_scoops_table",
     "evaluate",
     "load_results",
     "paired_n10",
@@ -87,6 +90,35 @@ def table_v(results: Sequence[EpisodeResult], *, policies: Sequence[str] | None 
             }
         )
     return rows
+
+
+def equal_scoops_table(
+    results: Sequence[EpisodeResult], *, policies: Sequence[str] | None = None
+) -> tuple[int, list[dict]]:
+    """Every policy after the same number of scoops K, the fewest any episode ran (so all compare).
+
+    Returns:
+        K and one row per policy: episodes, mean remaining volume after K scoops [%], mean load over
+        the first K scoops [m^3], median decision time [ms] and the episodes that reached the threshold.
+    """
+    k = min((r.n_scoops for r in results), default=0)
+    policies = list(policies or dict.fromkeys(r.policy for r in results))
+    rows = []
+    for p in policies:
+        rs = [r for r in results if r.policy == p]
+        if not rs or k == 0:
+            continue
+        ms = [r.timing_ms.get("total", {}).get("median", math.nan) for r in rs]
+        rows.append({
+            "policy": p,
+            "name": DISPLAY_NAMES.get(p, p),
+            "episodes": len(rs),
+            "remaining_pct": float(np.mean([100.0 * r.remaining[k - 1] for r in rs])),
+            "mean_load_m3": float(np.mean([np.mean(r.volumes_m3[:k]) for r in rs])),
+            "decision_ms_median": float(np.nanmedian(ms)) if np.isfinite(ms).any() else math.nan,
+            "reached": sum(r.success for r in rs),
+        })
+    return k, rows
 
 
 def paired_n10(results: Sequence[EpisodeResult], a: str, b: str) -> dict | None:
@@ -301,6 +333,16 @@ def write_outputs(
                 + (f" (Wilcoxon p = {p['wilcoxon_p']:.2g})" if "wilcoxon_p" in p else "")
             )
     (out / "table5.md").write_text("\n".join(lines) + "\n")
+    k, progress = equal_scoops_table(results, policies=policies)
+    episodes = sorted({r.episode for r in results})
+    text = [f"Short run: {len(episodes)} test episode(s) per policy, compared after the first {k} scoops of "
+            "each. Success and N10 need episodes run to 10 % remaining volume (up to 1600 scoops): "
+            "`wam reproduce table5` runs the full Table V.", "",
+            f"| Policy | Episodes | Remaining after {k} scoops (%) | Mean load, first {k} (m^3) | "
+            "Decision ms (median) | Reached 10 % |", "| --- | --- | --- | --- | --- | --- |"]
+    text += [f"| {r['name']} | {r['episodes']} | {r['remaining_pct']:.1f} | {r['mean_load_m3']:.2f} | "
+             f"{_fmt(r['decision_ms_median'], '.1f')} | {r['reached']}/{r['episodes']} |" for r in progress]
+    (out / "progress.md").write_text("\n".join(text) + "\n")
     (out / "paired.json").write_text(json.dumps({"pairs": pairs, "meta": meta or {}}, indent=2))
     for a, b in PAIRS:  # the headline pair keeps the plain name
         name = "paired_n10.png" if (a, b) == PAIRS[0] else f"paired_n10_{a}_vs_{b}.png"
