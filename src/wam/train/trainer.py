@@ -43,6 +43,7 @@ from wam.train.checkpoint import (
     save_weights,
 )
 from wam.train.config import TrainConfig
+from wam.train.events import EpochEvents
 from wam.train.loss import pixel_weights, world_model_loss
 from wam.train.metrics import MetricAccumulator
 
@@ -440,6 +441,7 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
     epoch_estimate = float(history[-1]["epoch_s"]) if history and "epoch_s" in history[-1] else None
     budget = config.time_budget_s
     epochs_this_call = 0
+    events = EpochEvents(run) if dist.main else None
     for epoch in range(start_epoch, config.epochs):
         elapsed = time.perf_counter() - t_start
         if budget is not None and epoch_estimate is not None and elapsed + epoch_estimate > budget:
@@ -513,6 +515,7 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
                                  "scheduler": sched.state_dict(), "rng": _rng_state(), "epoch": epoch + 1,
                                  "best_val_loss": best, "best_epoch": best_epoch, "bad_epochs": bad}, run)
             save_history(history, run / HISTORY)
+            events.write(row)
             finished = stop or epoch + 1 >= config.epochs
             config.save(run / CONFIG, extra={
                 "status": status if finished else "running", "epoch": epoch + 1, "best_epoch": best_epoch,
@@ -525,6 +528,7 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
         if stop:
             break
     if dist.main:
+        events.close()
         if status == "time-budget" or not history:
             config.save(run / CONFIG, extra={"status": "time-budget" if history else "running",
                                              "epoch": len(history), "best_epoch": best_epoch,
