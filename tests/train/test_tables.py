@@ -25,7 +25,7 @@ def evaluated_run(module_store, tmp_path_factory):
     # The CLI's --model takes a registered name; the smallest registered model keeps this fast.
     assert main(["train", "--data", str(module_store.path), "--model", "unet", "--out", str(run),
                  "--epochs", "1", "--batch-size", "8", "--device", "cpu"]) == 0
-    assert main(["evaluate", str(run), "--split", "val", "--device", "cpu"]) == 0
+    assert main(["evaluate", str(run), "--split", "val", "--device", "cpu", "--latency"]) == 0
     assert main(["evaluate", str(run), "--split", "test", "--device", "cpu", "--no-latency"]) == 0
     return run
 

@@ -8,7 +8,7 @@ import json
 __all__ = ["COMMAND", "HELP", "add_arguments", "run"]
 
 COMMAND = "evaluate"
-HELP = "evaluate a trained run on a store split (metrics JSON, latency)"
+HELP = "evaluate a trained run on a store split (metrics JSON; --latency also times the model)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -18,7 +18,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", default="auto")
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--out", default=None, help="JSON path (default RUN/metrics_<split>.json)")
-    parser.add_argument("--no-latency", action="store_true", help="skip the latency measurement")
+    parser.add_argument("--latency", action=argparse.BooleanOptionalAction, default=False,
+                        help="also time batch-1 and batch-5 forwards (the tables' latency columns; on a CPU "
+                        "this takes longer than the metrics); off by default")
     parser.add_argument("--png", metavar="FILE", default=None,
                         help="also draw predicted beside true delta_h for --samples samples of the split")
     parser.add_argument("--samples", type=int, default=4, metavar="K", help="samples to draw with --png (4)")
@@ -28,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
     from wam.train.evaluate import evaluate_run, metrics_path
 
     record = evaluate_run(args.run_dir, data=args.data, split=args.split, device=args.device,
-                          batch_size=args.batch_size, out=args.out, latency=not args.no_latency)
+                          batch_size=args.batch_size, out=args.out, latency=args.latency)
     keys = ("model", "inputs", "domain", "split", "split_n", "terrain_mae_m", "changed_mae_m", "changed_iou",
             "volume_mae_m3", "latency_b1_ms", "latency_b5_ms", "device")
     print(json.dumps({k: record.get(k) for k in keys}, indent=2))

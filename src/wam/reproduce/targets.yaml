@@ -35,7 +35,7 @@ variables:
   epochs: 100
   batch_size: 32
   row_model: dignet-l     # the model of every cross-domain row
-  evaluate_flag: ""       # one more `wam evaluate` flag: --no-latency skips timing the model
+  evaluate_flag: "--latency"  # one more `wam evaluate` flag: --no-latency skips timing the model
   # Table V
   plan_episodes: 32
   sac_steps: 300000
