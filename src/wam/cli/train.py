@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from wam.cli.config_file import add_config_option, resolve_config
 from wam.datasets.channels import INPUT_SETS
 
 __all__ = ["COMMAND", "HELP", "add_arguments", "run"]
@@ -12,7 +13,8 @@ COMMAND = "train"
 HELP = "train a world model (dignet-l, unet, ...) on a sample store"
 DESCRIPTION = ("Train a world model f(H, n, m, d) -> (delta_h, V) on the train split of a store, with early "
                "stopping on its val split. The run folder holds weights, config, normalization and history; "
-               "re-running the same command resumes it.")
+               "re-running the same command resumes it. --config FILE.yaml reads any option from a file "
+               "(keys as the option names); options on the command line override it.")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,11 +39,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="capture the whole training step in a CUDA graph (CUDA only; default on)")
     parser.add_argument("--channels-last", action=argparse.BooleanOptionalAction, default=False,
                         help="NHWC memory format on CUDA (default off: measured slower)")
+    add_config_option(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     from wam.train.config import TrainConfig
     from wam.train.trainer import train
+
+    resolve_config(args)
 
     config = TrainConfig(model=args.model, data=args.data, inputs=args.inputs, epochs=args.epochs,
                          batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device,
