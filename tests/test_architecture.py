@@ -18,7 +18,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("wam.errors", "wam.progress"),
     ("wam.geometry", "wam.io"),
     ("wam.schemas",),
-    ("wam.datagen", "wam.adapters"),
+    ("wam.datagen", "wam.adapters", "wam.interop"),
     ("wam.datasets", "wam.check"),
     ("wam.train",),
     ("wam.plan",),

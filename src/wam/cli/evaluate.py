@@ -10,7 +10,7 @@ from wam.cli import options
 __all__ = ["COMMAND", "HELP", "add_arguments", "run"]
 
 COMMAND = "evaluate"
-HELP = "evaluate a trained run on a store split (metrics JSON, latency)"
+HELP = "evaluate a trained run on a store split (metrics JSON; --latency also times the model)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -20,7 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     options.add_device(parser)
     parser.add_argument("--batch-size", type=options.count(1), default=256, help="samples per forward pass")
     parser.add_argument("--out", default=None, help="JSON path (default RUN/metrics_<split>.json)")
-    parser.add_argument("--no-latency", action="store_true", help="skip the latency measurement")
+    parser.add_argument("--latency", action=argparse.BooleanOptionalAction, default=False,
+                        help="also time batch-1 and batch-5 forwards (the tables' latency columns; on a CPU "
+                        "this takes longer than the metrics); off by default")
     parser.add_argument("--png", metavar="FILE", default=None,
                         help="also draw predicted beside true delta_h for --samples samples of the split")
     parser.add_argument("--samples", type=options.count(1), default=4, metavar="K",
@@ -38,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
         check_store(args.data or TrainConfig.load(f"{args.run_dir}/config.json")[0].data, for_training=False)
 
     record = evaluate_run(args.run_dir, data=args.data, split=args.split, device=args.device,
-                          batch_size=args.batch_size, out=args.out, latency=not args.no_latency)
+                          batch_size=args.batch_size, out=args.out, latency=args.latency)
     say = (lambda _s: None) if args.quiet else print
     keys = ("model", "inputs", "domain", "split", "split_n", "terrain_mae_m", "changed_mae_m", "changed_iou",
             "volume_mae_m3", "latency_b1_ms", "latency_b5_ms", "device")

@@ -36,6 +36,7 @@ GROUPS: dict[str, str] = {
     "bench": "measure the speed of a stage and print the figure",
     "check": "run the physical credibility checks of the simulated domains",
     "plan": "train proposal models and policies, and evaluate closed-loop depletion",
+    "import": "rebuild a sample store from an exported HDF5 file or Hugging Face folder",
 }
 # Order in which top-level commands are listed; unknown ones follow alphabetically.
 ORDER = ("demo", "generate", "convert", "validate", "inspect", "models", "train", "evaluate", "table",

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 
 from wam.cli import options
+from wam.cli.config_file import add_config_option, resolve_config
 from wam.train.config import TrainConfig
 
 __all__ = ["COMMAND", "HELP", "add_arguments", "run"]
@@ -16,7 +17,8 @@ COMMAND = "train"
 HELP = "train a world model (dignet-l, unet, ...) on a sample store"
 DESCRIPTION = ("Train a world model f(H, n, m, d) -> (delta_h, V) on the train split of a store, with early "
                "stopping on its val split. The run folder holds weights, config, normalization and history; "
-               "re-running the same command resumes it.")
+               "re-running the same command resumes it. --config FILE.yaml reads any option from a file "
+               "(keys as the option names); options on the command line override it.")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -24,6 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     options.add_config(parser, TrainConfig, required=("data",))
     options.add_progress(parser, quiet_help="print nothing but errors (no per-epoch lines, no summary)")
     parser.add_argument("--skip-checks", action="store_true", help="use a store its checks refuse")
+    add_config_option(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -33,6 +36,7 @@ def run(args: argparse.Namespace) -> int:
     from wam.train.models import MODELS
     from wam.train.trainer import train
 
+    resolve_config(args)
     config = options.config_from_args(TrainConfig, args)
     if not args.skip_checks:
         check_store(config.data)

@@ -44,6 +44,7 @@ from wam.train.checkpoint import (
 from wam.train.config import TrainConfig
 from wam.train.cuda_graph import StaticGraph, on_side_stream
 from wam.train.device import get_device
+from wam.train.events import EpochEvents
 from wam.train.loss import pixel_weights, world_model_loss
 from wam.train.metrics import MetricAccumulator
 
@@ -566,6 +567,7 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
     epoch_estimate = float(history[-1]["epoch_s"]) if history and "epoch_s" in history[-1] else None
     budget = config.time_budget_s
     epochs_this_call = 0
+    events = EpochEvents(run) if dist.main else None
     for epoch in range(state.start_epoch, config.epochs):
         elapsed = time.perf_counter() - t_start
         if budget is not None and epoch_estimate is not None and elapsed + epoch_estimate > budget:
@@ -598,9 +600,12 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
         if dist.main:
             _save_epoch(run, config, model, opt, sched, state, epoch=epoch, improved=improved, status=status,
                         n_params=n_params)
+            events.write(row)
         say(_epoch_line(row, config.epochs, improved=improved))
         if stop:
             break
+    if dist.main:
+        events.close()
     if dist.main and (status == "time-budget" or not history):
         config.save(run / CONFIG, extra={"status": "time-budget" if history else "running",
                                          "epoch": len(history), "best_epoch": state.best_epoch,
