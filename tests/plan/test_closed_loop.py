@@ -53,7 +53,9 @@ def test_wam_picks_the_largest_predicted_volume(small_env_factory, untrained_pro
 
 
 def test_registry_names_and_missing_models():
-    assert set(POLICY_NAMES) == {"diffusion-direct", "wam", "geometric-heuristic", "geometric-wm", "sac"}
+    assert set(POLICY_NAMES) == {
+        "diffusion-direct", "wam", "geometric-heuristic", "geometric-wm", "sac", "wam-lookahead"
+    }
     with pytest.raises(InputError, match="--proposal"):
         make_policy("wam")
     with pytest.raises(InputError, match="unknown policy"):

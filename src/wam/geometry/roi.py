@@ -28,6 +28,7 @@ __all__ = [
     "resample_batch",
     "resample_many",
     "resample_to_roi",
+    "resample_to_world",
     "roi_frame_for",
     "roi_frames_for",
     "roi_spec",
@@ -313,3 +314,41 @@ def resample_to_roi(grid: HeightGrid, frame: RoiFrame, spec: RoiSpec) -> tuple[n
     h, v = resample_many(grid, [frame], spec)
     return h[0], v[0]
 
+
+
+def resample_to_world(values: np.ndarray, frame: RoiFrame, spec: RoiSpec, grid: HeightGrid) -> np.ndarray:
+    """ROI-frame values ``(R, R)`` (a predicted delta_h, say) bilinearly resampled onto ``grid``'s cells.
+
+    The inverse of :func:`resample_to_roi`: every world cell whose centre falls inside the ROI (and
+    whose interpolation neighbours are finite) gets a value, every other cell NaN. Returns
+    ``(nx, ny)`` float64 on ``grid``'s cells; ``grid.z`` is read only for its shape. The same
+    bilinear kernel runs with the roles of the two frames swapped (world cell centres expressed in
+    the ROI frame), over the bounding box of the ROI only.
+    """
+    v = np.ascontiguousarray(values, dtype=np.float64)
+    if v.shape != spec.shape:
+        raise InputError(f"resample_to_world: values have shape {v.shape}, the ROI is {spec.shape}")
+    nx, ny = np.shape(grid.z)
+    res = float(grid.resolution_m)
+    out = np.full((nx, ny), np.nan)
+    corners = np.array([[spec.x_min_m, spec.y_min_m], [spec.x_min_m + spec.size_m, spec.y_min_m],
+                        [spec.x_min_m, spec.y_min_m + spec.size_m],
+                        [spec.x_min_m + spec.size_m, spec.y_min_m + spec.size_m]])
+    world = frame.to_world(corners)
+    lo = np.floor((world.min(axis=0) - (grid.x0_m, grid.y0_m)) / res).astype(int)
+    hi = np.ceil((world.max(axis=0) - (grid.x0_m, grid.y0_m)) / res).astype(int)
+    i0, j0 = max(int(lo[0]), 0), max(int(lo[1]), 0)
+    i1, j1 = min(int(hi[0]), nx), min(int(hi[1]), ny)
+    if i0 >= i1 or j0 >= j1:
+        return out
+    xs = grid.x0_m + (np.arange(i0, i1) + 0.5) * res
+    ys = grid.y0_m + (np.arange(j0, j1) + 0.5) * res
+    # local = R(-heading) (world - origin) = o' + R' world with R' the rotation by -heading.
+    c, s = math.cos(frame.heading_rad), math.sin(frame.heading_rad)
+    ox, oy = -(c * frame.x_m + s * frame.y_m), s * frame.x_m - c * frame.y_m
+    box = np.empty((i1 - i0, j1 - j0))
+    valid = np.empty((i1 - i0, j1 - j0), dtype=np.uint8)
+    _bilinear_frame(v, float(spec.x_min_m), float(spec.y_min_m), float(spec.resolution_m), c, -s, ox, oy,
+                    xs, ys, box, valid)
+    out[i0:i1, j0:j1] = box
+    return out

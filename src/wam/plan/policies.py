@@ -9,6 +9,8 @@ name                   decision
 ``geometric-heuristic`` Geometric-5; execute the smallest ``J_geom``
 ``geometric-wm``       Geometric-5 ranked by the world model
 ``sac``                the deterministic SAC actor on the 231-D observation (no candidate set)
+``wam-lookahead``      Diffusion-5 ranked by a depth-D search on the predicted terrain
+                       (:mod:`wam.plan.lookahead`, beyond the paper); execute the first scoop
 =====================  ==========================================================================
 
 Every policy uses the one admissibility filter of :mod:`wam.plan.admissibility`. A decision reports
@@ -248,7 +250,22 @@ register_policy(
 )
 register_policy("sac", lambda r: SacPolicy(_need(r, "sac", "sac")))
 
-POLICY_NAMES: tuple[str, ...] = ("diffusion-direct", "wam", "geometric-heuristic", "geometric-wm", "sac")
+
+def _lookahead(r: dict):
+    from wam.plan.lookahead import LookaheadPolicy
+
+    return LookaheadPolicy(
+        DiffusionProposer(_need(r, "proposal", "wam-lookahead"), config=r.get("config")),
+        WorldModelRanker(_need(r, "world_model", "wam-lookahead")),
+        config=r.get("lookahead"),
+    )
+
+
+register_policy("wam-lookahead", _lookahead)
+
+POLICY_NAMES: tuple[str, ...] = (
+    "diffusion-direct", "wam", "geometric-heuristic", "geometric-wm", "sac", "wam-lookahead",
+)
 # The trained models each built-in policy needs.
 POLICY_NEEDS: dict[str, tuple[str, ...]] = {
     "diffusion-direct": ("proposal",),
@@ -256,6 +273,7 @@ POLICY_NEEDS: dict[str, tuple[str, ...]] = {
     "geometric-heuristic": (),
     "geometric-wm": ("world_model",),
     "sac": ("sac",),
+    "wam-lookahead": ("proposal", "world_model"),
 }
 
 
@@ -267,9 +285,11 @@ def make_policy(
     sac=None,
     device: str = "auto",
     config: AdmissibilityConfig | None = None,
+    lookahead=None,
 ):
     """Build the policy ``name``. ``proposal``, ``world_model`` and ``sac`` are loaded models or run
-    directories (loaded here on ``device``); only those the policy needs are required."""
+    directories (loaded here on ``device``); only those the policy needs are required. ``lookahead``
+    is the :class:`wam.plan.lookahead.LookaheadConfig` of ``wam-lookahead`` (None: its defaults)."""
     if name not in _REGISTRY:
         raise InputError(f"unknown policy {name!r}: choose from {', '.join(_REGISTRY)}")
     needs = POLICY_NEEDS.get(name, ("proposal", "world_model", "sac"))
@@ -288,4 +308,5 @@ def make_policy(
         from wam.plan.sac import SacActor
 
         sac = SacActor.load(sac, device=device)
-    return _REGISTRY[name]({"proposal": proposal, "world_model": world_model, "sac": sac, "config": config})
+    return _REGISTRY[name]({"proposal": proposal, "world_model": world_model, "sac": sac, "config": config,
+                            "lookahead": lookahead})
