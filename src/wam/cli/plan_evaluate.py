@@ -24,6 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=None, help="episode processes (default: CPU count)")
     parser.add_argument("--device", default="auto")
     parser.add_argument("--max-scoops", type=int, default=1600)
+    parser.add_argument("--lookahead", default=None,
+                        help="wam-lookahead options, e.g. depth=2,width=2,discount=0.9 (docs/planning.md)")
     parser.add_argument(
         "--time-budget",
         type=float,
@@ -34,8 +36,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from wam.plan.evaluate import EvalSettings, evaluate
+    from wam.plan.lookahead import LookaheadConfig
 
     policies = [p.strip() for p in args.policies.split(",") if p.strip()]
+    LookaheadConfig.parse(args.lookahead)  # a bad option fails here, before any episode runs
     settings = EvalSettings(
         proposal=args.proposal,
         world_model=args.world_model,
@@ -43,6 +47,7 @@ def run(args: argparse.Namespace) -> int:
         device=args.device,
         episodes=args.episodes,
         max_scoops=args.max_scoops,
+        lookahead=args.lookahead,
     )
     summary = evaluate(
         policies, out_dir=args.out, settings=settings, workers=args.workers, time_budget_s=args.time_budget

@@ -38,6 +38,7 @@ class EvalSettings:
         episodes: Number of test configurations (the paper: 32).
         max_scoops: Scoop limit per episode (the paper: 1600).
         residual_threshold: Success threshold on the residual ratio (the paper: 0.10).
+        lookahead: Options of ``wam-lookahead`` (:meth:`wam.plan.lookahead.LookaheadConfig.parse`).
     """
 
     proposal: str | None = None
@@ -47,6 +48,7 @@ class EvalSettings:
     episodes: int = 32
     max_scoops: int = 1600
     residual_threshold: float = 0.10
+    lookahead: str | None = None
 
 
 _WORKER: dict = {}
@@ -94,12 +96,15 @@ def _run_task(policy: str, index: int) -> dict:
     settings: EvalSettings = _WORKER["settings"]
     pols = _WORKER["policies"]
     if policy not in pols:
+        from wam.plan.lookahead import LookaheadConfig
+
         pols[policy] = make_policy(
             policy,
             proposal=settings.proposal,
             world_model=settings.world_model,
             sac=settings.sac,
             device=settings.device,
+            lookahead=LookaheadConfig.parse(settings.lookahead),
         )
     env, seed = episode_env(index, settings)
     return run_episode(env, pols[policy], episode_seed=seed, episode=index, progress=False).to_dict()

@@ -60,6 +60,7 @@ __all__ = [
     "LookaheadPolicy",
     "PredictedEnv",
     "compounding_error",
+    "compounding_table",
     "terminal_value",
 ]
 
@@ -105,6 +106,27 @@ class LookaheadConfig:
         if self.expand_with not in EXPANSIONS:
             raise InputError(f"look-ahead expand_with must be one of {', '.join(EXPANSIONS)}, got "
                              f"{self.expand_with!r}")
+
+    @classmethod
+    def parse(cls, text: str | None) -> LookaheadConfig:
+        """Options from ``"depth=3,width=2,discount=0.95"`` (the command-line form; omitted keys keep
+        their defaults)."""
+        from dataclasses import fields
+
+        types = {f.name: f.type for f in fields(cls)}
+        kw: dict[str, object] = {}
+        for item in filter(None, (p.strip() for p in (text or "").split(","))):
+            key, sep, value = item.partition("=")
+            key = key.strip().replace("-", "_")
+            if not sep or key not in types:
+                raise InputError(f"look-ahead option {item!r}: expected key=value with key one of "
+                                 f"{', '.join(types)}")
+            conv = {"int": int, "float": float}.get(str(types[key]), str)
+            try:
+                kw[key] = conv(value.strip())
+            except ValueError as err:
+                raise InputError(f"look-ahead option {item!r}: {err}") from err
+        return cls(**kw)
 
 
 @dataclass
@@ -422,7 +444,7 @@ def compounding_error(
 
     heuristic = GeometricHeuristicPolicy(config=config)
     ranker = WorldModelRanker(world_model)
-    la = LookaheadPolicy(None, ranker, config=LookaheadConfig(depth=max(2, horizon)))
+    la = LookaheadPolicy(None, ranker)
     rows: list[dict] = []
     previous = None
     for s in range(starts):
@@ -461,3 +483,19 @@ def compounding_error(
                 "simulated_load_m3": float(outcome.volume_m3),
             })
     return rows
+
+
+def compounding_table(rows: Sequence[dict]) -> list[dict]:
+    """Per scoop count k: windows, mean terrain-change MAE [m], mean changed-cell IoU and the mean
+    absolute load error [m^3] of :func:`compounding_error` rows (of any number of episodes)."""
+    out = []
+    for k in sorted({int(r["scoops"]) for r in rows}):
+        rs = [r for r in rows if int(r["scoops"]) == k]
+        out.append({
+            "scoops": k,
+            "windows": len(rs),
+            "mae_m": float(np.mean([r["mae_m"] for r in rs])),
+            "iou": float(np.mean([r["iou"] for r in rs])),
+            "load_mae_m3": float(np.mean([abs(r["predicted_load_m3"] - r["simulated_load_m3"]) for r in rs])),
+        })
+    return out

@@ -33,8 +33,10 @@ DISPLAY_NAMES = {
     "geometric-heuristic": "Geometric-heuristic",
     "geometric-wm": "Geometric-5+WM",
     "sac": "SAC",
+    "wam-lookahead": "Diffusion-5+WM look-ahead",
 }
-PAIRS = (("wam", "diffusion-direct"), ("geometric-wm", "geometric-heuristic"), ("wam", "sac"))
+PAIRS = (("wam", "diffusion-direct"), ("geometric-wm", "geometric-heuristic"), ("wam", "sac"),
+         ("wam-lookahead", "wam"), ("wam-lookahead", "sac"))
 
 
 def table_v(results: Sequence[EpisodeResult], *, policies: Sequence[str] | None = None) -> list[dict]:
