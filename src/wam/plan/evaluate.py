@@ -39,6 +39,7 @@ class EvalSettings:
         max_scoops: Scoop limit per episode (the paper: 1600).
         residual_threshold: Success threshold on the residual ratio (the paper: 0.10).
         lookahead: Options of ``wam-lookahead`` (:meth:`wam.plan.lookahead.LookaheadConfig.parse`).
+        split: ``"test"`` (Table V) or ``"validation"`` (choosing options; never the test piles).
     """
 
     proposal: str | None = None
@@ -49,6 +50,7 @@ class EvalSettings:
     max_scoops: int = 1600
     residual_threshold: float = 0.10
     lookahead: str | None = None
+    split: str = "test"
 
 
 _WORKER: dict = {}
@@ -67,12 +69,14 @@ def _init_worker(settings: EvalSettings, threads: int) -> None:
 
 def episode_env(index: int, settings: EvalSettings):
     """The environment and episode seed of test configuration ``index``."""
-    from wam.datagen.minslope import MinSlopeEnv, test_configurations
+    from wam.datagen.minslope import MinSlopeEnv, test_configurations, validation_configurations
 
     configs = _WORKER.setdefault("configs", {})
-    if settings.episodes not in configs:
-        configs[settings.episodes] = test_configurations(n=settings.episodes)
-    cfg = configs[settings.episodes][index]
+    key = (settings.split, settings.episodes)
+    if key not in configs:
+        make = validation_configurations if settings.split == "validation" else test_configurations
+        configs[key] = make(n=settings.episodes)
+    cfg = configs[key][index]
     pile, material, seed = _unpack_configuration(cfg)
     env = MinSlopeEnv(
         pile,
@@ -141,6 +145,8 @@ def evaluate(
     """
     from tqdm.auto import tqdm
 
+    if settings.split not in ("test", "validation"):
+        raise InputError(f"evaluation split must be 'test' or 'validation', got {settings.split!r}")
     unknown = [p for p in policies if p not in POLICY_NAMES]
     if unknown:
         raise InputError(f"unknown policies {unknown}: choose from {', '.join(POLICY_NAMES)}")
