@@ -57,11 +57,11 @@ def run(args: argparse.Namespace) -> int:
     print(f"compounding error of {args.world_model} on {args.episodes} validation episodes "
           f"({args.starts} windows of {args.horizon} scoops each, changed cells |dh| > "
           f"{100 * args.change_threshold:.0f} cm)")
-    print("| scoops | windows | change MAE (mm) | changed-cell IoU | load MAE (m^3) |")
-    print("| --- | --- | --- | --- | --- |")
+    print("| scoops | windows | change MAE (mm) | no-change MAE (mm) | changed-cell IoU | load MAE (m^3) |")
+    print("| --- | --- | --- | --- | --- | --- |")
     for t in table:
-        print(f"| {t['scoops']} | {t['windows']} | {1e3 * t['mae_m']:.1f} | {t['iou']:.3f} | "
-              f"{t['load_mae_m3']:.2f} |")
+        print(f"| {t['scoops']} | {t['windows']} | {1e3 * t['mae_m']:.1f} | "
+              f"{1e3 * t['no_change_mae_m']:.1f} | {t['iou']:.3f} | {t['load_mae_m3']:.2f} |")
     if args.out:
         Path(args.out).write_text(json.dumps({"rows": rows, "table": table}, indent=1))
     return 0

@@ -437,8 +437,9 @@ def compounding_error(
     ``horizon`` scoops on the simulated pile; the world model predicts the same actions in a chain,
     each planned on its own predicted terrain (as the look-ahead does). Per start and step k it
     returns the MAE of the cumulative terrain change on the cells either changed by more than
-    ``change_threshold_m`` [m], the IoU of those two changed-cell sets, and the predicted and
-    simulated loads [m^3]. The windows follow each other on one episode: ``env`` is dug on.
+    ``change_threshold_m`` [m] (and, on the same cells, that of predicting no change), the IoU of
+    those two changed-cell sets, and the predicted and simulated loads [m^3]. The windows follow
+    each other on one episode: ``env`` is dug on.
     """
     from wam.plan.policies import GeometricHeuristicPolicy
 
@@ -478,6 +479,8 @@ def compounding_error(
             rows.append({
                 "start": s, "scoops": k,
                 "mae_m": float(np.abs(pred_change - true_change)[union].mean()) if union.any() else 0.0,
+                # The no-change baseline on the same cells: what the model's prediction must beat.
+                "no_change_mae_m": float(np.abs(true_change)[union].mean()) if union.any() else 0.0,
                 "iou": float((t_mask & p_mask).sum() / union.sum()) if union.any() else 1.0,
                 "predicted_load_m3": float(node.volume[0]),
                 "simulated_load_m3": float(outcome.volume_m3),
@@ -486,7 +489,8 @@ def compounding_error(
 
 
 def compounding_table(rows: Sequence[dict]) -> list[dict]:
-    """Per scoop count k: windows, mean terrain-change MAE [m], mean changed-cell IoU and the mean
+    """Per scoop count k: windows, mean terrain-change MAE [m] (model and no-change baseline), mean
+    changed-cell IoU and the mean
     absolute load error [m^3] of :func:`compounding_error` rows (of any number of episodes)."""
     out = []
     for k in sorted({int(r["scoops"]) for r in rows}):
@@ -495,6 +499,7 @@ def compounding_table(rows: Sequence[dict]) -> list[dict]:
             "scoops": k,
             "windows": len(rs),
             "mae_m": float(np.mean([r["mae_m"] for r in rs])),
+            "no_change_mae_m": float(np.mean([r["no_change_mae_m"] for r in rs])),
             "iou": float(np.mean([r["iou"] for r in rs])),
             "load_mae_m3": float(np.mean([abs(r["predicted_load_m3"] - r["simulated_load_m3"]) for r in rs])),
         })
