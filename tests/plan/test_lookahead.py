@@ -151,3 +151,35 @@ def test_compounding_error_rows(small_env_factory, saved_world_model):
         assert np.isfinite(r["mae_m"]) and r["mae_m"] >= 0 and 0.0 <= r["iou"] <= 1.0
         assert r["simulated_load_m3"] >= 0
     assert env.scoop_index == 2
+
+
+def test_registered_policy_runs_a_short_closed_loop(small_env_factory, untrained_proposal, saved_world_model):
+    from wam.plan.closed_loop import run_episode
+
+    env, seed = small_env_factory(small=True, max_scoops=2)
+    pol = make_policy("wam-lookahead", proposal=untrained_proposal, world_model=saved_world_model,
+                      lookahead=LookaheadConfig.parse("depth=2,width=2,expand_with=diffusion"))
+    assert pol.config.expand_with == "diffusion" and pol.config.depth == 2
+    res = run_episode(env, pol, episode_seed=seed)
+    assert res.policy == "wam-lookahead" and res.n_scoops == 2 and env.scoop_index == 2
+    assert res.timing_ms["inference"]["mean"] > 0
+
+
+def test_options_parse_and_fail_in_one_line():
+    assert LookaheadConfig.parse("depth=3, width=1,discount=0.95") == LookaheadConfig(depth=3, width=1,
+                                                                                     discount=0.95)
+    assert LookaheadConfig.parse(None) == LookaheadConfig()
+    for bad in ("depth", "depht=2", "width=two", "depth=9"):
+        with pytest.raises(InputError, match="look-ahead"):
+            LookaheadConfig.parse(bad)
+
+
+def test_validation_split_plays_validation_piles_only():
+    from wam.datagen.minslope import test_configurations, validation_configurations
+    from wam.plan.evaluate import EvalSettings, episode_env, evaluate
+
+    _, seed = episode_env(0, EvalSettings(split="validation", episodes=2))
+    assert seed == validation_configurations(2)[0][2]
+    assert seed not in {c[2] for c in test_configurations(32)}
+    with pytest.raises(InputError, match="split"):
+        evaluate(["geometric-heuristic"], out_dir="unused", settings=EvalSettings(split="train"))
