@@ -10,8 +10,8 @@ COMMAND = ("plan", "tune-lookahead")
 HELP = "closed loops of greedy wam and a grid of wam-lookahead options on validation piles"
 DESCRIPTION = (
     HELP + ". Each option set runs its own resumable `plan evaluate` journal under --out on the "
-    "validation configurations; the summary ranks them by completed episodes, then mean scoops, with "
-    "better/worse counts paired against greedy wam, and writes tuning.md and tuning.json."
+    "validation configurations; the summary ranks them by completed episodes, then mean scoops and mean "
+    "load, with better/worse counts paired against greedy wam, and writes tuning.md and tuning.json."
 )
 
 
@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
             "better_than_wam": pair["a_better"] if pair else None,
             "worse_than_wam": pair["b_better"] if pair else None,
         })
-    rows.sort(key=lambda r: (-r["success"], r["mean_scoops"]))
+    rows.sort(key=lambda r: (-r["success"], r["mean_scoops"], -r["mean_load_m3"]))
     lines = [f"validation episodes: {args.episodes}, scoop limit {args.max_scoops}",
              "| options | success | mean scoops | mean load (m^3) | decision ms | better / worse than wam |",
              "| --- | --- | --- | --- | --- | --- |"]

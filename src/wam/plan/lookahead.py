@@ -15,7 +15,8 @@ predicted load are expanded (the root's too); a candidate's value is its load pl
 value below it. Only the first scoop of the best sequence is executed (receding horizon). Depth 1
 imagines no terrain and is the greedy WAM ranking.
 
-All candidates of one depth level are predicted in one world-model call. Planning on a predicted
+All candidates of one depth level are predicted in one world-model call. A decision's ``selection``
+time includes applying the predicted changes and the terminal values. Planning on a predicted
 terrain uses the shared scoop-path geometry (:mod:`wam.geometry.scoop_path`) from the environment's face
 anchor (``anchor_xy``, optional on a :class:`~wam.plan.protocol.PlanningEnv`), advanced like a pile
 domain advances it: to the cutting start of a scoop that met the face.
@@ -169,7 +170,7 @@ class PredictedEnv:
         initial_volume_m3: The pile's initial volume (to advance rho by a predicted load) [m^3].
     """
 
-    max_scoops = 1 << 30
+    max_scoops = 1 << 30  # a predicted decision is never the last one: it is never stepped
 
     def __init__(self, terrain: HeightGrid, *, bucket: Bucket, capacity_m3: float, remaining_ratio: float,
                  anchor_xy: np.ndarray, scoop_index: int, prev_entry_xy, low_volume_streak: int,
@@ -387,7 +388,6 @@ class LookaheadPolicy:
         if cfg.depth == 1:
             t0 = time.perf_counter()
             index = int(np.argmax(np.nan_to_num(root.volume, nan=-np.inf)))
-            q = root.volume
             t_sel = time.perf_counter() - t0
         else:
             level = [root]
@@ -412,8 +412,7 @@ class LookaheadPolicy:
                 if level:
                     self._predict_level(level, timing)
             t0 = time.perf_counter()
-            q = self._value(root)
-            index = int(np.argmax(q))
+            index = int(np.argmax(np.nan_to_num(self._value(root), nan=-np.inf)))
             t_sel += time.perf_counter() - t0
         timing["selection"] += t_sel
         return Decision(np.asarray(root.cs.actions[index], dtype=np.float64), index, root.cs,
