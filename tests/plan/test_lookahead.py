@@ -14,14 +14,20 @@ from wam.plan.policies import GeometricWMPolicy, WorldModelRanker, make_policy
 
 
 @pytest.fixture(scope="module")
-def saved_world_model(tmp_path_factory):
-    """A small randomly initialised U-Net written and read back with the real checkpoint API."""
+def saved_world_model(world_model_run):
+    from wam.train.checkpoint import WorldModel
+
+    return WorldModel.load(world_model_run, device="cpu")
+
+
+@pytest.fixture(scope="module")
+def world_model_run(tmp_path_factory):
+    """A small randomly initialised U-Net written with the real checkpoint API (a run folder)."""
     from wam.datasets.torch_dataset import Normalization
     from wam.train.checkpoint import (
         CONFIG,
         NORM,
         WEIGHTS,
-        WorldModel,
         build_run_model,
         save_json,
         save_weights,
@@ -34,7 +40,7 @@ def saved_world_model(tmp_path_factory):
     save_weights(build_run_model(config), run / WEIGHTS)
     config.save(run / CONFIG)
     save_json(Normalization((0.0,) * 6, (1.0,) * 6, 0.1, 6.0, 0.02).to_dict(), run / NORM)
-    return WorldModel.load(run, device="cpu")
+    return run
 
 
 @pytest.mark.parametrize("bad", [
@@ -58,6 +64,8 @@ def test_resample_to_world_inverts_resample_to_roi():
     # The ROI covers 10 m x 10 m: about its area in world cells, and nothing far from it.
     assert 2300 <= inside.sum() <= 2700
     assert np.abs(back[inside] - world.z[inside]).max() < 0.03
+    with pytest.raises(InputError, match="shape"):
+        resample_to_world(roi[:10], frame, spec, world)
     i, j = np.nonzero(inside)
     local = frame.to_local(np.stack([(i + 0.5) * 0.2, (j + 0.5) * 0.2], axis=-1))
     assert local[:, 0].min() > -1.2 and local[:, 0].max() < 9.2 and np.abs(local[:, 1]).max() < 5.2
@@ -183,3 +191,29 @@ def test_validation_split_plays_validation_piles_only():
     assert seed not in {c[2] for c in test_configurations(32)}
     with pytest.raises(InputError, match="split"):
         evaluate(["geometric-heuristic"], out_dir="unused", settings=EvalSettings(split="train"))
+
+
+def test_tune_and_compounding_commands(tmp_path, world_model_run, untrained_proposal):
+    import json
+
+    from wam.cli.main import main
+
+    proposal = untrained_proposal.save(tmp_path / "proposal")
+    out = tmp_path / "tune"
+    argv = ["plan", "tune-lookahead", "--proposal", str(proposal), "--world-model", str(world_model_run),
+            "--out", str(out), "--episodes", "1", "--max-scoops", "1", "--depths", "1,2", "--widths", "2",
+            "--workers", "1", "--device", "cpu"]
+    assert main(argv) == 0  # every journal complete (at the one-scoop limit)
+    rows = json.loads((out / "tuning.json").read_text())["rows"]
+    assert {r["options"] for r in rows} == {"wam", "d1-w2-g0.9-a0.1", "d2-w2-g0.9-a0.1"}
+    # Depth 1 is the greedy choice: the same first scoop, the same load.
+    load = {r["options"]: r["mean_load_m3"] for r in rows}
+    assert load["d1-w2-g0.9-a0.1"] == pytest.approx(load["wam"])
+    assert "--lookahead depth=" in (out / "tuning.md").read_text()
+    assert main(argv) == 0 and json.loads((out / "tuning.json").read_text())["rows"] == rows  # resumes
+    report = tmp_path / "compounding.json"
+    assert main(["plan", "compounding", "--world-model", str(world_model_run), "--episodes", "1",
+                 "--starts", "1", "--horizon", "2", "--device", "cpu", "--out", str(report)]) == 0
+    table = json.loads(report.read_text())["table"]
+    assert [t["scoops"] for t in table] == [1, 2] and all(t["windows"] == 1 for t in table)
+    assert main(["plan", "compounding", "--world-model", str(world_model_run), "--horizon", "0"]) == 1
