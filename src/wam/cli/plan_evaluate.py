@@ -37,9 +37,11 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from wam.plan.evaluate import EvalSettings, evaluate
+    from wam.plan.lookahead import LookaheadConfig
 
     policies = [p.strip() for p in args.policies.split(",") if p.strip()]
     settings = options.config_from_args(EvalSettings, args)
+    LookaheadConfig.parse(settings.lookahead)  # a bad option fails here, before any episode runs
     summary = evaluate(policies, out_dir=args.out, settings=settings, workers=args.workers,
                        time_budget_s=args.time_budget_s, progress=options.progress(args),
                        log=(lambda *_: None) if args.quiet else print)

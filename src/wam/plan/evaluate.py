@@ -38,6 +38,8 @@ class EvalSettings:
         episodes: Number of test configurations (the paper: 32).
         max_scoops: Scoop limit per episode (the paper: 1600).
         residual_threshold: Success threshold on the residual ratio (the paper: 0.10).
+        lookahead: Options of ``wam-lookahead`` (:meth:`wam.plan.lookahead.LookaheadConfig.parse`).
+        split: ``"test"`` (Table V) or ``"validation"`` (choosing options; never the test piles).
     """
 
     proposal: str | None = None
@@ -47,6 +49,8 @@ class EvalSettings:
     episodes: int = 32
     max_scoops: int = 1600
     residual_threshold: float = 0.10
+    lookahead: str | None = None
+    split: str = "test"
 
 
 _WORKER: dict = {}
@@ -65,12 +69,14 @@ def _init_worker(settings: EvalSettings, threads: int) -> None:
 
 def episode_env(index: int, settings: EvalSettings):
     """The environment and episode seed of test configuration ``index``."""
-    from wam.datagen.minslope import MinSlopeEnv, test_configurations
+    from wam.datagen.minslope import MinSlopeEnv, test_configurations, validation_configurations
 
     configs = _WORKER.setdefault("configs", {})
-    if settings.episodes not in configs:
-        configs[settings.episodes] = test_configurations(n=settings.episodes)
-    cfg = configs[settings.episodes][index]
+    key = (settings.split, settings.episodes)
+    if key not in configs:
+        make = validation_configurations if settings.split == "validation" else test_configurations
+        configs[key] = make(n=settings.episodes)
+    cfg = configs[key][index]
     pile, material, seed = _unpack_configuration(cfg)
     env = MinSlopeEnv(
         pile,
@@ -94,12 +100,15 @@ def _run_task(policy: str, index: int) -> dict:
     settings: EvalSettings = _WORKER["settings"]
     pols = _WORKER["policies"]
     if policy not in pols:
+        from wam.plan.lookahead import LookaheadConfig
+
         pols[policy] = make_policy(
             policy,
             proposal=settings.proposal,
             world_model=settings.world_model,
             sac=settings.sac,
             device=settings.device,
+            lookahead=LookaheadConfig.parse(settings.lookahead),
         )
     env, seed = episode_env(index, settings)
     return run_episode(env, pols[policy], episode_seed=seed, episode=index, progress=False).to_dict()
@@ -136,6 +145,8 @@ def evaluate(
     """
     from wam.progress import progress_bar
 
+    if settings.split not in ("test", "validation"):
+        raise InputError(f"evaluation split must be 'test' or 'validation', got {settings.split!r}")
     unknown = [p for p in policies if p not in POLICY_NAMES]
     if unknown:
         raise InputError(f"unknown policies {unknown}: choose from {', '.join(POLICY_NAMES)}")
