@@ -54,7 +54,7 @@ if ! ldconfig -p 2>/dev/null | grep -q libusb-1.0.so.0; then
 fi
 
 if [ -x "$venv/bin/python" ] && "$venv/bin/python" -c '' 2>/dev/null; then
-  echo "[wam install] reusing the virtual environment $venv"
+  echo "[wam install] reusing the virtual environment $venv ($("$venv/bin/python" -V 2>&1); delete it for another)"
 else
   command -v "$python" >/dev/null || die "no '$python' on PATH (--python PYTHON names another)"
   "$python" -c 'import sys; sys.exit(sys.version_info < (3, 11))' \
