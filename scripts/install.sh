@@ -44,7 +44,8 @@ apt_install() {
   DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "$@" >/dev/null
 }
 
-if ! ldconfig -p 2>/dev/null | grep -q libusb-1.0.so.0; then
+# (grep reads the whole list: grep -q would close the pipe early and fail it under pipefail.)
+if ! ldconfig -p 2>/dev/null | grep -c libusb-1.0.so.0 >/dev/null; then
   if as_root_with_apt && [ -z "$wheelhouse" ]; then
     echo "[wam install] installing libusb-1.0-0 (needed by open3d)"
     apt_install libusb-1.0-0

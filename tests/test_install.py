@@ -76,6 +76,7 @@ def _site_packages(venv: Path) -> Path:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)
 def test_wheel_alone_runs_the_demo_outside_the_repository(tmp_path: Path):
     wheel = build_wheel(tmp_path / "dist")
     venv = tmp_path / "venv"
