@@ -77,6 +77,9 @@ def _relax_kernel(z, seeds, talus_axis, talus_diag, tol, max_visits, di, dj, cha
     # ``changed`` (i_min, i_max, j_min, j_max) is widened to every cell whose height changed.
     # Cells are flat indices into ``zf``; only cells on the grid's edge need (i, j) (the mirror),
     # the others reach their neighbours by fixed offsets, with no division per visit.
+    # The floating-point operations and their order are part of the answer (a sum is rounded in
+    # the order its terms arrive): receivers take their parts in donor order, and the worklist
+    # order is the seeds' then each donor's cell and its neighbours in offset order.
     nx, ny = z.shape
     n = nx * ny
     zf = z.reshape(n)
@@ -92,14 +95,16 @@ def _relax_kernel(z, seeds, talus_axis, talus_diag, tol, max_visits, di, dj, cha
     for j in range(ny):
         edge[j] = True
         edge[(nx - 1) * ny + j] = True
-    stamp = np.full(n, -1, dtype=np.int64)  # round in which a cell was last queued
+    stamp = np.full(n, -1, dtype=np.int32)  # round in which a cell was last queued
     shed = np.zeros(n, dtype=np.bool_)  # cells that shed at least once
     active = np.empty(n, dtype=np.int64)
     queued = np.empty(n, dtype=np.int64)
     donors = np.empty(n, dtype=np.int64)
-    parts = np.empty((n, 8))
-    target = np.empty((n, 8), dtype=np.int64)  # flat index of each part's receiver
-    feeders = np.zeros(n, dtype=np.int32)  # parts a cell receives in the current round
+    parts = np.empty((n, 8))  # a donor's part per direction (0 where it gives nothing)
+    # Parts a cell receives in the current round, and the previous round's counts: a cell counted
+    # in round t was queued in round t and is visited in round t + 1, which clears it for t + 2.
+    feeders = np.zeros(n, dtype=np.int32)
+    spent = np.zeros(n, dtype=np.int32)
     near = np.empty(9, dtype=np.int64)
     na = 0
     for k in range(seeds.shape[0]):
@@ -117,10 +122,12 @@ def _relax_kernel(z, seeds, talus_axis, talus_diag, tol, max_visits, di, dj, cha
     while na > 0 and visits < max_visits:
         rnd += 1
         visits += na
-        # Every shed of the round from the heights at its start.
+        # Every shed of the round from the heights at its start (without branches on the sign of
+        # each drop: max(e, 0) adds exactly what the branch would).
         nd = 0
         for a in range(na):
             c = active[a]
+            spent[c] = 0
             zc = zf[c]
             emax = 0.0
             esum = 0.0
@@ -128,53 +135,70 @@ def _relax_kernel(z, seeds, talus_axis, talus_diag, tol, max_visits, di, dj, cha
             if on_edge:
                 i = c // ny
                 j = c - i * ny
-            for k in range(8):
-                if on_edge:
+                for k in range(8):
                     # The edge is a mirror: the neighbour outside is the cell's image inside.
                     r = min(max(i + di[k], 0), nx - 1) * ny + min(max(j + dj[k], 0), ny - 1)
-                else:
-                    r = c + offset[k]
-                e = zc - zf[r] - talus[k]
-                if e > 0.0:
-                    esum += e
-                    if e > emax:
-                        emax = e
-                    parts[nd, k] = e
-                    target[nd, k] = r
-                else:
-                    parts[nd, k] = 0.0
+                    e = zc - zf[r] - talus[k]
+                    p = max(e, 0.0)
+                    esum += p
+                    emax = max(emax, e)
+                    parts[nd, k] = p
+            else:
+                for k in range(8):
+                    e = zc - zf[c + offset[k]] - talus[k]
+                    p = max(e, 0.0)
+                    esum += p
+                    emax = max(emax, e)
+                    parts[nd, k] = p
             if emax <= tol:
                 continue
             # Shed just enough that the steepest downhill neighbour would end at the talus; with the
             # proportional sharing every other one then ends at or below it (one receiver: emax / 2).
             share = emax / (esum + emax)
-            for k in range(8):
-                if parts[nd, k] > 0.0:
-                    parts[nd, k] *= share
-                    feeders[target[nd, k]] += 1
+            if on_edge:
+                for k in range(8):
+                    p = parts[nd, k]
+                    if p > 0.0:
+                        parts[nd, k] = p * share
+                        feeders[min(max(i + di[k], 0), nx - 1) * ny + min(max(j + dj[k], 0), ny - 1)] += 1
+            else:
+                for k in range(8):
+                    p = parts[nd, k]
+                    if p > 0.0:
+                        parts[nd, k] = p * share
+                        feeders[c + offset[k]] += 1
             donors[nd] = c
             nd += 1
-        # Apply them together.
-        for a in range(nd):
-            c = donors[a]
-            given = 0.0
-            for k in range(8):
-                p = parts[a, k]
-                if p > 0.0:
-                    r = target[a, k]
-                    p = p / feeders[r]
-                    zf[r] += p
-                    given += p
-            zf[c] -= given
-            shed[c] = True
-        sheds += nd
-        # Next round: the cells within one cell of a donor (its receivers among them).
+        # Apply them together, donor by donor, and queue each donor's cell and its neighbours for
+        # the next round (its receivers among them: nothing else changed).
         nq = 0
         for a in range(nd):
             c = donors[a]
+            on_edge = edge[c]
+            given = 0.0
+            if on_edge:
+                i = c // ny
+                j = c - i * ny
+                for k in range(8):
+                    p = parts[a, k]
+                    if p > 0.0:
+                        r = min(max(i + di[k], 0), nx - 1) * ny + min(max(j + dj[k], 0), ny - 1)
+                        p = p / feeders[r]
+                        zf[r] += p
+                        given += p
+            else:
+                for k in range(8):
+                    p = parts[a, k]
+                    if p > 0.0:
+                        r = c + offset[k]
+                        p = p / feeders[r]
+                        zf[r] += p
+                        given += p
+            zf[c] -= given
+            shed[c] = True
             m = 1
             near[0] = c
-            if edge[c]:
+            if on_edge:
                 i = c // ny
                 j = c - i * ny
                 for k in range(8):
@@ -189,11 +213,12 @@ def _relax_kernel(z, seeds, talus_axis, talus_diag, tol, max_visits, di, dj, cha
                     m += 1
             for q in range(m):
                 cc = near[q]
-                feeders[cc] = 0
                 if stamp[cc] != rnd:
                     stamp[cc] = rnd
                     queued[nq] = cc
                     nq += 1
+        sheds += nd
+        feeders, spent = spent, feeders
         active, queued = queued, active
         na = nq
     # What changed: the donors and the ring around them.
