@@ -20,10 +20,10 @@ def test_file_values_apply_and_flags_override_them(tmp_path):
     args = parse("--config", cfg, "--lr", "1e-2", "--out", "runs/b")
     assert (args.data, args.out, args.batch_size, args.lr) == ("ms.zarr", "runs/b", 64, 1e-2)
     assert args.model == "unet"
-    assert args.no_balance is True and args.cuda_graphs is False
+    assert args.balanced is False and args.cuda_graphs is False
     assert args.epochs == 100 and args.inputs == "H+N+A"  # parser defaults where neither gives one
     plain = parse("--data", "x.zarr", "--out", "r")
-    assert (plain.batch_size, plain.cuda_graphs, plain.no_balance) == (32, True, False)
+    assert (plain.batch_size, plain.cuda_graphs, plain.balanced) == (32, True, True)
 
 
 @pytest.mark.parametrize("text, message", [

@@ -108,17 +108,16 @@ def test_push_without_a_token_is_a_clear_error(source, tmp_path, monkeypatch):
 
 def test_cli_export_then_import_both_formats(source, tmp_path, capsys):
     pytest.importorskip("pyarrow")
-    import argparse
-
-    from wam.cli.export_store import add_store_export_options, run_store_export
     from wam.cli.main import main
 
-    parser = argparse.ArgumentParser()
-    add_store_export_options(parser, with_common=True)
     for fmt, out in (("hdf5", tmp_path / "s.h5"), ("hf", tmp_path / "hf")):
-        args = parser.parse_args([str(source.path), "--format", fmt, "--out", str(out)])
-        assert run_store_export(args) == 0
+        assert main(["export", str(source.path), "--format", fmt, "--out", str(out)]) == 0
+        assert f"{out}: {len(source)} samples" in capsys.readouterr().out
         assert main(["import", fmt, str(out), "--out", str(tmp_path / f"back-{fmt}")]) == 0
         assert_same_store(source, SampleStore.open(tmp_path / f"back-{fmt}"))
     assert main(["import", "hf", str(tmp_path / "s.h5"), "--out", str(tmp_path / "x")]) == 1
     assert "not a wam Hugging Face export" in capsys.readouterr().err
+    assert main(["export", str(source.path), "--format", "onnx", "--out", str(tmp_path / "o")]) == 1
+    assert "a store has no 'onnx' export (formats: hdf5, hf)" in capsys.readouterr().err
+    assert main(["export", str(source.path), "--format", "hdf5", "--out", str(tmp_path / "s.h5")]) == 1
+    assert "s.h5" in capsys.readouterr().err  # an existing output is kept unless --overwrite

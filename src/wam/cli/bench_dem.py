@@ -5,17 +5,20 @@ from __future__ import annotations
 import argparse
 import time
 
+from wam.cli import options
+
 COMMAND = ("bench", "dem")
 HELP = "time Warp DEM scoops (spheres, particle-steps/s, scoops/s) on this device"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--device", default="auto", help="Warp device: auto, cpu, cuda or cuda:N")
-    parser.add_argument("--radius", type=float, default=None, help="mean sphere radius [m]")
-    parser.add_argument("--envs", type=int, default=1, help="piles simulated together")
-    parser.add_argument("--section", type=float, default=12.0, help="side of each pile section [m]")
-    parser.add_argument("--settle", type=float, default=3.0, help="longest settle after the scoop [s]")
-    parser.add_argument("--seed", type=int, default=0)
+    options.add_device(parser)
+    parser.add_argument("--radius", type=options.positive, default=None,
+                        help="mean sphere radius [m] (default 0.25 on cpu, 0.1 on cuda)")
+    parser.add_argument("--envs", type=options.count(1), default=1, help="piles simulated together")
+    parser.add_argument("--section", type=options.positive, default=12.0, help="side of each pile section [m]")
+    parser.add_argument("--settle", type=options.positive, default=3.0, help="longest settle after the scoop [s]")
+    options.add_seed(parser)
 
 
 def run(args: argparse.Namespace) -> int:

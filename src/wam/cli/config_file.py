@@ -1,8 +1,12 @@
 """``--config FILE.yaml`` for a subcommand: any of its options in a file, the command line overriding it.
 
-The file is a YAML mapping from option names (``batch-size`` or ``batch_size``) to values. An option
-given on the command line wins over the file, the file over the parser's default. Unknown keys, values
-outside an option's choices and required options given nowhere are one-line errors naming the file.
+The file is a YAML mapping from option names (``batch-size`` or ``batch_size``; ``no-balance: true``
+for a ``--balance/--no-balance`` flag) to values. An option given on the command line wins over the
+file, the file over the parser's default. Unknown keys, values outside an option's choices and
+required options given nowhere are one-line errors naming the file.
+
+The parser keeps its defaults (so ``--help`` shows them); each option's action records, when the
+command line gives it, that it was given, and only the others take the file's value.
 
 Use: ``add_config_option(parser)`` at the end of ``add_arguments``, ``resolve_config(args)`` first in
 ``run``.
@@ -16,71 +20,96 @@ from typing import Any
 
 __all__ = ["add_config_option", "resolve_config"]
 
-
-class _Unset:
-    """Marks an option the command line did not give (so the file or the default applies)."""
-
-    def __repr__(self) -> str:
-        return "<unset>"
-
-
-UNSET = _Unset()
 _SKIP = ("help", "config")
+_GIVEN = "_config_given"
+
+
+def _recording(action: argparse.Action) -> None:
+    """Make ``action`` note its dest in the namespace's set of options the command line gave."""
+    base = type(action)
+
+    class Given(base):
+        def __call__(self, parser, namespace, values, option_string=None):
+            super().__call__(parser, namespace, values, option_string)
+            given = getattr(namespace, _GIVEN, None)
+            if given is None:
+                given = set()
+                setattr(namespace, _GIVEN, given)
+            given.add(self.dest)
+
+    Given.__name__ = base.__name__
+    action.__class__ = Given
 
 
 def add_config_option(parser: argparse.ArgumentParser) -> None:
     """Add ``--config FILE.yaml`` to ``parser`` (call after every other option is added)."""
-    actions = {a.dest: a for a in parser._actions if a.dest not in _SKIP and a.option_strings}
-    spec = {dest: (a.default, a.required, a.choices, a.type, a.option_strings[0])
-            for dest, a in actions.items()}
-    for a in actions.values():
-        a.default, a.required = UNSET, False
+    actions = [a for a in parser._actions if a.dest not in _SKIP and a.option_strings]
+    names: dict[str, tuple[argparse.Action, bool]] = {}  # option name -> (action, negated)
+    for a in actions:
+        for flag in a.option_strings:
+            if flag.startswith("--"):
+                negated = isinstance(a, argparse.BooleanOptionalAction) and flag.startswith("--no-")
+                names[flag[2:].replace("-", "_")] = (a, negated)
+        names.setdefault(a.dest, (a, False))
+        _recording(a)
+    required = [a for a in actions if a.required]
+    for a in required:  # may come from the file instead; resolve_config checks it is given somewhere
+        a.required = False
     parser.add_argument("--config", metavar="FILE.yaml", default=None,
                         help="read any of these options from a YAML file (the command line overrides it)")
-    parser.set_defaults(_config_spec=spec)
+    parser.set_defaults(_config_names=names, _config_required=required)
+
+
+def _load(source: str) -> dict:
+    from wam.errors import InputError
+
+    import yaml
+
+    path = Path(source)
+    try:
+        loaded = yaml.safe_load(path.read_text()) or {}
+    except OSError as err:
+        raise InputError(f"{path}: cannot read the config file ({err.strerror or err})") from None
+    except yaml.YAMLError as err:
+        raise InputError(f"{path}: not valid YAML ({str(err).splitlines()[0]})") from None
+    if not isinstance(loaded, dict):
+        raise InputError(f"{path}: a config file is a mapping of option names to values")
+    return loaded
 
 
 def resolve_config(args: argparse.Namespace) -> argparse.Namespace:
-    """Fill the options the command line left unset from ``args.config`` and the defaults, in place."""
+    """Fill the options the command line did not give from ``args.config``, in place."""
     from wam.errors import InputError
 
-    spec: dict[str, tuple] = getattr(args, "_config_spec", {})
-    values: dict[str, Any] = {}
+    names: dict[str, tuple[argparse.Action, bool]] = getattr(args, "_config_names", {})
+    given: set[str] = getattr(args, _GIVEN, None) or set()
     source = args.config
-    if source:
-        import yaml
-
-        path = Path(source)
-        try:
-            loaded = yaml.safe_load(path.read_text()) or {}
-        except OSError as err:
-            raise InputError(f"{path}: cannot read the config file ({err.strerror or err})") from None
-        except yaml.YAMLError as err:
-            raise InputError(f"{path}: not valid YAML ({str(err).splitlines()[0]})") from None
-        if not isinstance(loaded, dict):
-            raise InputError(f"{path}: a config file is a mapping of option names to values")
-        for key, value in loaded.items():
-            dest = str(key).lstrip("-").replace("-", "_")
-            if dest not in spec:
-                raise InputError(f"{path}: unknown option {key!r} (options: "
-                                 f"{', '.join(sorted(o for *_, o in spec.values()))})")
-            values[dest] = value
-    for dest, (default, required, choices, kind, flag) in spec.items():
-        if getattr(args, dest) is not UNSET:
-            continue
-        if dest in values:
-            value = values[dest]
-            if isinstance(value, str) and callable(kind):
-                try:
-                    value = kind(value)
-                except (TypeError, ValueError):
-                    raise InputError(f"{source}: {flag}: invalid value {value!r}") from None
-            if choices is not None and value not in choices:
-                raise InputError(f"{source}: {flag} must be one of {', '.join(map(str, choices))}, "
-                                 f"got {value!r}")
-        elif required:
-            raise InputError(f"{flag} is required (on the command line or in a --config file)")
-        else:
-            value = default
-        setattr(args, dest, value)
+    from_file: set[str] = set()
+    for key, value in (_load(source) if source else {}).items():
+        name = str(key).lstrip("-").replace("-", "_")
+        if name not in names:
+            flags = sorted({a.option_strings[-1] if n else a.option_strings[0] for a, n in names.values()})
+            raise InputError(f"{source}: unknown option {key!r} (options: {', '.join(flags)})")
+        action, negated = names[name]
+        flag = action.option_strings[0]
+        if isinstance(value, str) and callable(action.type):
+            try:
+                value = action.type(value)
+            except (TypeError, ValueError, argparse.ArgumentTypeError):
+                raise InputError(f"{source}: {flag}: invalid value {value!r}") from None
+        if action.choices is not None and value not in action.choices:
+            raise InputError(f"{source}: {flag} must be one of {', '.join(map(str, action.choices))}, "
+                             f"got {value!r}")
+        if action.nargs == 0 or isinstance(action, argparse.BooleanOptionalAction):
+            if not isinstance(value, bool):
+                raise InputError(f"{source}: {key}: expected true or false, got {value!r}")
+            if negated:
+                value = not value
+        from_file.add(action.dest)
+        if action.dest not in given:
+            setattr(args, action.dest, value)
+    for action in getattr(args, "_config_required", []):
+        if action.dest not in given and action.dest not in from_file:
+            raise InputError(f"{action.option_strings[0]} is required (on the command line or in a "
+                             "--config file)")
     return args

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from wam.cli import options
+
 COMMAND = ("generate", "dem")
 HELP = "simulate granular scoops with the Warp DEM (spheres) and write a sample store"
 DESCRIPTION = (
@@ -18,19 +20,19 @@ DESCRIPTION = (
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="store directory (resumed when it exists)")
-    parser.add_argument("--episodes", type=int, default=4, help="episodes (one pile section each)")
-    parser.add_argument("--scoops", type=int, default=4, help="scoops per episode")
-    parser.add_argument("--device", default="auto", help="Warp device: auto, cpu, cuda or cuda:N")
-    parser.add_argument("--radius", type=float, default=None,
+    parser.add_argument("--episodes", type=options.count(1), default=4, help="episodes (one pile section each)")
+    parser.add_argument("--scoops", type=options.count(1), default=4, help="scoops per episode")
+    options.add_device(parser)
+    parser.add_argument("--radius", type=options.positive, default=None,
                         help="mean sphere radius [m] (default 0.25 on cpu, 0.1 on cuda)")
-    parser.add_argument("--envs", type=int, default=1, help="piles simulated together")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--section", type=float, default=12.0, help="side of the simulated section [m]")
-    parser.add_argument("--settle", type=float, default=3.0, help="longest settle after a scoop [s]")
-    parser.add_argument("--roi", default="roi10", help="ROI preset of the samples (roi5, roi10)")
+    parser.add_argument("--envs", type=options.count(1), default=1, help="piles simulated together")
+    options.add_seed(parser)
+    parser.add_argument("--section", type=options.positive, default=12.0,
+                        help="side of the simulated section [m]")
+    parser.add_argument("--settle", type=options.positive, default=3.0, help="longest settle after a scoop [s]")
+    options.add_roi(parser, sides_m=(5, 10))
     parser.add_argument("--usd-out", default=None, metavar="DIR", help="also write one USD stage per episode")
-    parser.add_argument("-q", "--quiet", action="store_true", help="no per-scoop lines and no summary")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    options.add_progress(parser, quiet_help="print nothing but errors (no per-scoop lines, no summary)")
 
 
 def resolve_device(device: str) -> str:
@@ -49,18 +51,14 @@ def run(args: argparse.Namespace) -> int:
     from wam.datagen.dem.generate import generate_dem
     from wam.errors import InputError
 
-    if args.episodes < 1 or args.scoops < 1 or args.envs < 1:
-        raise InputError("--episodes, --scoops and --envs must be at least 1")
     device = resolve_device(args.device)
     radius = args.radius if args.radius is not None else (0.1 if device.startswith("cuda") else 0.25)
-    if not radius > 0:
-        raise InputError(f"--radius must be positive, got {radius}")
     summary = generate_dem(args.out, episodes=args.episodes, scoops=args.scoops, device=device,
                            radius_m=radius, envs=args.envs, seed=args.seed, section_m=args.section,
-                           roi=args.roi,
+                           roi=options.roi_name(args.roi),
                            settle_s=args.settle, usd_out=args.usd_out,
                            log=(lambda msg: None) if args.quiet else None,
-                           progress=False if args.no_progress or args.quiet else None)
+                           progress=None if options.progress(args) else False)
     if not args.quiet:
         counts = ", ".join(map(str, summary["particles_per_pile"]))
         print(f"wrote {summary['samples']} samples of {summary['episodes']} episodes to {args.out} in "

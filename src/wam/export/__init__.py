@@ -1,4 +1,5 @@
-"""Deployment exports (``wam export``): trained runs as ONNX graphs or TensorRT engines.
+"""Exports (``wam export``): trained runs as ONNX graphs or TensorRT engines, stores as HDF5 or
+Hugging Face datasets.
 
 This layer sits above :mod:`wam.plan` (it exports the planner's proposal model too) and below
 :mod:`wam.cli`. The exported world model runs in the planner through
@@ -20,6 +21,7 @@ from wam.export.runs import (
     register_exporter,
     tensorrt_missing,
 )
+from wam.export import stores as _stores  # noqa: F401  (registers the store formats)
 
 __all__ = [
     "ATOL",

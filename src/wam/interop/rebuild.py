@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from wam.errors import InputError, StoreError
-from wam.schemas.sample import ARRAYS
+from wam.schemas.sample import ARRAYS, WRITER_ARRAYS
 from wam.schemas.store import EPISODE_COLUMNS, SampleStore, StoreWriter
 
 __all__ = ["WRITER_KEYS", "context_value", "rebuild_store"]
@@ -83,7 +83,8 @@ def rebuild_store(
         ) as writer:
             for e, eid in enumerate(np.asarray(table["id"]).tolist()):
                 first, n = int(table["first_sample"][e]), int(table["n_samples"][e])
-                samples = {name: read(name, first, first + n) for name in ARRAYS if name != "split"}
+                # The writer derives the split column and the digests (a changed sample gets a new digest).
+                samples = {name: read(name, first, first + n) for name in ARRAYS if name not in WRITER_ARRAYS}
                 context = {name: context_value(table[name][e], kind) for name, kind in fields.items()}
                 writer.append_episode(int(eid), samples, context=context or None,
                                       split=int(table["split"][e]))
