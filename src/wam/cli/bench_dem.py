@@ -16,8 +16,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--radius", type=options.positive, default=None,
                         help="mean sphere radius [m] (default 0.25 on cpu, 0.1 on cuda)")
     parser.add_argument("--envs", type=options.count(1), default=1, help="piles simulated together")
-    parser.add_argument("--section", type=options.positive, default=12.0, help="side of each pile section [m]")
-    parser.add_argument("--settle", type=options.positive, default=3.0, help="longest settle after the scoop [s]")
+    parser.add_argument("--section", type=options.positive, default=12.0,
+                        help="side of each pile section [m]")
+    parser.add_argument("--settle", type=options.positive, default=3.0,
+                        help="longest settle after the scoop [s]")
     options.add_seed(parser)
 
 

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
 
 __all__ = ["add_config_option", "resolve_config"]
 
@@ -61,9 +60,9 @@ def add_config_option(parser: argparse.ArgumentParser) -> None:
 
 
 def _load(source: str) -> dict:
-    from wam.errors import InputError
-
     import yaml
+
+    from wam.errors import InputError
 
     path = Path(source)
     try:

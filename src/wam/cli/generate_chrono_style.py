@@ -21,11 +21,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="folder of the run folders (resumed when it exists)")
     parser.add_argument("--format", default="gpu-csv", choices=("gpu-csv", "gpu-hdf5", "deme-csv"),
                         help="Chrono output format of the particle frames")
-    parser.add_argument("--episodes", type=options.count(1), default=2, help="episodes (one pile section each)")
+    parser.add_argument("--episodes", type=options.count(1), default=2,
+                        help="episodes (one pile section each)")
     parser.add_argument("--scoops", type=options.count(1), default=4, help="scoops per episode")
     parser.add_argument("--store", default=None, help="also convert into this sample store (resumed)")
     options.add_seed(parser)
-    parser.add_argument("--workers", type=options.count(1), default=1, help="simulation processes (one per episode)")
+    parser.add_argument("--workers", type=options.count(1), default=1,
+                        help="simulation processes (one per episode)")
     parser.add_argument("--radius", type=float, default=None, help="mean sphere radius [m] (default 0.18)")
     parser.add_argument("--spread", type=float, default=None,
                         help="radii uniform in radius x (1 +- spread) (deme-csv only; default 0.1 there)")

@@ -20,7 +20,8 @@ DESCRIPTION = (
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="store directory (resumed when it exists)")
-    parser.add_argument("--episodes", type=options.count(1), default=4, help="episodes (one pile section each)")
+    parser.add_argument("--episodes", type=options.count(1), default=4,
+                        help="episodes (one pile section each)")
     parser.add_argument("--scoops", type=options.count(1), default=4, help="scoops per episode")
     options.add_device(parser)
     parser.add_argument("--radius", type=options.positive, default=None,
@@ -29,7 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     options.add_seed(parser)
     parser.add_argument("--section", type=options.positive, default=12.0,
                         help="side of the simulated section [m]")
-    parser.add_argument("--settle", type=options.positive, default=3.0, help="longest settle after a scoop [s]")
+    parser.add_argument("--settle", type=options.positive, default=3.0,
+                        help="longest settle after a scoop [s]")
     options.add_roi(parser, sides_m=(5, 10))
     parser.add_argument("--usd-out", default=None, metavar="DIR", help="also write one USD stage per episode")
     options.add_progress(parser, quiet_help="print nothing but errors (no per-scoop lines, no summary)")
@@ -49,7 +51,6 @@ def resolve_device(device: str) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from wam.datagen.dem.generate import generate_dem
-    from wam.errors import InputError
 
     device = resolve_device(args.device)
     radius = args.radius if args.radius is not None else (0.1 if device.startswith("cuda") else 0.25)

@@ -6,6 +6,7 @@ This layer sits above :mod:`wam.plan` (it exports the planner's proposal model t
 :class:`wam.train.onnx_predictor.OnnxWorldModel`.
 """
 
+from wam.export import stores as _stores  # noqa: F401  (registers the store formats)
 from wam.export.runs import (
     ATOL,
     DENOISER_ONNX,
@@ -21,7 +22,6 @@ from wam.export.runs import (
     register_exporter,
     tensorrt_missing,
 )
-from wam.export import stores as _stores  # noqa: F401  (registers the store formats)
 
 __all__ = [
     "ATOL",

@@ -39,7 +39,8 @@ def _export_hf(path: Path, out: Path, *, licence: str | None = None, shard_mb: f
         raise InputError(f"--shard-mb must be positive, got {shard_mb}")
     store = SampleStore.open(path)
     token = hub_token(push) if push else None  # before the export: fail fast
-    written = export_hf(store, out, licence=licence, shard_bytes=int(shard_mb * (1 << 20)), overwrite=overwrite)
+    written = export_hf(store, out, licence=licence,
+                        shard_bytes=int(shard_mb * (1 << 20)), overwrite=overwrite)
     manifest = {"kind": "store", "format": "hf", "out": str(written), "samples": store.n,
                 "episodes": store.n_episodes}
     if push:
