@@ -25,11 +25,12 @@ COMMANDS = leaves(build_parser())
 # Commands that draw random numbers (simulation, initialisation, sampling) take --seed.
 RANDOM = {("demo",), ("train",), ("generate", "minslope"), ("generate", "mpm"), ("generate", "field-logs"),
           ("plan", "train-proposal"), ("plan", "train-sac"), ("bench", "train"), ("bench", "minslope"),
-          ("bench", "mpm"), ("bench", "field")}
+          ("bench", "mpm"), ("bench", "field"), ("generate", "dem"), ("bench", "dem"),
+          ("generate", "chrono-style")}
 # Long jobs take -q/--quiet and --no-progress.
 LONG = {("train",), ("generate", "minslope"), ("generate", "mpm"), ("generate", "field-logs"),
         ("convert", "field-logs"), ("plan", "evaluate"), ("plan", "train-proposal"), ("plan", "train-sac"),
-        ("validate",)}
+        ("validate",), ("generate", "dem")}
 
 
 def options(parser: argparse.ArgumentParser) -> dict[str, argparse.Action]:

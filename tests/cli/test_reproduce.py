@@ -18,9 +18,7 @@ TINY = ["--set", "episodes=4", "--set", "max_scoops=10", "--set", "row_model=une
 
 
 def test_help_lists_every_target(capsys):
-    with pytest.raises(SystemExit) as exit_:
-        main(["reproduce", "--help"])
-    assert exit_.value.code == 0
+    assert main(["reproduce", "--help"]) == 0
     out = capsys.readouterr().out
     targets = ("prediction-tables", "table5", "minslope-row", "mpm-row", "field-row", "dem-row", "chrono-row",
                "speed")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from wam.cli import options
+
 COMMAND = ("convert", "chrono")
 HELP = "convert Chrono::GPU / DEM-Engine output frames (CSV, HDF5, VTK tool meshes) into a sample store"
 DESCRIPTION = (
@@ -21,7 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="store directory to create (must not exist)")
     parser.add_argument("--profile", default=None, help="Chrono profile YAML (default: the built-in profile)")
     parser.add_argument("--report", default=None, metavar="FILE", help="write the JSON report of every scoop")
-    parser.add_argument("--quiet", "-q", action="store_true", help="no summary")
+    options.add_quiet(parser, help="print nothing but errors (no summary)")
 
 
 def run(args: argparse.Namespace) -> int:

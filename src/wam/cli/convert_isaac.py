@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from wam.cli import options
+
 COMMAND = ("convert", "isaac")
 HELP = "convert Isaac Sim particle stages (USD, one episode per stage) into a sample store"
 DESCRIPTION = (
@@ -22,7 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="store directory to create (must not exist)")
     parser.add_argument("--profile", default=None, metavar="PROFILE.yaml",
                         help="stage profile (prims, units)")
-    parser.add_argument("-q", "--quiet", action="store_true", help="no summary")
+    options.add_quiet(parser, help="print nothing but errors (no summary)")
 
 
 def run(args: argparse.Namespace) -> int:

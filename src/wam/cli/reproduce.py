@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from wam.cli import options
 from wam.reproduce.spec import load_spec
 
 __all__ = ["COMMAND", "DESCRIPTION", "HELP", "add_arguments", "run"]
@@ -27,23 +28,21 @@ def _epilog() -> str:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = _epilog()
     parser.add_argument("target", nargs="?", metavar="TARGET", help="what to reproduce (see the list below)")
     parser.add_argument("--work", default="runs/reproduce",
-                        help="folder of every store, run, table and log (default runs/reproduce)")
+                        help="folder of every store, run, table and log")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="overrides",
                         help="override a variable of the targets file, e.g. --set epochs=3 (repeatable)")
-    parser.add_argument("--time-budget-s", type=float, default=None,
-                        help="wall-clock seconds for this run; exit 3 if steps are left (default: no limit)")
+    options.add_time_budget(parser, help="wall-clock seconds for this run; exit 3 if steps are left "
+                            "(default: no limit)")
     parser.add_argument("--dry-run", action="store_true",
                         help="print the target's commands (done steps commented out) and run nothing")
     parser.add_argument("--list", action="store_true",
                         help="list the targets with their steps done in --work, and the variables")
     parser.add_argument("--markdown", action="store_true",
                         help="print every target's commands as the Markdown of docs/reproduce.md")
-    parser.add_argument("--quiet", "-q", action="store_true",
-                        help="one line per step; the commands' own output goes to the logs only")
+    options.add_quiet(parser, help="one line per step; the commands' own output goes to the logs only")
 
 
 def _leaf_commands(parser: argparse.ArgumentParser, prefix: tuple[str, ...] = ()) -> set[tuple[str, ...]]:

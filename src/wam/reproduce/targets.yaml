@@ -16,8 +16,8 @@
 # Flag that time-boxes a subcommand: `wam reproduce` appends it with the seconds left.
 budget_flags:
   train: --time-budget-s
-  plan train-sac: --time-budget
-  plan evaluate: --time-budget
+  plan train-sac: --time-budget-s
+  plan evaluate: --time-budget-s
 
 # Defaults: the settings behind the results in docs/ (paper-sized stores, the paper's training
 # protocol). `wam reproduce TARGET --set NAME=VALUE` overrides any of them. `work` is `--work`;
