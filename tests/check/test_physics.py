@@ -49,8 +49,9 @@ def test_minslope_table_passes_its_physics(tmp_path, capsys):
 def test_bad_arguments_are_one_line_errors(capsys):
     assert main(["check", "physics", "--domain", "chrono-x"]) == 1
     assert "no physics checks for domain 'chrono-x'" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        main(["check", "physics", "--size", "huge"])
+    assert main(["check", "physics", "--size", "huge"]) == 2  # a usage error
+    err = capsys.readouterr().err
+    assert "--size" in err and err.count("\n") == 1
 
 
 @pytest.mark.slow

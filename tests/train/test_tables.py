@@ -112,7 +112,8 @@ def test_cli_reports_errors_in_one_line(tmp_path, capsys):
     assert "not a trained run folder" in capsys.readouterr().err
     missing = str(tmp_path / "none")
     assert main(["train", "--data", missing, "--out", str(tmp_path / "r"), "--device", "cpu"]) == 1
-    assert "no such store" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "store_missing" in err and f"{missing} is not a directory" in err
 
 
 def test_evaluate_draws_predictions_beside_the_truth(evaluated_run, tmp_path, capsys):

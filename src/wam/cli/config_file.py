@@ -5,8 +5,9 @@ for a ``--balance/--no-balance`` flag) to values. An option given on the command
 file, the file over the parser's default. Unknown keys, values outside an option's choices and
 required options given nowhere are one-line errors naming the file.
 
-The parser keeps its defaults (so ``--help`` shows them); each option's action records, when the
-command line gives it, that it was given, and only the others take the file's value.
+The parser keeps its defaults (so ``--help`` shows them) and its required options (refused as usual
+when there is no ``--config``); each option's action records, when the command line gives it, that it
+was given, and only the others take the file's value.
 
 Use: ``add_config_option(parser)`` at the end of ``add_arguments``, ``resolve_config(args)`` first in
 ``run``.
@@ -40,6 +41,26 @@ def _recording(action: argparse.Action) -> None:
     action.__class__ = Given
 
 
+def _defer_required(parser: argparse.ArgumentParser, required: list[argparse.Action]) -> None:
+    """With ``--config`` on the command line, a required option may come from the file instead
+    (:func:`resolve_config` checks it is given somewhere); without it, argparse refuses it as usual."""
+    parse = parser.parse_known_args
+
+    def parse_known_args(args=None, namespace=None):
+        words = list(args) if args is not None else []
+        if not any(w == "--config" or w.startswith("--config=") for w in words):
+            return parse(args, namespace)
+        for a in required:
+            a.required = False
+        try:
+            return parse(args, namespace)
+        finally:
+            for a in required:
+                a.required = True
+
+    parser.parse_known_args = parse_known_args
+
+
 def add_config_option(parser: argparse.ArgumentParser) -> None:
     """Add ``--config FILE.yaml`` to ``parser`` (call after every other option is added)."""
     actions = [a for a in parser._actions if a.dest not in _SKIP and a.option_strings]
@@ -52,8 +73,7 @@ def add_config_option(parser: argparse.ArgumentParser) -> None:
         names.setdefault(a.dest, (a, False))
         _recording(a)
     required = [a for a in actions if a.required]
-    for a in required:  # may come from the file instead; resolve_config checks it is given somewhere
-        a.required = False
+    _defer_required(parser, required)
     parser.add_argument("--config", metavar="FILE.yaml", default=None,
                         help="read any of these options from a YAML file (the command line overrides it)")
     parser.set_defaults(_config_names=names, _config_required=required)

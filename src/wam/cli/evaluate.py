@@ -33,11 +33,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from wam.schemas.validate import check_store
+    from wam.train.checkpoint import check_run_folder
     from wam.train.config import TrainConfig
     from wam.train.evaluate import evaluate_run, metrics_path
 
+    run = check_run_folder(args.run_dir)  # before its config is read for the store's path
     if not args.skip_checks:
-        check_store(args.data or TrainConfig.load(f"{args.run_dir}/config.json")[0].data, for_training=False)
+        check_store(args.data or TrainConfig.load(run / "config.json")[0].data, for_training=False)
 
     record = evaluate_run(args.run_dir, data=args.data, split=args.split, device=args.device,
                           batch_size=args.batch_size, out=args.out, latency=args.latency)

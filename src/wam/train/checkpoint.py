@@ -41,6 +41,7 @@ __all__ = [
     "GraphedForward",
     "WorldModel",
     "build_run_model",
+    "check_run_folder",
     "load_checkpoint",
     "load_training_state",
     "read_history",
@@ -145,6 +146,19 @@ def read_history(run_dir: str | os.PathLike) -> list[dict[str, float]]:
     return out
 
 
+def check_run_folder(run_dir: str | os.PathLike) -> Path:
+    """``run_dir`` as a path, once it holds the weights, config and normalization of a trained run.
+
+    Raises:
+        InputError: When one of them is missing.
+    """
+    run = Path(run_dir)
+    for name in (WEIGHTS, CONFIG, NORM):
+        if not (run / name).exists():
+            raise InputError(f"{run}: not a trained run folder (no {name})")
+    return run
+
+
 def load_checkpoint(run_dir: str | os.PathLike, *, device: str | torch.device = "cpu",
                     ) -> tuple[torch.nn.Module, TrainConfig, Normalization]:
     """``(model in eval mode on device, config, normalization)`` from a run folder.
@@ -152,10 +166,7 @@ def load_checkpoint(run_dir: str | os.PathLike, *, device: str | torch.device = 
     Raises:
         InputError: When the folder lacks a file or a file is unreadable.
     """
-    run = Path(run_dir)
-    for name in (WEIGHTS, CONFIG, NORM):
-        if not (run / name).exists():
-            raise InputError(f"{run}: not a trained run folder (no {name})")
+    run = check_run_folder(run_dir)
     config, _ = TrainConfig.load(run / CONFIG)
     try:
         norm = Normalization.from_dict(json.loads((run / NORM).read_text()))
