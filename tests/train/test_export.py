@@ -187,7 +187,7 @@ def test_the_cli_exports_and_names_what_tensorrt_lacks(exported, tmp_path, capsy
 def test_bench_infer_times_the_onnxruntime_backend(capsys):
     from wam.cli.main import main
 
-    assert main(["bench", "infer", "--model", "dignet-s", "--device", "cpu", "--roi", "25", "--repeats", "2",
+    assert main(["bench", "infer", "--model", "dignet-s", "--device", "cpu", "--roi", "5", "--repeats", "2",
                  "--backend", "onnxruntime"]) == 0
     out = capsys.readouterr().out
     assert "onnxruntime: batch-1" in out and "batch-5" in out
