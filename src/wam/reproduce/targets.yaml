@@ -189,7 +189,7 @@ steps:
   # ---- Chrono-style files (wam generate chrono-style, wam convert chrono) ----
   chrono-files:
     run: wam generate chrono-style --out {work}/chrono/files --format {chrono_format}
-         --episodes {chrono_episodes} --scoops {chrono_scoops} --seed {seed}
+         --episodes {chrono_episodes} --scoops {chrono_scoops} --workers {workers} --seed {seed}
     outputs: {dir: "{work}/chrono/files"}
   chrono-store:
     run: wam convert chrono {work}/chrono/files --out {work}/stores/chrono.zarr
