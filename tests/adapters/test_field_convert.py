@@ -131,6 +131,18 @@ def test_truncated_bag(sim_log, tmp_path):
     _fails([bag], tmp_path, f"bag {bag}")
 
 
+def test_joint_angles_in_degrees_are_refused(sim_log, tmp_path):
+    def edit(tp, t_ns, m):
+        if tp == "/loader/joint_states":
+            m.position = np.rad2deg(np.asarray(m.position, dtype=np.float64))
+        return [(tp, t_ns, m)]
+
+    bag = rewrite(sim_log, tmp_path / "b", edit)
+    msg = _fails([bag], tmp_path, r"topic /loader/joint_states: joint '(boom|bucket)' reads .* outside the "
+                                  r"loader model's range .*degrees")
+    assert str(bag) in msg and "\n" not in msg
+
+
 def test_time_going_backwards(sim_log, tmp_path):
     t = truth(sim_log)
     when = float(t["t_scoop0"][1]) + 2.0
@@ -210,6 +222,24 @@ def test_per_event_problems_are_skipped_or_kept(sim_log, tmp_path):
     assert len(st) == 1 and st.read("volume_valid")[0] == 0 and st.read("volume")[0] == 0
     assert validate_store(out) == []
     assert (tmp_path / "r.json").read_text().count('"status": "skipped"') == 2
+
+
+def test_event_that_never_penetrates_the_pile_is_skipped(sim_log, tmp_path):
+    """Event 1 moves its boom and bucket as a scoop would, but 1.5 m higher (the RTK height raised
+    through the scoop, the keyframe clouds unchanged): the lip never enters the pile, so no event."""
+    t = truth(sim_log)
+    lifted = (float(t["t_scoop0"][1]) + 0.05, float(t["t_scoop1"][1]))
+
+    def edit(tp, t_ns, m):
+        if tp == "/rtk/odom" and lifted[0] < t_ns * 1e-9 < lifted[1]:
+            m.pose.pose.position.z += 1.5
+        return [(tp, t_ns, m)]
+
+    bag = rewrite(sim_log, tmp_path / "b", edit)
+    report = convert_field_logs([bag], out=tmp_path / "s.zarr", progress=False)
+    by_index = {e.index: e for e in report.events}
+    assert by_index[1].status == "skipped" and "no penetration: the lip never goes" in by_index[1].reason
+    assert by_index[0].status == by_index[2].status == "converted"
 
 
 def test_nothing_convertible(sim_log, tmp_path):

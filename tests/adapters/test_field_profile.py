@@ -35,6 +35,11 @@ def test_user_profile_overrides_a_subset(tmp_path):
         ("heightmap: {min_points: 0}\n", "min_points must be an integer >= 1"),
         ("segmentation: {dwell_s: fast}\n", "segmentation.dwell_s must be a finite number"),
         ("[1, 2]\n", "expected a mapping"),
+        # Unit mistakes: cm for m, rad for deg, ms for s.
+        ("heightmap: {resolution_m: 20}\n", r"heightmap.resolution_m: 20 m is outside .*0.01..2 m"),
+        ("tau_h_m: 5\n", r"tau_h_m: 5 m is outside the plausible range"),
+        ("segmentation: {boom_low_deg: -0.35}\n", r"segmentation.boom_low_deg: -0.35 deg is outside"),
+        ("segmentation: {dwell_s: 600}\n", r"segmentation.dwell_s: 600 s is outside .*0.1..30 s"),
     ],
 )
 def test_bad_profiles(tmp_path, text, match):
@@ -42,4 +47,4 @@ def test_bad_profiles(tmp_path, text, match):
     f.write_text(text)
     with pytest.raises(InputError, match=match) as err:
         load_profile(f)
-    assert str(f) in str(err.value)
+    assert str(f) in str(err.value) and "\n" not in str(err.value)

@@ -81,3 +81,22 @@ def test_repositioning_is_reported_and_a_creep_is_not():
     # From the end of the second dwell (4.0 s) to the start of the last (6.0 s).
     assert abs(s.t0_s - 4.0) < 0.1 and abs(s.t1_s - 6.0) < 0.1
     assert "not a scoop" in s.reason and "curls 0 deg" in s.reason
+
+
+def test_boom_raised_while_driving_with_the_bucket_held_is_no_curl():
+    """Driving to the truck raising the boom with the bucket held low, then backing off: boom + bucket
+    rises by the boom's 50 deg, but the bucket does not turn relative to the boom: no loading event."""
+    o = load_profile(None).segmentation
+    phases = [
+        (*DWELL, -37.0, -27.0),
+        # Drive forward with the boom low, raising it 50 deg; the bucket keeps its angle to the boom
+        # (absolute angle = boom + 10 deg throughout).
+        (1.0, 1.5, -37.0, -27.0),
+        (3.0, 1.5, 13.0, 23.0),
+        (1.5, 0.0, 25.0, 35.0),
+        (3.0, -1.5, 25.0, 35.0),
+        (*DWELL, 25.0, 35.0),
+    ]
+    t, v, boom, bucket = stream(phases)
+    events, _ = find_events(t, v, boom, bucket, options=o)
+    assert events == []

@@ -212,22 +212,27 @@ def _trajectory(ev: LoadingEvent, clock: _Clock, kin: LoaderKinematics, source: 
     )
 
 
+def _lip_depth(traj: BucketTrajectory, pre) -> np.ndarray:
+    """Depth of the lip below the pre-scoop surface at each frame [m] (NaN off the map or unobserved)."""
+    i, j = pre.index_of(traj.lip_xyz[:, 0], traj.lip_xyz[:, 1])
+    inside = (i >= 0) & (i < pre.shape[0]) & (j >= 0) & (j < pre.shape[1])
+    surf = np.full(len(traj), np.nan)
+    surf[inside] = pre.z[i[inside], j[inside]]
+    return surf - traj.lip_xyz[:, 2]
+
+
 def _label_phases(
     traj: BucketTrajectory, pre, boom: np.ndarray, bucket: np.ndarray, profile: LogProfile
 ) -> np.ndarray:
     """Phases: approach until the lip is below the pre-scoop surface, then cut, curl, lift (by rates)."""
     o = profile.segmentation
-    i, j = pre.index_of(traj.lip_xyz[:, 0], traj.lip_xyz[:, 1])
-    inside = (i >= 0) & (i < pre.shape[0]) & (j >= 0) & (j < pre.shape[1])
-    surf = np.full(len(traj), np.nan)
-    surf[inside] = pre.z[i[inside], j[inside]]
     t = traj.t_s
     dt = np.gradient(t) if len(t) > 1 else np.ones(1)
-    # Curl rate: the bucket's turn in the world (boom + bucket), as in the segmentation.
-    rate_bucket = np.gradient(boom + bucket) / dt if len(t) > 1 else np.zeros(1)
+    # Curl rate: the bucket's rotation relative to the boom, as in the segmentation.
+    rate_bucket = np.gradient(bucket) / dt if len(t) > 1 else np.zeros(1)
     rate_boom = np.gradient(boom) / dt if len(t) > 1 else np.zeros(1)
     phase = np.full(len(traj), PHASE_APPROACH, dtype=np.uint8)
-    cutting = np.flatnonzero(traj.lip_xyz[:, 2] < surf - CUT_DEPTH_M)
+    cutting = np.flatnonzero(_lip_depth(traj, pre) > CUT_DEPTH_M)
     curl = np.flatnonzero(rate_bucket > o.curl_rate_radps)
     c0 = int(cutting[0]) if cutting.size else (int(curl[0]) if curl.size else len(t))
     phase[c0:] = PHASE_CUT
@@ -308,6 +313,12 @@ class _Converter:
         self.bucket = profile.make_bucket()
         self.spec = roi_spec(profile.roi)
         self.kin = LoaderKinematics.from_profile(profile.kinematics, source=f"log profile {profile.source}")
+        # The joint stops of the loader model (loader.xml), for checking the angle streams.
+        boom_range, bucket_range = (self.kin.model.joint(n).range for n in ("boom", "bucket"))
+        self.joint_ranges_rad = (
+            (float(boom_range[0]), float(boom_range[1])),
+            (float(bucket_range[0]), float(bucket_range[1])),
+        )
         self.writer: StoreWriter | None = None
         self.next_episode = 0
         self.progress = progress
@@ -370,7 +381,7 @@ class _Converter:
     def convert_bag(self, path: Path, report: ConversionReport) -> None:
         p = self.profile
         with BagReader(path) as bag:
-            streams = read_streams(bag, p)
+            streams = read_streams(bag, p, joint_ranges_rad=self.joint_ranges_rad)
             self.extrinsics = streams.extrinsics
             clock = _Clock(streams)
             t = clock.t
@@ -512,6 +523,17 @@ class _Converter:
             return
         pre, post, icp = event_heightmaps(item, traj, self.profile, self.bucket, where)
         rec.icp = f"fitness {icp.fitness:.2f}, rmse {icp.rmse_m:.3f} m" if icp.used else icp.reason
+        # A loading event penetrates the pile: a drive with the bucket carried above the ground is no
+        # scoop however the boom and bucket move.
+        depth = _lip_depth(traj, pre)
+        if not np.any(depth > CUT_DEPTH_M):
+            seen = np.isfinite(depth).any()
+            deepest = f"at most {np.nanmax(depth):+.2f} m" if seen else "never over the map"
+            rec.status, rec.reason = "skipped", (
+                f"no penetration: the lip never goes {CUT_DEPTH_M:.2f} m below the pre-scoop surface "
+                f"({deepest})"
+            )
+            return
         boom, bucket = clock.angles(traj.t_s)
         traj.phase = _label_phases(traj, pre, boom, bucket, self.profile)
         label, valid = item.label, item.label is not None

@@ -42,7 +42,7 @@ segmentation:
   move_speed_mps: 0.15       # |speed| above this: the vehicle is moving
   speed_window_s: 0.5        # speed is a centred difference of RTK positions over this window
   dwell_s: 0.6               # the vehicle stands still at least this long before and after a scoop
-  min_curl_deg: 20.0         # the bucket turns lip-up (boom + bucket angle) at least this much in a scoop
+  min_curl_deg: 20.0         # the bucket turns lip-up relative to the boom at least this much in a scoop
   min_retreat_m: 2.0         # the loader backs off at least this far after a scoop
   min_approach_m: 0.5        # forward travel with the boom low that makes a stretch a scoop candidate (less: a creep into a dwell)
   min_lift_deg: 10.0         # boom rises at least this much after the curl

@@ -19,6 +19,7 @@ import yaml
 from wam.errors import InputError
 
 __all__ = [
+    "RANGES",
     "HeightmapOptions",
     "LidarTopic",
     "LogProfile",
@@ -148,12 +149,49 @@ def _merge(base: dict[str, Any], over: dict[str, Any], source: str, prefix: str 
     return out
 
 
+# Plausible range and unit of every threshold of a profile: a value outside is almost always in
+# another unit (cm for m, ms for s, rad for deg), which would otherwise give a store that validates
+# but is wrong. Listed in docs/field-logs.md.
+RANGES: dict[str, tuple[float, float, str]] = {
+    "tau_h_m": (0.005, 0.5, "m"),
+    "segmentation.boom_low_deg": (-65.0, -1.0, "deg"),
+    "segmentation.move_speed_mps": (0.01, 2.0, "m/s"),
+    "segmentation.speed_window_s": (0.05, 5.0, "s"),
+    "segmentation.dwell_s": (0.1, 30.0, "s"),
+    "segmentation.min_curl_deg": (2.0, 120.0, "deg"),
+    "segmentation.min_lift_deg": (1.0, 90.0, "deg"),
+    "segmentation.min_retreat_m": (0.2, 30.0, "m"),
+    "segmentation.min_approach_m": (0.05, 30.0, "m"),
+    "segmentation.curl_rate_dps": (0.5, 180.0, "deg/s"),
+    "segmentation.lift_rate_dps": (0.5, 180.0, "deg/s"),
+    "segmentation.max_pose_gap_s": (0.01, 10.0, "s"),
+    "segmentation.label_window_s": (0.5, 600.0, "s"),
+    "heightmap.resolution_m": (0.01, 2.0, "m"),
+    "heightmap.pre_window_s": (0.1, 60.0, "s"),
+    "heightmap.min_points": (1, 10_000, "points"),
+    "heightmap.extent_m": (2.0, 200.0, "m"),
+    "heightmap.max_range_m": (1.0, 300.0, "m"),
+    "heightmap.self_filter_margin_m": (0.0, 2.0, "m"),
+    "heightmap.icp_max_distance_m": (0.01, 5.0, "m"),
+    "heightmap.icp_exclude_m": (0.0, 10.0, "m"),
+    "heightmap.calibration_tolerance_m": (0.01, 2.0, "m"),
+}
+
+
 def _number(d: dict[str, Any], key: str, source: str, section: str, *, positive: bool = False) -> float:
     value = d.get(key)
+    name = key if section == "profile" else f"{section}.{key}"
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise InputError(f"log profile {source}: {section}.{key} must be a finite number, got {value!r}")
+        raise InputError(f"log profile {source}: {name} must be a finite number, got {value!r}")
     if positive and value <= 0:
-        raise InputError(f"log profile {source}: {section}.{key} must be positive, got {value!r}")
+        raise InputError(f"log profile {source}: {name} must be positive, got {value!r}")
+    if name in RANGES:
+        lo, hi, unit = RANGES[name]
+        if not lo <= value <= hi:
+            raise InputError(
+                f"log profile {source}: {name}: {value!r} {unit} is outside the plausible range "
+                f"{lo:g}..{hi:g} {unit} (written in another unit?)"
+            )
     return float(value)
 
 
@@ -206,6 +244,7 @@ def _parse(data: dict[str, Any], source: str) -> LogProfile:
     min_points = h.get("min_points")
     if isinstance(min_points, bool) or not isinstance(min_points, int) or min_points < 1:
         raise InputError(f"log profile {source}: heightmap.min_points must be an integer >= 1")
+    _number(h, "min_points", source, "heightmap")
     hm = HeightmapOptions(
         resolution_m=_number(h, "resolution_m", source, "heightmap", positive=True),
         pre_window_s=_number(h, "pre_window_s", source, "heightmap", positive=True),

@@ -116,8 +116,7 @@ def _no_curl(log: _Log, o: SegmentationOptions, *, start: int, close_end: int, h
     # pause inside the scoop, not the post-scoop dwell. Without a retreat, look at the curl through
     # the end of that stop; if it curls there, look past the stop.
     if not has_retreat:
-        through = log.boom_rad[start:close_end + 1] + log.bucket_rad[start:close_end + 1]
-        if _gain(through).max() >= o.min_curl_rad:
+        if _gain(log.bucket_rad[start:close_end + 1]).max() >= o.min_curl_rad:
             return _Verdict("short", "no curl: the bucket curls only while the loader stands")
     got = float(np.rad2deg(curl_gain.max())) if curl_gain.size else 0.0
     # Driving in with the boom low and no curl is repositioning, unless the loader then backs out as
@@ -144,9 +143,10 @@ def _analyse(log: _Log, o: SegmentationOptions, a1: int, b0: int, b1: int) -> _V
     r0 = _last_reverse_run(v, i_f, speed_mps=o.move_speed_mps)
     retreat_m = float(-(v[r0:] * dt[r0:]).sum()) if r0 >= 0 else 0.0
     end = r0 if r0 >= 0 else v.size
-    # Curl is the bucket turning in the world (boom + bucket angle), lip up: the relative bucket
-    # angle alone falls while the boom rises through the cut.
-    curl_gain = _gain(boom[i_f:end] + bucket[i_f:end])
+    # Curl is the bucket's rotation relative to the boom, lip up, above its lowest value so far (it
+    # may fall first while the operator holds the bucket level as the boom rises through the cut).
+    # Boom + bucket would count a boom raised with the bucket held on the way to the truck as curl.
+    curl_gain = _gain(bucket[i_f:end])
     if curl_gain.size == 0 or curl_gain.max() < o.min_curl_rad:
         return _no_curl(log, o, start=a1 + 1 + i_f, close_end=b1, has_retreat=r0 >= 0, retreat_m=retreat_m,
                         curl_gain=curl_gain)

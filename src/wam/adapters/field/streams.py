@@ -121,8 +121,25 @@ def read_poses(bag: BagReader, topic: str) -> PoseSeries:
     return PoseSeries(t_ns * 1e-9, xyz_a, quaternion_to_matrix(q / norm[:, None]))
 
 
-def read_joints(bag: BagReader, topic: str, boom: str, bucket: str) -> JointSeries:
-    """Boom and bucket angles from JointState messages (by joint name, in any order)."""
+# A sensor may read past the model's joint stop (a calibration offset, a loader whose linkage
+# reaches further than the model's) [rad]; far past it the log is not in radians or not this
+# joint. Angles logged in degrees are tens of units, well outside.
+JOINT_RANGE_SLACK_RAD = 0.4
+
+
+def read_joints(
+    bag: BagReader,
+    topic: str,
+    boom: str,
+    bucket: str,
+    *,
+    ranges_rad: tuple[tuple[float, float], tuple[float, float]] | None = None,
+) -> JointSeries:
+    """Boom and bucket angles from JointState messages (by joint name, in any order).
+
+    ``ranges_rad``: the loader model's (boom, bucket) joint ranges; an angle beyond one by more than
+    :data:`JOINT_RANGE_SLACK_RAD` is refused (angles logged in degrees, or the wrong joint).
+    """
     bag.require(topic, JOINT_TYPES)
     t, a, b = [], [], []
     index: dict[tuple[str, ...], tuple[int, int]] = {}
@@ -151,6 +168,15 @@ def read_joints(bag: BagReader, topic: str, boom: str, bucket: str) -> JointSeri
         raise InputError(
             f"bag {bag.path}: topic {topic}: angle is not finite at t={t_ns[bad[0]] * 1e-9:.3f} s"
         )
+    for name, values, (lo, hi) in zip((boom, bucket), (a_arr, b_arr), ranges_rad or (), strict=False):
+        out = np.flatnonzero((values < lo - JOINT_RANGE_SLACK_RAD) | (values > hi + JOINT_RANGE_SLACK_RAD))
+        if out.size:
+            k = int(out[0])
+            raise InputError(
+                f"bag {bag.path}: topic {topic}: joint {name!r} reads {values[k]:.3f} rad at "
+                f"t={t_ns[k] * 1e-9:.3f} s, outside the loader model's range [{lo:.2f}, {hi:.2f}] rad "
+                f"(angles logged in degrees? JointState positions are radians)"
+            )
     _check_time(bag, topic, t_ns)
     return JointSeries(t_ns * 1e-9, a_arr, b_arr)
 
@@ -279,12 +305,20 @@ def read_extrinsics(bag: BagReader, profile: LogProfile) -> dict[str, Extrinsic]
     return out
 
 
-def read_streams(bag: BagReader, profile: LogProfile) -> LogStreams:
-    """Poses, angles, labels and extrinsics of one bag, checked (see the module docstring)."""
+def read_streams(
+    bag: BagReader,
+    profile: LogProfile,
+    *,
+    joint_ranges_rad: tuple[tuple[float, float], tuple[float, float]] | None = None,
+) -> LogStreams:
+    """Poses, angles, labels and extrinsics of one bag, checked (see the module docstring);
+    ``joint_ranges_rad`` as in :func:`read_joints`."""
     for lidar in profile.lidars:
         bag.require(lidar.topic, ("sensor_msgs/msg/PointCloud2",))
     poses = read_poses(bag, profile.pose_topic)
-    joints = read_joints(bag, profile.joints_topic, profile.boom_joint, profile.bucket_joint)
+    joints = read_joints(
+        bag, profile.joints_topic, profile.boom_joint, profile.bucket_joint, ranges_rad=joint_ranges_rad
+    )
     labels_t, labels_v, label_source = read_labels(bag, profile)
     extrinsics = read_extrinsics(bag, profile)
     return LogStreams(poses, joints, labels_t, labels_v, label_source, extrinsics)
