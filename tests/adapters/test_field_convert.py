@@ -6,6 +6,7 @@ input is made by rewriting that bag message by message, so the converter meets r
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import numpy as np
@@ -222,6 +223,11 @@ def test_per_event_problems_are_skipped_or_kept(sim_log, tmp_path):
     assert len(st) == 1 and st.read("volume_valid")[0] == 0 and st.read("volume")[0] == 0
     assert validate_store(out) == []
     assert (tmp_path / "r.json").read_text().count('"status": "skipped"') == 2
+    # The alignment residual outside the sweep, before and after ICP, per converted event.
+    converted = json.loads((tmp_path / "r.json").read_text())["events"][2]
+    before, after = converted["icp_residual_before_m"], converted["icp_residual_after_m"]
+    assert 0 < before < 0.2 and 0 < after < 0.2
+    assert converted["icp_used"] == (after < 0.9 * before)
 
 
 def test_event_that_never_penetrates_the_pile_is_skipped(sim_log, tmp_path):

@@ -78,6 +78,10 @@ class EventRecord:
     pre_points: int = 0
     post_points: int = 0
     icp: str = ""
+    icp_used: bool = False
+    # RMS point-to-plane residual outside the sweep, post to pre, without / with the ICP correction [m].
+    icp_residual_before_m: float | None = None
+    icp_residual_after_m: float | None = None
     valid_cells: int = 0
 
 
@@ -523,6 +527,10 @@ class _Converter:
             return
         pre, post, icp = event_heightmaps(item, traj, self.profile, self.bucket, where)
         rec.icp = f"fitness {icp.fitness:.2f}, rmse {icp.rmse_m:.3f} m" if icp.used else icp.reason
+        rec.icp_used = icp.used
+        if np.isfinite(icp.residual_before_m):
+            rec.icp_residual_before_m = round(icp.residual_before_m, 5)
+            rec.icp_residual_after_m = round(icp.residual_after_m, 5)
         # A loading event penetrates the pile: a drive with the bucket carried above the ground is no
         # scoop however the boom and bucket move.
         depth = _lip_depth(traj, pre)

@@ -56,6 +56,11 @@ class IcpResult:
     rmse_m: float
     used: bool
     reason: str = ""
+    #: RMS point-to-plane distance of the post-scoop points outside the swept area to the pre-scoop
+    #: surface, without and with the ICP correction [m] (distances clipped at the correspondence
+    #: distance; NaN: not computed).
+    residual_before_m: float = float("nan")
+    residual_after_m: float = float("nan")
 
 
 def voxel_means(points: np.ndarray, voxel_m: float) -> np.ndarray:
@@ -78,6 +83,19 @@ def _cloud(points: np.ndarray, voxel_m: float):
     return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(voxel_means(points, voxel_m)))
 
 
+def _plane_residual(source, target, transform: np.ndarray, clip_m: float) -> float:
+    """RMS point-to-plane distance of ``source`` moved by ``transform`` to ``target`` (with normals),
+    each distance clipped at ``clip_m`` (a point without a near neighbour counts as ``clip_m``)."""
+    from scipy.spatial import cKDTree
+
+    tgt, normals = np.asarray(target.points), np.asarray(target.normals)
+    pts = np.asarray(source.points) @ transform[:3, :3].T + transform[:3, 3]
+    dist, idx = cKDTree(tgt).query(pts)
+    r = np.abs(np.einsum("ij,ij->i", pts - tgt[idx], normals[idx]))
+    r = np.where(dist > clip_m, clip_m, np.minimum(r, clip_m))
+    return float(np.sqrt(np.mean(r**2)))
+
+
 def align_post_to_pre(
     pre_world: np.ndarray,
     post_world: np.ndarray,
@@ -89,8 +107,15 @@ def align_post_to_pre(
     voxel_m: float = 0.3,
     max_shift_m: float = 0.5,
     max_turn_rad: float = float(np.deg2rad(2.0)),
+    min_gain: float = 0.1,
+    min_gain_m: float = 0.002,
 ) -> IcpResult:
     """Point-to-plane ICP of the post-scoop cloud onto the pre-scoop cloud, in the tip-origin frame.
+
+    A correction is used only if it lowers the residual on the unchanged terrain (outside the swept
+    area, where both clouds see the same surface) by at least ``min_gain`` of its value and at least
+    ``min_gain_m``: clouds that already match stay as they are, instead of taking a small wrong turn
+    that moves the changed cells.
 
     Args:
         origin_xy, heading_rad: The tip-origin frame (lip at the first frame, approach heading).
@@ -98,6 +123,8 @@ def align_post_to_pre(
             whose points are left out of the fit (the terrain there changed).
         max_distance_m: Correspondence distance.
         max_shift_m, max_turn_rad: A result that moves farther is not trusted (identity is kept).
+        min_gain, min_gain_m: Least relative and absolute [m] drop of the residual for the correction
+            to be used.
     """
     c, s = np.cos(heading_rad), np.sin(heading_rad)
     rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # tip frame -> world
@@ -132,20 +159,31 @@ def align_post_to_pre(
     t_tip = np.asarray(result.transformation)
     shift = float(np.linalg.norm(t_tip[:3, 3]))
     turn = float(np.arccos(np.clip((np.trace(t_tip[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)))
+    before = _plane_residual(source, target, ident, max_distance_m)
+    after = _plane_residual(source, target, t_tip, max_distance_m)
+    fit = dict(fitness=float(result.fitness), rmse_m=float(result.inlier_rmse),
+               residual_before_m=before, residual_after_m=after)
     if result.fitness < 0.3 or shift > max_shift_m or turn > max_turn_rad:
         return IcpResult(
             ident,
-            float(result.fitness),
-            float(result.inlier_rmse),
-            False,
-            f"ICP not trusted (fitness {result.fitness:.2f}, shift {shift:.2f} m, "
+            used=False,
+            reason=f"ICP not trusted (fitness {result.fitness:.2f}, shift {shift:.2f} m, "
             f"turn {np.rad2deg(turn):.1f} deg)",
+            **fit,
+        )
+    if after > before - max(min_gain * before, min_gain_m):
+        return IcpResult(
+            ident,
+            used=False,
+            reason=f"ICP not used: it does not improve the fit outside the sweep (residual "
+            f"{before:.3f} m -> {after:.3f} m; needs {min_gain:.0%} and {min_gain_m * 1e3:.0f} mm lower)",
+            **fit,
         )
     # Back to the world: T_world = R_tw T_tip R_tw^-1 with the tip frame's offset.
     a = np.eye(4)
     a[:3, :3], a[:3, 3] = rot, origin
     t_world = a @ t_tip @ np.linalg.inv(a)
-    return IcpResult(t_world, float(result.fitness), float(result.inlier_rmse), True)
+    return IcpResult(t_world, used=True, **fit)
 
 
 def apply_transform(points: np.ndarray, transform: np.ndarray) -> np.ndarray:
