@@ -88,9 +88,71 @@ def test_sqlite3_bag_converts_the_same(sim_log, converted, tmp_path):
     np.testing.assert_array_equal(st.read("height"), ref.read("height"))
 
 
-def test_store_exists(converted, sim_log):
-    with pytest.raises(StoreError, match="exists already"):
-        convert_field_logs([sim_log], out=converted[0], progress=False)
+ARRAYS = ("height", "volume", "action", "remaining_ratio")
+
+
+def _same_store(a, b):
+    sa, sb = SampleStore.open(a), SampleStore.open(b)
+    assert len(sa) == len(sb)
+    for name in ARRAYS:
+        np.testing.assert_array_equal(sa.read(name), sb.read(name))
+    np.testing.assert_array_equal(sa.episodes_table()["id"], sb.episodes_table()["id"])
+
+
+def test_rerun_of_a_complete_conversion_keeps_it(converted, sim_log, tmp_path):
+    store = tmp_path / "field.zarr"
+    shutil.copytree(converted[0], store)
+    report = convert_field_logs([sim_log], out=store, progress=False)
+    assert [e.status for e in report.events] == ["converted"] * EVENTS
+    assert all("earlier run" in e.reason for e in report.events)
+    _same_store(store, converted[0])
+    assert validate_store(store) == []
+
+
+def test_a_store_of_other_bags_or_another_kind_is_refused(converted, sim_log, tmp_path):
+    other = tmp_path / "other"
+    shutil.copytree(sim_log, other)
+    with pytest.raises(StoreError, match="cannot resume: converted from bags"):
+        convert_field_logs([other], out=converted[0], progress=False)
+    with pytest.raises(StoreError, match="cannot resume"):
+        convert_field_logs([sim_log], out=converted[0], progress=False, profile=load_profile(
+            None, overrides={"tau_h_m": 0.06}))
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(StoreError, match="not a sample store"):
+        convert_field_logs([sim_log], out=tmp_path / "file", progress=False)
+    assert validate_store(converted[0]) == []
+
+
+def test_killed_conversion_resumes(converted, sim_log, tmp_path):
+    """SIGKILL as soon as the store appears, then the same command: the store of an uninterrupted run."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    store = tmp_path / "field.zarr"
+    code = (f"from wam.adapters.field.convert import convert_field_logs; "
+            f"convert_field_logs([{str(sim_log)!r}], out={str(store)!r}, progress=False)")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    proc = subprocess.Popen([sys.executable, "-c", code], env=env)
+    deadline = time.monotonic() + 120
+    while not (store / "zarr.json").exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    assert proc.wait() == -signal.SIGKILL, "the conversion ended before it could be killed"
+    assert (store / "zarr.json").exists()
+    report = convert_field_logs([sim_log], out=store, progress=False, report_path=tmp_path / "new" / "r.json")
+    assert len(report.converted) == EVENTS and (tmp_path / "new" / "r.json").is_file()
+    _same_store(store, converted[0])
+    assert validate_store(store) == []
+
+
+def test_report_path_that_is_a_directory_fails_before_converting(sim_log, tmp_path):
+    (tmp_path / "rep").mkdir()
+    with pytest.raises(InputError, match="is a directory"):
+        convert_field_logs([sim_log], out=tmp_path / "s.zarr", progress=False, report_path=tmp_path / "rep")
+    assert not (tmp_path / "s.zarr").exists()
 
 
 def _fails(bags, tmp_path, match, profile=None):

@@ -14,15 +14,20 @@ DESCRIPTION = (
     "calibration YAML; which topic is which comes from a log profile, see docs/field-logs.md), segment "
     "them into loading events, build the pre- and post-scoop height maps (post ICP-aligned to pre) and "
     "the bucket trajectory through the loader's kinematic model, and write a store that `wam validate` "
-    "accepts. Prints the events found and skipped with the reason for each; a fatal error leaves no store."
+    "accepts. Prints the events found and skipped with the reason for each; a fatal error leaves no store, "
+    "and a run that was killed is resumed by the same command."
 )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 directories or .mcap/.db3 files")
-    parser.add_argument("--out", required=True, help="store directory to create (must not exist)")
+    parser.add_argument(
+        "--out", required=True, help="store directory to create (or one a killed run of this command left)"
+    )
     parser.add_argument("--profile", default=None, help="log profile YAML (default: the built-in profile)")
-    parser.add_argument("--report", default=None, metavar="FILE", help="write the JSON report of every event")
+    parser.add_argument(
+        "--report", default=None, metavar="FILE", help="write the JSON report of every event (mkdir -p)"
+    )
     options.add_progress(parser, quiet_help="print nothing but errors (no progress, no event summary)")
 
 

@@ -9,7 +9,9 @@ sensors through the loader's kinematic model, and hand them to :func:`wam.adapte
 Each event is its own episode (grouping unit), so the store's splits are event-disjoint. An event
 that cannot be converted is skipped with its reason in the report; an event without a label is kept
 with ``volume_valid = 0``. A fatal error (bad bag, bad calibration) removes the store this run
-created: there is never a half-written store.
+created: there is never a half-written store. A run that was killed leaves a valid store of the
+events committed so far; the same command resumes it (those events are kept, the others converted
+as an uninterrupted run would have).
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ from wam.io.ros.bag import BagReader, stamp_ns
 from wam.io.ros.pointcloud2 import read_points
 from wam.progress import progress_bar
 from wam.schemas.invariants import VOLUME_CAPACITY_FACTOR
-from wam.schemas.store import StoreWriter, sample_chunk_length
+from wam.schemas.store import SampleStore, StoreWriter, sample_chunk_length
 
 __all__ = ["ConversionReport", "EventRecord", "convert_field_logs", "event_heightmaps"]
 
@@ -114,7 +116,10 @@ class ConversionReport:
         }
 
     def write(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        try:
+            Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        except OSError as err:
+            raise InputError(f"report {path}: cannot write it ({err.strerror})") from None
 
     def summary(self) -> str:
         lines = [
@@ -311,7 +316,7 @@ def _tip_frame(traj: BucketTrajectory):
 
 
 class _Converter:
-    def __init__(self, out: Path, profile: LogProfile, progress: bool | None):
+    def __init__(self, out: Path, profile: LogProfile, progress: bool | None, *, bags: Sequence[Path] = ()):
         self.out = out
         self.profile = profile
         self.bucket = profile.make_bucket()
@@ -325,6 +330,9 @@ class _Converter:
         )
         self.writer: StoreWriter | None = None
         self.next_episode = 0
+        self.bags = [p.name for p in bags]
+        # Events a killed earlier run committed: (bag name, event index) -> episode id.
+        self.done: dict[tuple[str, int], int] = {}
         self.progress = progress
         self.extrinsics: dict = {}
 
@@ -342,6 +350,7 @@ class _Converter:
                     "version": wam.__version__,
                     "config": self.profile.raw,
                     "seed": None,
+                    "bags": self.bags,
                 },
                 # An event is one one-sample episode: committing each alone would re-encode the
                 # shared last chunk of every array per event. Commit a chunk's worth of events at a
@@ -351,6 +360,21 @@ class _Converter:
                 commit_interval_s=COMMIT_INTERVAL_S,
             )
         return self.writer
+
+    def resume(self) -> None:
+        """Reopen the store a killed run of this conversion left (same profile and bags)."""
+        found = SampleStore.open(self.out).provenance
+        if found.get("generator") != "wam convert field-logs":
+            raise StoreError(f"store {self.out}: exists already and was not written by convert field-logs; "
+                             f"convert into a new path")
+        if found.get("bags") != self.bags:
+            raise StoreError(f"store {self.out}: cannot resume: converted from bags {found.get('bags')}, "
+                             f"this run converts {self.bags}; convert into a new path")
+        writer = self._store()  # checks the profile (provenance config) and the store's parameters
+        table = SampleStore.open(self.out).episodes_table()
+        for eid, bag, event in zip(table["id"], table.get("bag", []), table.get("event", []), strict=False):
+            self.done[(str(bag), int(event))] = int(eid)
+        self.next_episode = max(writer.committed_episodes, default=-1) + 1
 
     def _window(self, ev: LoadingEvent, clock: _Clock) -> GridSpec:
         """The world-aligned grid of an event: ahead of the lip at the scoop's first frame."""
@@ -510,6 +534,11 @@ class _Converter:
     def _finish(self, item: _Pending, clock: _Clock, report: ConversionReport) -> None:
         rec = item.record
         report.events.append(rec)
+        earlier = self.done.get((Path(rec.bag).name, rec.index))
+        if earlier is not None:
+            rec.status, rec.episode = "converted", earlier
+            rec.reason = "converted by an earlier run (resumed)"
+            return
         rec.pre_points = int(sum(len(x) for x in item.pre))
         rec.post_points = int(sum(len(x) for x in item.post))
         if item.gap:
@@ -598,20 +627,25 @@ def convert_field_logs(
         InputError: A bag or the profile is bad (missing topic, wrong type, corrupt file, time going
             backwards, calibration that does not fit), or no event could be converted. The store is
             then removed if this call created it.
-        StoreError: ``out`` exists already.
+        StoreError: ``out`` exists and is not a store this conversion (same profile and bags) left.
     """
     t0 = time.perf_counter()
     out = Path(out)
-    if out.exists():
-        raise StoreError(f"store {out}: exists already; convert into a new path")
+    resuming = out.exists()
+    if resuming and not (out / "zarr.json").is_file():
+        raise StoreError(f"store {out}: exists already and is not a sample store; convert into a new path")
     if not isinstance(profile, LogProfile):
         profile = load_profile(profile)
     paths = [Path(b) for b in bags]
     if not paths:
         raise InputError("convert field-logs: no bag given")
+    if report_path is not None:
+        _prepare_report(Path(report_path))
     report = ConversionReport(str(out), [str(b) for b in paths])
-    conv = _Converter(out, profile, progress)
+    conv = _Converter(out, profile, progress, bags=paths)
     try:
+        if resuming:
+            conv.resume()
         for path in paths:
             if not path.exists():
                 raise InputError(f"bag {path}: does not exist")
@@ -629,9 +663,21 @@ def convert_field_logs(
                 conv.writer.close()
             except Exception:
                 pass
-        shutil.rmtree(out, ignore_errors=True)
+        # A store this run resumed holds another run's events: keep it (it stays valid).
+        if not resuming:
+            shutil.rmtree(out, ignore_errors=True)
         raise
     report.seconds = time.perf_counter() - t0
     if report_path is not None:
         report.write(report_path)
     return report
+
+
+def _prepare_report(path: Path) -> None:
+    """Make the report's directory before converting, so a bad ``--report`` fails before any work."""
+    if path.is_dir():
+        raise InputError(f"report {path}: is a directory; give a file name")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise InputError(f"report {path}: cannot create its directory ({err.strerror})") from None
