@@ -148,6 +148,31 @@ def test_killed_conversion_resumes(converted, sim_log, tmp_path):
     assert validate_store(store) == []
 
 
+def test_utm_coordinates_keep_the_roi_pose_to_the_millimetre(converted, sim_log, tmp_path):
+    """The same log in UTM-sized coordinates (easting 5e5 m, northing 6.7e6 m): roi_pose is relative to
+    a float64 world origin in the store's provenance, so origin + roi_pose is the same place."""
+    shift = np.array([512_300.0, 6_712_400.0])
+
+    def edit(tp, t_ns, m):
+        if tp == "/rtk/odom":
+            m.pose.pose.position.x += shift[0]
+            m.pose.pose.position.y += shift[1]
+        return [(tp, t_ns, m)]
+
+    bag = rewrite(sim_log, tmp_path / "sim", edit)
+    store = tmp_path / "utm.zarr"
+    convert_field_logs([bag], out=store, progress=False)
+    ref, st = SampleStore.open(converted[0]), SampleStore.open(store)
+    origin = np.asarray(st.provenance.get("world_origin_m", [0.0, 0.0])[:2], dtype=np.float64)
+    where = origin + st.read("roi_pose")[:, :2].astype(np.float64) - shift
+    ref_origin = np.asarray(ref.provenance.get("world_origin_m", [0.0, 0.0])[:2], dtype=np.float64)
+    where_ref = ref_origin + ref.read("roi_pose")[:, :2].astype(np.float64)
+    np.testing.assert_allclose(where, where_ref, atol=1e-3)
+    assert np.all(np.abs(origin - shift) < 1_000.0) and np.array_equal(ref_origin, [0.0, 0.0])
+    np.testing.assert_allclose(st.read("roi_pose")[:, 2], ref.read("roi_pose")[:, 2], atol=1e-5)
+    np.testing.assert_allclose(st.read("height"), ref.read("height"), atol=1e-4)
+
+
 def test_report_path_that_is_a_directory_fails_before_converting(sim_log, tmp_path):
     (tmp_path / "rep").mkdir()
     with pytest.raises(InputError, match="is a directory"):

@@ -60,6 +60,10 @@ WINDOW_AHEAD_M = 4.0
 # Lip below the pre-scoop surface by this much: the bucket is cutting [m].
 CUT_DEPTH_M = 0.05
 MIN_RANGE_M = 0.5
+# A log whose first pose is this far from its frame's zero gets a world origin (float32 spacing is
+# 0.5 mm below 4,096 m), the first pose rounded to a multiple of WORLD_ORIGIN_STEP_M [m].
+WORLD_ORIGIN_FAR_M = 4_000.0
+WORLD_ORIGIN_STEP_M = 1_000.0
 # Longest time a converted event waits in the writer's buffer before it is committed [s].
 COMMIT_INTERVAL_S = 30.0
 
@@ -153,10 +157,12 @@ class _Pending:
 class _Clock:
     """Poses and angles interpolated at any time, with the pose gap that time falls in."""
 
-    def __init__(self, streams: LogStreams):
+    def __init__(self, streams: LogStreams, origin_m: np.ndarray):
         p = streams.poses
         self.t = p.t_s
-        self.xyz = p.xyz
+        # Positions relative to the store's world origin (float64): map coordinates such as UTM
+        # (northing 6.7e6 m) would resolve only 0.5 m in the float32 roi_pose.
+        self.xyz = p.xyz - origin_m
         roll, pitch, yaw = matrix_to_rpy(p.rot)
         self.rpy = np.stack([np.unwrap(roll), np.unwrap(pitch), np.unwrap(yaw)], axis=1)
         self.j = streams.joints
@@ -331,6 +337,8 @@ class _Converter:
         self.writer: StoreWriter | None = None
         self.next_episode = 0
         self.bags = [p.name for p in bags]
+        # World position [m] (float64, x, y, z) that the store's poses and heights are relative to.
+        self.world_origin_m: list[float] | None = None
         # Events a killed earlier run committed: (bag name, event index) -> episode id.
         self.done: dict[tuple[str, int], int] = {}
         self.progress = progress
@@ -351,6 +359,7 @@ class _Converter:
                     "config": self.profile.raw,
                     "seed": None,
                     "bags": self.bags,
+                    "world_origin_m": self.world_origin_m,
                 },
                 # An event is one one-sample episode: committing each alone would re-encode the
                 # shared last chunk of every array per event. Commit a chunk's worth of events at a
@@ -370,6 +379,7 @@ class _Converter:
         if found.get("bags") != self.bags:
             raise StoreError(f"store {self.out}: cannot resume: converted from bags {found.get('bags')}, "
                              f"this run converts {self.bags}; convert into a new path")
+        self.world_origin_m = found.get("world_origin_m")
         writer = self._store()  # checks the profile (provenance config) and the store's parameters
         table = SampleStore.open(self.out).episodes_table()
         for eid, bag, event in zip(table["id"], table.get("bag", []), table.get("event", []), strict=False):
@@ -411,7 +421,16 @@ class _Converter:
         with BagReader(path) as bag:
             streams = read_streams(bag, p, joint_ranges_rad=self.joint_ranges_rad)
             self.extrinsics = streams.extrinsics
-            clock = _Clock(streams)
+            if self.world_origin_m is None:
+                # Zero where float32 resolves the log's coordinates to 0.5 mm (a site frame); else the
+                # first pose on a multiple of WORLD_ORIGIN_STEP_M, so cells stay on multiples of the
+                # resolution and the origin is exact in float64.
+                first = streams.poses.xyz[0, :2]
+                far = np.abs(first).max() >= WORLD_ORIGIN_FAR_M
+                step = WORLD_ORIGIN_STEP_M
+                self.world_origin_m = [float(np.round(v / step) * step) if far else 0.0 for v in first]
+                self.world_origin_m.append(0.0)
+            clock = _Clock(streams, np.asarray(self.world_origin_m, dtype=np.float64))
             t = clock.t
             boom, bucket = clock.angles(t)
             speed = signed_speed(t, clock.xyz[:, :2], clock.rpy[:, 2], window_s=p.segmentation.speed_window_s)
