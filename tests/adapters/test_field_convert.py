@@ -375,6 +375,19 @@ def test_stamps_are_header_times(sim_log):
         assert stamp_ns(odom.header.stamp) == t
 
 
+def test_keyframe_windows_use_header_stamps_not_receive_times(converted, sim_log, tmp_path):
+    """Every cloud received 0.8 s after its stamp (a LiDAR driver's latency): the same scans are the
+    keyframes, so the same store as the log without the lag."""
+    bag = rewrite(sim_log, tmp_path / "lag",
+                  lambda tp, t_ns, m: [(tp, t_ns + 800_000_000 if tp.startswith("/lidar/") else t_ns, m)])
+    store = tmp_path / "lag.zarr"
+    report = convert_field_logs([bag], out=store, progress=False)
+    ref = converted[1]
+    assert [(e.pre_points, e.post_points) for e in report.events] == [
+        (e.pre_points, e.post_points) for e in ref.events]
+    _same_store(store, converted[0])
+
+
 class _StandingBetweenScoops:
     """MinSlope scoops, each moved (world, pile and path together) so that its approach starts where
     the previous retreat ended: the loader stands from one retreat to the next scoop, and the two

@@ -60,6 +60,9 @@ WINDOW_AHEAD_M = 4.0
 # Lip below the pre-scoop surface by this much: the bucket is cutting [m].
 CUT_DEPTH_M = 0.05
 MIN_RANGE_M = 0.5
+# Longest delay from a cloud's header stamp to its receive time in the bag [s]; a scan that arrives
+# later than this after its stamp is not used.
+CLOUD_LATENCY_S = 1.0
 # A log whose first pose is this far from its frame's zero gets a world origin (float32 spacing is
 # 0.5 mm below 4,096 m), the first pose rounded to a multiple of WORLD_ORIGIN_STEP_M [m].
 WORLD_ORIGIN_FAR_M = 4_000.0
@@ -486,22 +489,28 @@ class _Converter:
         try:
             for topic, t_ns, data in bag.raw(frames):
                 t = t_ns * 1e-9
-                # Every window holding t (windows overlap where two events share a dwell).
-                hits = []
+                # Windows are on the header-stamp clock, like the poses; the receive time t only says
+                # which windows the scan may fall in (its stamp is at most CLOUD_LATENCY_S earlier),
+                # so that scans outside every window are never decoded. Windows overlap where two
+                # events share a dwell.
+                near = []
                 w = bisect.bisect_right(starts, t) - 1
-                while w >= 0 and windows[w][0] >= t - longest:
-                    if windows[w][1] >= t and not pending[windows[w][2]].gap:
-                        hits.append(windows[w])
+                while w >= 0 and windows[w][0] >= t - longest - CLOUD_LATENCY_S:
+                    if windows[w][1] >= t - CLOUD_LATENCY_S and not pending[windows[w][2]].gap:
+                        near.append(windows[w])
                     w -= 1
                 # Finish every event whose post-scoop dwell the stream has passed.
-                while done < len(pending) and pending[done].event.post_dwell[1] + 0.5 < t:
+                while done < len(pending) and pending[done].event.post_dwell[1] + CLOUD_LATENCY_S + 0.5 < t:
                     self._finish(pending[done], clock, report)
                     done += 1
                     bar.update(1)
-                if not hits:
+                if not near:
                     continue
                 msg = bag.decode(topic, t_ns, data)
                 stamp = stamp_ns(msg.header.stamp)
+                hits = [h for h in near if h[0] <= stamp * 1e-9 <= h[1]]
+                if not hits:
+                    continue
                 where = f"bag {path}: topic {topic} at t={stamp * 1e-9:.3f} s: "
                 if topic in last_stamp and stamp < last_stamp[topic]:
                     raise InputError(
