@@ -375,6 +375,33 @@ def test_stamps_are_header_times(sim_log):
         assert stamp_ns(odom.header.stamp) == t
 
 
+def test_pose_of_a_gnss_antenna_needs_its_lever_arm(converted, sim_log, tmp_path):
+    """Odometry of a GNSS antenna 3 m above and 0.6 m ahead of the rear axle: refused without its lever
+    arm; with it, the store of the base_link log."""
+    from wam.geometry.rotation import quaternion_to_matrix
+
+    arm = np.array([0.6, 0.2, 3.0])
+
+    def edit(tp, t_ns, m):
+        if tp == "/rtk/odom":
+            o = m.pose.pose.orientation
+            r = quaternion_to_matrix(np.array([[o.x, o.y, o.z, o.w]]))[0]
+            p = m.pose.pose.position
+            p.x, p.y, p.z = np.array([p.x, p.y, p.z]) + r @ arm
+            m.child_frame_id = "gnss"
+        return [(tp, t_ns, m)]
+
+    bag = rewrite(sim_log, tmp_path / "gnss", edit)
+    msg = _fails([bag], tmp_path, r"poses are of frame 'gnss' \(child_frame_id\), not 'base_link'")
+    assert str(bag) in msg and "pose_frames" in msg
+    store = tmp_path / "gnss.zarr"
+    convert_field_logs([bag], out=store, progress=False,
+                       profile=load_profile(None, overrides={"pose_frames": {"gnss": arm.tolist()}}))
+    ref, st = SampleStore.open(converted[0]), SampleStore.open(store)
+    np.testing.assert_allclose(st.read("roi_pose"), ref.read("roi_pose"), atol=1e-4)
+    np.testing.assert_allclose(st.read("height"), ref.read("height"), atol=1e-3)
+
+
 def test_keyframe_windows_use_header_stamps_not_receive_times(converted, sim_log, tmp_path):
     """Every cloud received 0.8 s after its stamp (a LiDAR driver's latency): the same scans are the
     keyframes, so the same store as the log without the lag."""

@@ -40,6 +40,7 @@ def test_user_profile_overrides_a_subset(tmp_path):
         ("tau_h_m: 5\n", r"tau_h_m: 5 m is outside the plausible range"),
         ("segmentation: {boom_low_deg: -0.35}\n", r"segmentation.boom_low_deg: -0.35 deg is outside"),
         ("segmentation: {dwell_s: 600}\n", r"segmentation.dwell_s: 600 s is outside .*0.1..30 s"),
+        ("pose_frames: {gnss: [0.5, 3]}\n", r"pose_frames.gnss must be a lever arm \[x, y, z\] in m"),
     ],
 )
 def test_bad_profiles(tmp_path, text, match):

@@ -30,6 +30,12 @@ labels_csv: null
 # path is taken next to the bag. null: read /tf_static.
 calibration: null
 
+# Frames a pose topic may be of other than base_frame (Odometry child_frame_id, e.g. a GNSS
+# antenna), each with its lever arm: the frame's origin in base_frame [m], axes parallel to it.
+# A pose of a frame that is neither base_frame nor listed here is an error. PoseStamped has no
+# child frame: it is taken as base_frame.
+pose_frames: {}
+
 # Bucket (wam.geometry.bucket.Bucket fields; empty: the 6 m^3 default). Sets the cutting-edge
 # keypoints, the footprint of the sweep and the capacity C of the store.
 bucket: {}

@@ -91,6 +91,7 @@ class LogProfile:
     calibration: str | None
     kinematics: dict[str, float]
     bucket: dict[str, float]
+    pose_frames: dict[str, tuple[float, float, float]]
     tau_h_m: float
     segmentation: SegmentationOptions
     heightmap: HeightmapOptions
@@ -224,6 +225,17 @@ def _parse(data: dict[str, Any], source: str) -> LogProfile:
         raise InputError(f"log profile {source}: bucket must be a mapping of Bucket fields")
     for key in bucket:
         _number(bucket, key, source, "bucket", positive=True)
+    pose_frames_raw = data.get("pose_frames") or {}
+    if not isinstance(pose_frames_raw, dict):
+        raise InputError(f"log profile {source}: pose_frames must map frame names to lever arms [x, y, z] m")
+    pose_frames = {}
+    for name, arm in pose_frames_raw.items():
+        if not (isinstance(arm, list) and len(arm) == 3 and all(
+                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and abs(v) <= 20
+                for v in arm)):
+            raise InputError(f"log profile {source}: pose_frames.{name} must be a lever arm [x, y, z] in m "
+                             f"(each within 20 m of base_frame), got {arm!r}")
+        pose_frames[str(name)] = (float(arm[0]), float(arm[1]), float(arm[2]))
     tau_h = _number(data, "tau_h_m", source, "profile")
     s = data["segmentation"]
     seg = SegmentationOptions(
@@ -274,6 +286,7 @@ def _parse(data: dict[str, Any], source: str) -> LogProfile:
         calibration=data.get("calibration"),
         kinematics={k: float(v) for k, v in kin.items()},
         bucket={k: float(v) for k, v in bucket.items()},
+        pose_frames=pose_frames,
         tau_h_m=tau_h,
         segmentation=seg,
         heightmap=hm,

@@ -90,12 +90,35 @@ def _check_time(bag: BagReader, topic: str, t_ns: np.ndarray) -> None:
         )
 
 
-def read_poses(bag: BagReader, topic: str) -> PoseSeries:
-    """RTK poses of base_link from Odometry or PoseStamped messages."""
+def read_poses(
+    bag: BagReader,
+    topic: str,
+    *,
+    base_frame: str = "base_link",
+    lever_arms: dict[str, tuple[float, float, float]] | None = None,
+) -> PoseSeries:
+    """RTK poses of ``base_frame`` from Odometry or PoseStamped messages.
+
+    An Odometry pose of another frame (its ``child_frame_id``, e.g. a GNSS antenna) is moved to
+    ``base_frame`` through that frame's lever arm in ``lever_arms`` (its origin in base_frame [m],
+    axes parallel); a frame not listed there is an error. PoseStamped poses are of base_frame.
+    """
     msgtype = bag.require(topic, POSE_TYPES)
+    lever_arms = lever_arms or {}
     t, xyz, quat = [], [], []
+    child = None
     for _, msg in bag.messages(topic, POSE_TYPES):
         pose = msg.pose.pose if msgtype == "nav_msgs/msg/Odometry" else msg.pose
+        if msgtype == "nav_msgs/msg/Odometry" and msg.child_frame_id and msg.child_frame_id != child:
+            if child is not None:
+                raise InputError(f"bag {bag.path}: topic {topic}: pose frame changes from {child!r} to "
+                                 f"{msg.child_frame_id!r} at t={stamp_ns(msg.header.stamp) * 1e-9:.3f} s")
+            child = msg.child_frame_id
+            if child != base_frame and child not in lever_arms:
+                raise InputError(
+                    f"bag {bag.path}: topic {topic}: poses are of frame {child!r} (child_frame_id), not "
+                    f"{base_frame!r}; give its lever arm in the profile (pose_frames: {{{child}: [x, y, z]}})"
+                )
         t.append(stamp_ns(msg.header.stamp))
         xyz.append((pose.position.x, pose.position.y, pose.position.z))
         quat.append((pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w))
@@ -118,7 +141,11 @@ def read_poses(bag: BagReader, topic: str) -> PoseSeries:
             f"(not a rotation) at t={t_ns[bad[0]] * 1e-9:.3f} s"
         )
     _check_time(bag, topic, t_ns)
-    return PoseSeries(t_ns * 1e-9, xyz_a, quaternion_to_matrix(q / norm[:, None]))
+    rot = quaternion_to_matrix(q / norm[:, None])
+    if child is not None and child != base_frame:
+        # The pose frame sits at the lever arm in base_frame: base = pose - R @ arm.
+        xyz_a = xyz_a - rot @ np.asarray(lever_arms[child], dtype=np.float64)
+    return PoseSeries(t_ns * 1e-9, xyz_a, rot)
 
 
 # A sensor may read past the model's joint stop (a calibration offset, a loader whose linkage
@@ -315,7 +342,7 @@ def read_streams(
     ``joint_ranges_rad`` as in :func:`read_joints`."""
     for lidar in profile.lidars:
         bag.require(lidar.topic, ("sensor_msgs/msg/PointCloud2",))
-    poses = read_poses(bag, profile.pose_topic)
+    poses = read_poses(bag, profile.pose_topic, base_frame=profile.base_frame, lever_arms=profile.pose_frames)
     joints = read_joints(
         bag, profile.joints_topic, profile.boom_joint, profile.bucket_joint, ranges_rad=joint_ranges_rad
     )
