@@ -52,7 +52,7 @@ segmentation:
   min_retreat_m: 2.0         # the loader backs off at least this far after a scoop
   min_approach_m: 0.5        # forward travel with the boom low that makes a stretch a scoop candidate (less: a creep into a dwell)
   min_lift_deg: 10.0         # boom rises at least this much after the curl
-  curl_rate_dps: 8.0         # bucket curl rate (boom + bucket angle) above which a frame is in the curl phase
+  curl_rate_dps: 8.0         # bucket rate relative to the boom above which a frame is in the curl phase
   lift_rate_dps: 4.0         # boom rate above which a frame is in the lift phase
   max_pose_gap_s: 0.5        # a longer gap between poses inside an event is a pose gap
   label_window_s: 15.0       # a label belongs to the event whose post-scoop dwell precedes it by at most this
