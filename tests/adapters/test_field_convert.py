@@ -6,6 +6,7 @@ input is made by rewriting that bag message by message, so the converter meets r
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import numpy as np
@@ -87,9 +88,96 @@ def test_sqlite3_bag_converts_the_same(sim_log, converted, tmp_path):
     np.testing.assert_array_equal(st.read("height"), ref.read("height"))
 
 
-def test_store_exists(converted, sim_log):
-    with pytest.raises(StoreError, match="exists already"):
-        convert_field_logs([sim_log], out=converted[0], progress=False)
+ARRAYS = ("height", "volume", "action", "remaining_ratio")
+
+
+def _same_store(a, b):
+    sa, sb = SampleStore.open(a), SampleStore.open(b)
+    assert len(sa) == len(sb)
+    for name in ARRAYS:
+        np.testing.assert_array_equal(sa.read(name), sb.read(name))
+    np.testing.assert_array_equal(sa.episodes_table()["id"], sb.episodes_table()["id"])
+
+
+def test_rerun_of_a_complete_conversion_keeps_it(converted, sim_log, tmp_path):
+    store = tmp_path / "field.zarr"
+    shutil.copytree(converted[0], store)
+    report = convert_field_logs([sim_log], out=store, progress=False)
+    assert [e.status for e in report.events] == ["converted"] * EVENTS
+    assert all("earlier run" in e.reason for e in report.events)
+    _same_store(store, converted[0])
+    assert validate_store(store) == []
+
+
+def test_a_store_of_other_bags_or_another_kind_is_refused(converted, sim_log, tmp_path):
+    other = tmp_path / "other"
+    shutil.copytree(sim_log, other)
+    with pytest.raises(StoreError, match="cannot resume: converted from bags"):
+        convert_field_logs([other], out=converted[0], progress=False)
+    with pytest.raises(StoreError, match="cannot resume"):
+        convert_field_logs([sim_log], out=converted[0], progress=False, profile=load_profile(
+            None, overrides={"tau_h_m": 0.06}))
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(StoreError, match="not a sample store"):
+        convert_field_logs([sim_log], out=tmp_path / "file", progress=False)
+    assert validate_store(converted[0]) == []
+
+
+def test_killed_conversion_resumes(converted, sim_log, tmp_path):
+    """SIGKILL as soon as the store appears, then the same command: the store of an uninterrupted run."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    store = tmp_path / "field.zarr"
+    code = (f"from wam.adapters.field.convert import convert_field_logs; "
+            f"convert_field_logs([{str(sim_log)!r}], out={str(store)!r}, progress=False)")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    proc = subprocess.Popen([sys.executable, "-c", code], env=env)
+    deadline = time.monotonic() + 120
+    while not (store / "zarr.json").exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    assert proc.wait() == -signal.SIGKILL, "the conversion ended before it could be killed"
+    assert (store / "zarr.json").exists()
+    report = convert_field_logs([sim_log], out=store, progress=False, report_path=tmp_path / "new" / "r.json")
+    assert len(report.converted) == EVENTS and (tmp_path / "new" / "r.json").is_file()
+    _same_store(store, converted[0])
+    assert validate_store(store) == []
+
+
+def test_utm_coordinates_keep_the_roi_pose_to_the_millimetre(converted, sim_log, tmp_path):
+    """The same log in UTM-sized coordinates (easting 5e5 m, northing 6.7e6 m): roi_pose is relative to
+    a float64 world origin in the store's provenance, so origin + roi_pose is the same place."""
+    shift = np.array([512_300.0, 6_712_400.0])
+
+    def edit(tp, t_ns, m):
+        if tp == "/rtk/odom":
+            m.pose.pose.position.x += shift[0]
+            m.pose.pose.position.y += shift[1]
+        return [(tp, t_ns, m)]
+
+    bag = rewrite(sim_log, tmp_path / "sim", edit)
+    store = tmp_path / "utm.zarr"
+    convert_field_logs([bag], out=store, progress=False)
+    ref, st = SampleStore.open(converted[0]), SampleStore.open(store)
+    origin = np.asarray(st.provenance.get("world_origin_m", [0.0, 0.0])[:2], dtype=np.float64)
+    where = origin + st.read("roi_pose")[:, :2].astype(np.float64) - shift
+    ref_origin = np.asarray(ref.provenance.get("world_origin_m", [0.0, 0.0])[:2], dtype=np.float64)
+    where_ref = ref_origin + ref.read("roi_pose")[:, :2].astype(np.float64)
+    np.testing.assert_allclose(where, where_ref, atol=1e-3)
+    assert np.all(np.abs(origin - shift) < 1_000.0) and np.array_equal(ref_origin, [0.0, 0.0])
+    np.testing.assert_allclose(st.read("roi_pose")[:, 2], ref.read("roi_pose")[:, 2], atol=1e-5)
+    np.testing.assert_allclose(st.read("height"), ref.read("height"), atol=1e-4)
+
+
+def test_report_path_that_is_a_directory_fails_before_converting(sim_log, tmp_path):
+    (tmp_path / "rep").mkdir()
+    with pytest.raises(InputError, match="is a directory"):
+        convert_field_logs([sim_log], out=tmp_path / "s.zarr", progress=False, report_path=tmp_path / "rep")
+    assert not (tmp_path / "s.zarr").exists()
 
 
 def _fails(bags, tmp_path, match, profile=None):
@@ -129,6 +217,18 @@ def test_truncated_bag(sim_log, tmp_path):
     raw = data.read_bytes()
     data.write_bytes(raw[: int(len(raw) * 0.6)])
     _fails([bag], tmp_path, f"bag {bag}")
+
+
+def test_joint_angles_in_degrees_are_refused(sim_log, tmp_path):
+    def edit(tp, t_ns, m):
+        if tp == "/loader/joint_states":
+            m.position = np.rad2deg(np.asarray(m.position, dtype=np.float64))
+        return [(tp, t_ns, m)]
+
+    bag = rewrite(sim_log, tmp_path / "b", edit)
+    msg = _fails([bag], tmp_path, r"topic /loader/joint_states: joint '(boom|bucket)' reads .* outside the "
+                                  r"loader model's range .*degrees")
+    assert str(bag) in msg and "\n" not in msg
 
 
 def test_time_going_backwards(sim_log, tmp_path):
@@ -210,6 +310,29 @@ def test_per_event_problems_are_skipped_or_kept(sim_log, tmp_path):
     assert len(st) == 1 and st.read("volume_valid")[0] == 0 and st.read("volume")[0] == 0
     assert validate_store(out) == []
     assert (tmp_path / "r.json").read_text().count('"status": "skipped"') == 2
+    # The alignment residual outside the sweep, before and after ICP, per converted event.
+    converted = json.loads((tmp_path / "r.json").read_text())["events"][2]
+    before, after = converted["icp_residual_before_m"], converted["icp_residual_after_m"]
+    assert 0 < before < 0.2 and 0 < after < 0.2
+    assert converted["icp_used"] == (after < 0.9 * before)
+
+
+def test_event_that_never_penetrates_the_pile_is_skipped(sim_log, tmp_path):
+    """Event 1 moves its boom and bucket as a scoop would, but 1.5 m higher (the RTK height raised
+    through the scoop, the keyframe clouds unchanged): the lip never enters the pile, so no event."""
+    t = truth(sim_log)
+    lifted = (float(t["t_scoop0"][1]) + 0.05, float(t["t_scoop1"][1]))
+
+    def edit(tp, t_ns, m):
+        if tp == "/rtk/odom" and lifted[0] < t_ns * 1e-9 < lifted[1]:
+            m.pose.pose.position.z += 1.5
+        return [(tp, t_ns, m)]
+
+    bag = rewrite(sim_log, tmp_path / "b", edit)
+    report = convert_field_logs([bag], out=tmp_path / "s.zarr", progress=False)
+    by_index = {e.index: e for e in report.events}
+    assert by_index[1].status == "skipped" and "no penetration: the lip never goes" in by_index[1].reason
+    assert by_index[0].status == by_index[2].status == "converted"
 
 
 def test_nothing_convertible(sim_log, tmp_path):
@@ -250,6 +373,46 @@ def test_stamps_are_header_times(sim_log):
         assert {tf.child_frame_id for tf in m.transforms} == {"lidar_front", "lidar_left", "lidar_right"}
         t, odom = next(iter(bag.messages("/rtk/odom", ("nav_msgs/msg/Odometry",))))
         assert stamp_ns(odom.header.stamp) == t
+
+
+def test_pose_of_a_gnss_antenna_needs_its_lever_arm(converted, sim_log, tmp_path):
+    """Odometry of a GNSS antenna 3 m above and 0.6 m ahead of the rear axle: refused without its lever
+    arm; with it, the store of the base_link log."""
+    from wam.geometry.rotation import quaternion_to_matrix
+
+    arm = np.array([0.6, 0.2, 3.0])
+
+    def edit(tp, t_ns, m):
+        if tp == "/rtk/odom":
+            o = m.pose.pose.orientation
+            r = quaternion_to_matrix(np.array([[o.x, o.y, o.z, o.w]]))[0]
+            p = m.pose.pose.position
+            p.x, p.y, p.z = np.array([p.x, p.y, p.z]) + r @ arm
+            m.child_frame_id = "gnss"
+        return [(tp, t_ns, m)]
+
+    bag = rewrite(sim_log, tmp_path / "gnss", edit)
+    msg = _fails([bag], tmp_path, r"poses are of frame 'gnss' \(child_frame_id\), not 'base_link'")
+    assert str(bag) in msg and "pose_frames" in msg
+    store = tmp_path / "gnss.zarr"
+    convert_field_logs([bag], out=store, progress=False,
+                       profile=load_profile(None, overrides={"pose_frames": {"gnss": arm.tolist()}}))
+    ref, st = SampleStore.open(converted[0]), SampleStore.open(store)
+    np.testing.assert_allclose(st.read("roi_pose"), ref.read("roi_pose"), atol=1e-4)
+    np.testing.assert_allclose(st.read("height"), ref.read("height"), atol=1e-3)
+
+
+def test_keyframe_windows_use_header_stamps_not_receive_times(converted, sim_log, tmp_path):
+    """Every cloud received 0.8 s after its stamp (a LiDAR driver's latency): the same scans are the
+    keyframes, so the same store as the log without the lag."""
+    bag = rewrite(sim_log, tmp_path / "lag",
+                  lambda tp, t_ns, m: [(tp, t_ns + 800_000_000 if tp.startswith("/lidar/") else t_ns, m)])
+    store = tmp_path / "lag.zarr"
+    report = convert_field_logs([bag], out=store, progress=False)
+    ref = converted[1]
+    assert [(e.pre_points, e.post_points) for e in report.events] == [
+        (e.pre_points, e.post_points) for e in ref.events]
+    _same_store(store, converted[0])
 
 
 class _StandingBetweenScoops:

@@ -9,7 +9,9 @@ sensors through the loader's kinematic model, and hand them to :func:`wam.adapte
 Each event is its own episode (grouping unit), so the store's splits are event-disjoint. An event
 that cannot be converted is skipped with its reason in the report; an event without a label is kept
 with ``volume_valid = 0``. A fatal error (bad bag, bad calibration) removes the store this run
-created: there is never a half-written store.
+created: there is never a half-written store. A run that was killed leaves a valid store of the
+events committed so far; the same command resumes it (those events are kept, the others converted
+as an uninterrupted run would have).
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ from wam.io.ros.bag import BagReader, stamp_ns
 from wam.io.ros.pointcloud2 import read_points
 from wam.progress import progress_bar
 from wam.schemas.invariants import VOLUME_CAPACITY_FACTOR
-from wam.schemas.store import StoreWriter, sample_chunk_length
+from wam.schemas.store import SampleStore, StoreWriter, sample_chunk_length
 
 __all__ = ["ConversionReport", "EventRecord", "convert_field_logs", "event_heightmaps"]
 
@@ -58,6 +60,13 @@ WINDOW_AHEAD_M = 4.0
 # Lip below the pre-scoop surface by this much: the bucket is cutting [m].
 CUT_DEPTH_M = 0.05
 MIN_RANGE_M = 0.5
+# Longest delay from a cloud's header stamp to its receive time in the bag [s]; a scan that arrives
+# later than this after its stamp is not used.
+CLOUD_LATENCY_S = 1.0
+# A log whose first pose is this far from its frame's zero gets a world origin (float32 spacing is
+# 0.5 mm below 4,096 m), the first pose rounded to a multiple of WORLD_ORIGIN_STEP_M [m].
+WORLD_ORIGIN_FAR_M = 4_000.0
+WORLD_ORIGIN_STEP_M = 1_000.0
 # Longest time a converted event waits in the writer's buffer before it is committed [s].
 COMMIT_INTERVAL_S = 30.0
 
@@ -78,6 +87,10 @@ class EventRecord:
     pre_points: int = 0
     post_points: int = 0
     icp: str = ""
+    icp_used: bool = False
+    # RMS point-to-plane residual outside the sweep, post to pre, without / with the ICP correction [m].
+    icp_residual_before_m: float | None = None
+    icp_residual_after_m: float | None = None
     valid_cells: int = 0
 
 
@@ -110,7 +123,10 @@ class ConversionReport:
         }
 
     def write(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        try:
+            Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        except OSError as err:
+            raise InputError(f"report {path}: cannot write it ({err.strerror})") from None
 
     def summary(self) -> str:
         lines = [
@@ -144,10 +160,12 @@ class _Pending:
 class _Clock:
     """Poses and angles interpolated at any time, with the pose gap that time falls in."""
 
-    def __init__(self, streams: LogStreams):
+    def __init__(self, streams: LogStreams, origin_m: np.ndarray):
         p = streams.poses
         self.t = p.t_s
-        self.xyz = p.xyz
+        # Positions relative to the store's world origin (float64): map coordinates such as UTM
+        # (northing 6.7e6 m) would resolve only 0.5 m in the float32 roi_pose.
+        self.xyz = p.xyz - origin_m
         roll, pitch, yaw = matrix_to_rpy(p.rot)
         self.rpy = np.stack([np.unwrap(roll), np.unwrap(pitch), np.unwrap(yaw)], axis=1)
         self.j = streams.joints
@@ -212,22 +230,27 @@ def _trajectory(ev: LoadingEvent, clock: _Clock, kin: LoaderKinematics, source: 
     )
 
 
+def _lip_depth(traj: BucketTrajectory, pre) -> np.ndarray:
+    """Depth of the lip below the pre-scoop surface at each frame [m] (NaN off the map or unobserved)."""
+    i, j = pre.index_of(traj.lip_xyz[:, 0], traj.lip_xyz[:, 1])
+    inside = (i >= 0) & (i < pre.shape[0]) & (j >= 0) & (j < pre.shape[1])
+    surf = np.full(len(traj), np.nan)
+    surf[inside] = pre.z[i[inside], j[inside]]
+    return surf - traj.lip_xyz[:, 2]
+
+
 def _label_phases(
     traj: BucketTrajectory, pre, boom: np.ndarray, bucket: np.ndarray, profile: LogProfile
 ) -> np.ndarray:
     """Phases: approach until the lip is below the pre-scoop surface, then cut, curl, lift (by rates)."""
     o = profile.segmentation
-    i, j = pre.index_of(traj.lip_xyz[:, 0], traj.lip_xyz[:, 1])
-    inside = (i >= 0) & (i < pre.shape[0]) & (j >= 0) & (j < pre.shape[1])
-    surf = np.full(len(traj), np.nan)
-    surf[inside] = pre.z[i[inside], j[inside]]
     t = traj.t_s
     dt = np.gradient(t) if len(t) > 1 else np.ones(1)
-    # Curl rate: the bucket's turn in the world (boom + bucket), as in the segmentation.
-    rate_bucket = np.gradient(boom + bucket) / dt if len(t) > 1 else np.zeros(1)
+    # Curl rate: the bucket's rotation relative to the boom, as in the segmentation.
+    rate_bucket = np.gradient(bucket) / dt if len(t) > 1 else np.zeros(1)
     rate_boom = np.gradient(boom) / dt if len(t) > 1 else np.zeros(1)
     phase = np.full(len(traj), PHASE_APPROACH, dtype=np.uint8)
-    cutting = np.flatnonzero(traj.lip_xyz[:, 2] < surf - CUT_DEPTH_M)
+    cutting = np.flatnonzero(_lip_depth(traj, pre) > CUT_DEPTH_M)
     curl = np.flatnonzero(rate_bucket > o.curl_rate_radps)
     c0 = int(cutting[0]) if cutting.size else (int(curl[0]) if curl.size else len(t))
     phase[c0:] = PHASE_CUT
@@ -302,14 +325,25 @@ def _tip_frame(traj: BucketTrajectory):
 
 
 class _Converter:
-    def __init__(self, out: Path, profile: LogProfile, progress: bool | None):
+    def __init__(self, out: Path, profile: LogProfile, progress: bool | None, *, bags: Sequence[Path] = ()):
         self.out = out
         self.profile = profile
         self.bucket = profile.make_bucket()
         self.spec = roi_spec(profile.roi)
         self.kin = LoaderKinematics.from_profile(profile.kinematics, source=f"log profile {profile.source}")
+        # The joint stops of the loader model (loader.xml), for checking the angle streams.
+        boom_range, bucket_range = (self.kin.model.joint(n).range for n in ("boom", "bucket"))
+        self.joint_ranges_rad = (
+            (float(boom_range[0]), float(boom_range[1])),
+            (float(bucket_range[0]), float(bucket_range[1])),
+        )
         self.writer: StoreWriter | None = None
         self.next_episode = 0
+        self.bags = [p.name for p in bags]
+        # World position [m] (float64, x, y, z) that the store's poses and heights are relative to.
+        self.world_origin_m: list[float] | None = None
+        # Events a killed earlier run committed: (bag name, event index) -> episode id.
+        self.done: dict[tuple[str, int], int] = {}
         self.progress = progress
         self.extrinsics: dict = {}
 
@@ -327,6 +361,8 @@ class _Converter:
                     "version": wam.__version__,
                     "config": self.profile.raw,
                     "seed": None,
+                    "bags": self.bags,
+                    "world_origin_m": self.world_origin_m,
                 },
                 # An event is one one-sample episode: committing each alone would re-encode the
                 # shared last chunk of every array per event. Commit a chunk's worth of events at a
@@ -336,6 +372,22 @@ class _Converter:
                 commit_interval_s=COMMIT_INTERVAL_S,
             )
         return self.writer
+
+    def resume(self) -> None:
+        """Reopen the store a killed run of this conversion left (same profile and bags)."""
+        found = SampleStore.open(self.out).provenance
+        if found.get("generator") != "wam convert field-logs":
+            raise StoreError(f"store {self.out}: exists already and was not written by convert field-logs; "
+                             f"convert into a new path")
+        if found.get("bags") != self.bags:
+            raise StoreError(f"store {self.out}: cannot resume: converted from bags {found.get('bags')}, "
+                             f"this run converts {self.bags}; convert into a new path")
+        self.world_origin_m = found.get("world_origin_m")
+        writer = self._store()  # checks the profile (provenance config) and the store's parameters
+        table = SampleStore.open(self.out).episodes_table()
+        for eid, bag, event in zip(table["id"], table.get("bag", []), table.get("event", []), strict=False):
+            self.done[(str(bag), int(event))] = int(eid)
+        self.next_episode = max(writer.committed_episodes, default=-1) + 1
 
     def _window(self, ev: LoadingEvent, clock: _Clock) -> GridSpec:
         """The world-aligned grid of an event: ahead of the lip at the scoop's first frame."""
@@ -370,9 +422,18 @@ class _Converter:
     def convert_bag(self, path: Path, report: ConversionReport) -> None:
         p = self.profile
         with BagReader(path) as bag:
-            streams = read_streams(bag, p)
+            streams = read_streams(bag, p, joint_ranges_rad=self.joint_ranges_rad)
             self.extrinsics = streams.extrinsics
-            clock = _Clock(streams)
+            if self.world_origin_m is None:
+                # Zero where float32 resolves the log's coordinates to 0.5 mm (a site frame); else the
+                # first pose on a multiple of WORLD_ORIGIN_STEP_M, so cells stay on multiples of the
+                # resolution and the origin is exact in float64.
+                first = streams.poses.xyz[0, :2]
+                far = np.abs(first).max() >= WORLD_ORIGIN_FAR_M
+                step = WORLD_ORIGIN_STEP_M
+                self.world_origin_m = [float(np.round(v / step) * step) if far else 0.0 for v in first]
+                self.world_origin_m.append(0.0)
+            clock = _Clock(streams, np.asarray(self.world_origin_m, dtype=np.float64))
             t = clock.t
             boom, bucket = clock.angles(t)
             speed = signed_speed(t, clock.xyz[:, :2], clock.rpy[:, 2], window_s=p.segmentation.speed_window_s)
@@ -428,22 +489,28 @@ class _Converter:
         try:
             for topic, t_ns, data in bag.raw(frames):
                 t = t_ns * 1e-9
-                # Every window holding t (windows overlap where two events share a dwell).
-                hits = []
+                # Windows are on the header-stamp clock, like the poses; the receive time t only says
+                # which windows the scan may fall in (its stamp is at most CLOUD_LATENCY_S earlier),
+                # so that scans outside every window are never decoded. Windows overlap where two
+                # events share a dwell.
+                near = []
                 w = bisect.bisect_right(starts, t) - 1
-                while w >= 0 and windows[w][0] >= t - longest:
-                    if windows[w][1] >= t and not pending[windows[w][2]].gap:
-                        hits.append(windows[w])
+                while w >= 0 and windows[w][0] >= t - longest - CLOUD_LATENCY_S:
+                    if windows[w][1] >= t - CLOUD_LATENCY_S and not pending[windows[w][2]].gap:
+                        near.append(windows[w])
                     w -= 1
                 # Finish every event whose post-scoop dwell the stream has passed.
-                while done < len(pending) and pending[done].event.post_dwell[1] + 0.5 < t:
+                while done < len(pending) and pending[done].event.post_dwell[1] + CLOUD_LATENCY_S + 0.5 < t:
                     self._finish(pending[done], clock, report)
                     done += 1
                     bar.update(1)
-                if not hits:
+                if not near:
                     continue
                 msg = bag.decode(topic, t_ns, data)
                 stamp = stamp_ns(msg.header.stamp)
+                hits = [h for h in near if h[0] <= stamp * 1e-9 <= h[1]]
+                if not hits:
+                    continue
                 where = f"bag {path}: topic {topic} at t={stamp * 1e-9:.3f} s: "
                 if topic in last_stamp and stamp < last_stamp[topic]:
                     raise InputError(
@@ -495,6 +562,11 @@ class _Converter:
     def _finish(self, item: _Pending, clock: _Clock, report: ConversionReport) -> None:
         rec = item.record
         report.events.append(rec)
+        earlier = self.done.get((Path(rec.bag).name, rec.index))
+        if earlier is not None:
+            rec.status, rec.episode = "converted", earlier
+            rec.reason = "converted by an earlier run (resumed)"
+            return
         rec.pre_points = int(sum(len(x) for x in item.pre))
         rec.post_points = int(sum(len(x) for x in item.post))
         if item.gap:
@@ -512,6 +584,21 @@ class _Converter:
             return
         pre, post, icp = event_heightmaps(item, traj, self.profile, self.bucket, where)
         rec.icp = f"fitness {icp.fitness:.2f}, rmse {icp.rmse_m:.3f} m" if icp.used else icp.reason
+        rec.icp_used = icp.used
+        if np.isfinite(icp.residual_before_m):
+            rec.icp_residual_before_m = round(icp.residual_before_m, 5)
+            rec.icp_residual_after_m = round(icp.residual_after_m, 5)
+        # A loading event penetrates the pile: a drive with the bucket carried above the ground is no
+        # scoop however the boom and bucket move.
+        depth = _lip_depth(traj, pre)
+        if not np.any(depth > CUT_DEPTH_M):
+            seen = np.isfinite(depth).any()
+            deepest = f"at most {np.nanmax(depth):+.2f} m" if seen else "never over the map"
+            rec.status, rec.reason = "skipped", (
+                f"no penetration: the lip never goes {CUT_DEPTH_M:.2f} m below the pre-scoop surface "
+                f"({deepest})"
+            )
+            return
         boom, bucket = clock.angles(traj.t_s)
         traj.phase = _label_phases(traj, pre, boom, bucket, self.profile)
         label, valid = item.label, item.label is not None
@@ -568,20 +655,25 @@ def convert_field_logs(
         InputError: A bag or the profile is bad (missing topic, wrong type, corrupt file, time going
             backwards, calibration that does not fit), or no event could be converted. The store is
             then removed if this call created it.
-        StoreError: ``out`` exists already.
+        StoreError: ``out`` exists and is not a store this conversion (same profile and bags) left.
     """
     t0 = time.perf_counter()
     out = Path(out)
-    if out.exists():
-        raise StoreError(f"store {out}: exists already; convert into a new path")
+    resuming = out.exists()
+    if resuming and not (out / "zarr.json").is_file():
+        raise StoreError(f"store {out}: exists already and is not a sample store; convert into a new path")
     if not isinstance(profile, LogProfile):
         profile = load_profile(profile)
     paths = [Path(b) for b in bags]
     if not paths:
         raise InputError("convert field-logs: no bag given")
+    if report_path is not None:
+        _prepare_report(Path(report_path))
     report = ConversionReport(str(out), [str(b) for b in paths])
-    conv = _Converter(out, profile, progress)
+    conv = _Converter(out, profile, progress, bags=paths)
     try:
+        if resuming:
+            conv.resume()
         for path in paths:
             if not path.exists():
                 raise InputError(f"bag {path}: does not exist")
@@ -599,9 +691,21 @@ def convert_field_logs(
                 conv.writer.close()
             except Exception:
                 pass
-        shutil.rmtree(out, ignore_errors=True)
+        # A store this run resumed holds another run's events: keep it (it stays valid).
+        if not resuming:
+            shutil.rmtree(out, ignore_errors=True)
         raise
     report.seconds = time.perf_counter() - t0
     if report_path is not None:
         report.write(report_path)
     return report
+
+
+def _prepare_report(path: Path) -> None:
+    """Make the report's directory before converting, so a bad ``--report`` fails before any work."""
+    if path.is_dir():
+        raise InputError(f"report {path}: is a directory; give a file name")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise InputError(f"report {path}: cannot create its directory ({err.strerror})") from None

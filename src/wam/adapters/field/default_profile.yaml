@@ -30,6 +30,12 @@ labels_csv: null
 # path is taken next to the bag. null: read /tf_static.
 calibration: null
 
+# Frames a pose topic may be of other than base_frame (Odometry child_frame_id, e.g. a GNSS
+# antenna), each with its lever arm: the frame's origin in base_frame [m], axes parallel to it.
+# A pose of a frame that is neither base_frame nor listed here is an error. PoseStamped has no
+# child frame: it is taken as base_frame.
+pose_frames: {}
+
 # Bucket (wam.geometry.bucket.Bucket fields; empty: the 6 m^3 default). Sets the cutting-edge
 # keypoints, the footprint of the sweep and the capacity C of the store.
 bucket: {}
@@ -42,11 +48,11 @@ segmentation:
   move_speed_mps: 0.15       # |speed| above this: the vehicle is moving
   speed_window_s: 0.5        # speed is a centred difference of RTK positions over this window
   dwell_s: 0.6               # the vehicle stands still at least this long before and after a scoop
-  min_curl_deg: 20.0         # the bucket turns lip-up (boom + bucket angle) at least this much in a scoop
+  min_curl_deg: 20.0         # the bucket turns lip-up relative to the boom at least this much in a scoop
   min_retreat_m: 2.0         # the loader backs off at least this far after a scoop
   min_approach_m: 0.5        # forward travel with the boom low that makes a stretch a scoop candidate (less: a creep into a dwell)
   min_lift_deg: 10.0         # boom rises at least this much after the curl
-  curl_rate_dps: 8.0         # bucket curl rate (boom + bucket angle) above which a frame is in the curl phase
+  curl_rate_dps: 8.0         # bucket rate relative to the boom above which a frame is in the curl phase
   lift_rate_dps: 4.0         # boom rate above which a frame is in the lift phase
   max_pose_gap_s: 0.5        # a longer gap between poses inside an event is a pose gap
   label_window_s: 15.0       # a label belongs to the event whose post-scoop dwell precedes it by at most this
