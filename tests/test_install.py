@@ -60,7 +60,7 @@ def test_wheel_carries_every_module_and_data_file(tmp_path: Path):
         metadata = next(zf.read(n).decode() for n in names if n.endswith(".dist-info/METADATA"))
     data = _package_files(exclude=(".py", ".pyc"))
     # The files wam reads through importlib.resources: the loader model and the default log profile.
-    assert {"wam/adapters/field/loader.xml", "wam/adapters/field/default_profile.yaml"} <= data
+    assert {"wam/geometry/loader.xml", "wam/adapters/field/default_profile.yaml"} <= data
     assert data <= names, f"package data missing from the wheel: {sorted(data - names)}"
     modules = _package_files((".py",))
     assert modules <= names, f"modules missing from the wheel: {sorted(modules - names)}"

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from wam.cli import options
+
 __all__ = ["COMMAND", "HELP", "add_arguments", "run"]
 
 COMMAND = ("plan", "compounding")
@@ -23,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--starts", type=int, default=4, help="windows per episode")
     parser.add_argument("--spacing", type=int, default=3, help="scoops dug between windows")
     parser.add_argument("--change-threshold", type=float, default=0.02, help="changed cell: |dh| above [m]")
-    parser.add_argument("--device", default="auto")
+    options.add_device(parser)
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     parser.add_argument("--out", default=None, help="JSON file for the per-window rows and the table")
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from wam.cli import options
+
 __all__ = ["COMMAND", "HELP", "add_arguments", "run"]
 
 COMMAND = ("plan", "tune-lookahead")
@@ -20,15 +22,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--world-model", required=True, help="world-model run")
     parser.add_argument("--out", required=True, help="output folder (resumes)")
     parser.add_argument("--episodes", type=int, default=8, help="validation episodes")
-    parser.add_argument("--depths", default="2,3")
-    parser.add_argument("--widths", default="2,3")
-    parser.add_argument("--discounts", default="0.9")
-    parser.add_argument("--access-weights", default="0.1")
+    parser.add_argument("--depths", default="2,3", help="look-ahead depths to try (comma-separated)")
+    parser.add_argument("--widths", default="2,3", help="candidates expanded per level to try")
+    parser.add_argument("--discounts", default="0.9", help="discounts of later loads to try")
+    parser.add_argument("--access-weights", default="0.1", help="accessible-volume weights to try")
     parser.add_argument("--lookahead", default=None, help="other wam-lookahead options, held fixed")
-    parser.add_argument("--max-scoops", type=int, default=1600)
-    parser.add_argument("--workers", type=int, default=None)
-    parser.add_argument("--device", default="auto")
-    parser.add_argument("--time-budget", type=float, default=None, help="seconds in all; rerun to resume")
+    parser.add_argument("--max-scoops", type=options.count(1), default=1600, help="scoop limit of an episode")
+    parser.add_argument("--workers", type=options.count(1), default=None,
+                        help="episode processes (default: the CPU count)")
+    options.add_device(parser)
+    options.add_time_budget(parser, help="wall seconds in all (rerun to resume)")
 
 
 def _values(text: str, conv, flag: str) -> list:
@@ -70,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     complete = True
     results = {}
     for label, text in labels.items():
-        left = None if args.time_budget is None else args.time_budget - (time.perf_counter() - t0)
+        left = None if args.time_budget_s is None else args.time_budget_s - (time.perf_counter() - t0)
         policy = "wam" if text is None else "wam-lookahead"
         settings = EvalSettings(proposal=args.proposal, world_model=args.world_model, device=args.device,
                                 episodes=args.episodes, max_scoops=args.max_scoops, lookahead=text,
