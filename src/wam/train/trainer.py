@@ -583,6 +583,12 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
         if modes.cuda:
             torch.cuda.synchronize(device)
         train_s = time.perf_counter() - t_epoch
+        if dist.world_size > 1:
+            # The logged training loss is the global batch's (the mean over ranks), not rank 0's share.
+            import torch.distributed as tdist
+
+            tdist.all_reduce(sums.sums)
+            sums.sums /= dist.world_size
         tr = (sums.sums / max(sums.steps, 1)).tolist()
         val = evaluate_split(model, val_split, norm=norm, amp=modes.amp, channels_last=modes.channels_last,
                              lambda_v=config.lambda_v, batch_size=max(256, config.batch_size))
