@@ -45,8 +45,8 @@ def test_shards_of_two_ranks_are_disjoint_halves_of_the_global_batches():
     assert len(a) == len(b) == 18 and not set(a) & set(b)
     # Step k of both ranks together is the one-process step k at twice the batch.
     for k in range(18 // PER_RANK_BATCH):
-        together = set(a[k * PER_RANK_BATCH:(k + 1) * PER_RANK_BATCH]) | set(b[k * PER_RANK_BATCH:(k + 1) * PER_RANK_BATCH])
-        assert together == set(order[k * 2 * PER_RANK_BATCH:(k + 1) * 2 * PER_RANK_BATCH])
+        step = slice(k * PER_RANK_BATCH, (k + 1) * PER_RANK_BATCH)
+        assert set(a[step]) | set(b[step]) == set(order[2 * step.start:2 * step.stop])
 
 
 def test_torchrun_two_ranks_match_one_process_write_once_and_resume(tiny_store, tmp_path):
