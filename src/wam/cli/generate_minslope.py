@@ -17,7 +17,7 @@ DESCRIPTION = (
     "with a behaviour policy mixing uniform admissible and stratum-targeted productive scoops, convert "
     "every scoop with the shared geometry core and write the store. Workers simulate whole episodes; one "
     "writer appends them in episode order, so the same seed gives identical arrays for any --workers, and "
-    "a killed run resumes where it stopped."
+    "a killed run resumes where it stopped. --scheduler runs the episodes on a Dask cluster."
 )
 
 
@@ -26,6 +26,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument("--out", required=True, help="store directory (resumed when it exists)")
     parser.add_argument("--workers", type=options.count(1), default=1, help="simulation processes")
+    parser.add_argument("--scheduler", metavar="ADDRESS|local[:N]", default=None,
+                        help="run the episodes as tasks on a Dask cluster instead of --workers: a "
+                             "scheduler address (tcp://host:8786) or local[:N] for N local worker "
+                             "processes; the store is identical")
     options.add_config(parser, GenerateConfig, exclude=("roi",),
                        types={"episodes": options.count(1), "max_scoops": options.count(1),
                               "policy_mix": options.fraction})
@@ -37,7 +41,8 @@ def run(args: argparse.Namespace) -> int:
     from wam.datagen.minslope.generate import GenerateConfig, generate
 
     config = options.config_from_args(GenerateConfig, args, roi=options.roi_name(args.roi))
-    summary = generate(args.out, config, workers=args.workers, progress=options.progress(args))
+    summary = generate(args.out, config, workers=args.workers, scheduler=args.scheduler,
+                       progress=options.progress(args))
     if not args.quiet:
         strata = " ".join(f"{100 * s:.0f}%" for s in summary["strata"])
         print(f"wrote {summary['samples']} samples of {summary['episodes']} episodes to {args.out} "

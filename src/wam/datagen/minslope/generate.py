@@ -13,10 +13,7 @@ whenever the simulator's physics does; a store written by another version is nev
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import sys
 import time
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -25,6 +22,7 @@ import numpy as np
 import wam
 from wam.adapters.minslope import MINSLOPE_TAU_H_M, record_samples, scoop_record
 from wam.datagen.episodes import EpisodeSpec
+from wam.datagen.executors import open_executor, parse_scheduler
 from wam.datagen.minslope.behaviour import BehaviourPolicy, volume_stratum
 from wam.datagen.minslope.env import MinSlopeEnv
 from wam.datagen.minslope.materials import MATERIALS
@@ -155,14 +153,21 @@ def _work(args):
 
 
 def generate(
-    out: str | Path, config: GenerateConfig, *, workers: int = 1, progress: bool | None = None, batch: int = 4
+    out: str | Path, config: GenerateConfig, *, workers: int = 1, scheduler: str | None = None,
+    progress: bool | None = None, batch: int = 4
 ) -> dict:
-    """Simulate ``config`` into the store ``out`` (resuming it if present); returns a summary."""
+    """Simulate ``config`` into the store ``out`` (resuming it if present); returns a summary.
+
+    Episodes run in ``workers`` local processes, or as tasks on the Dask ``scheduler`` (an address or
+    ``local[:N]``, see :func:`wam.datagen.executors.open_executor`); the store is the same either way.
+    """
     from wam.progress import progress_bar
     from wam.schemas.store import EpisodeReorderBuffer, SampleStore, StoreWriter
 
     spec = roi_spec(config.roi)
     bucket = Bucket()
+    if scheduler:
+        parse_scheduler(scheduler)  # a malformed --scheduler is refused before the store exists
     _refuse_other_version(Path(out))
     provenance = {
         "generator": "wam.datagen.minslope",
@@ -193,15 +198,17 @@ def generate(
     scoops = 0
     cpu = {"simulate": 0.0, "policy": 0.0, "convert": 0.0, "write": 0.0}
     try:
-        for eid, samples, context, split, n, stage_cpu in _results(todo, config, workers):
-            tw = time.process_time()
-            buffer.push(eid, samples, context=context, split=split)
-            cpu["write"] += time.process_time() - tw
-            for stage, seconds in stage_cpu.items():
-                cpu[stage] += seconds
-            scoops += n
-            bar.total -= config.max_scoops - n
-            bar.update(n)
+        with open_executor(workers=workers if len(todo) > 1 else 1, scheduler=scheduler,
+                           log=None if progress is False else print) as run:
+            for eid, samples, context, split, n, stage_cpu in run(_work, [(s, config) for s in todo]):
+                tw = time.process_time()
+                buffer.push(eid, samples, context=context, split=split)
+                cpu["write"] += time.process_time() - tw
+                for stage, seconds in stage_cpu.items():
+                    cpu[stage] += seconds
+                scoops += n
+                bar.total -= config.max_scoops - n
+                bar.update(n)
         tw = time.process_time()
         buffer.flush()
         cpu["write"] += time.process_time() - tw
@@ -243,13 +250,3 @@ def _refuse_other_version(out: Path) -> None:
             f"{out}: cannot resume: written by MinSlope generator version {found if found else 1}, "
             f"this is version {GENERATOR_VERSION} (different physics); write a new store"
         )
-
-
-def _results(todo: list[EpisodeSpec], config: GenerateConfig, workers: int) -> Iterator[tuple]:
-    if workers <= 1 or len(todo) <= 1:
-        for s in todo:
-            yield simulate_episode(s, config)
-        return
-    ctx = mp.get_context("spawn" if sys.platform == "darwin" else "fork")
-    with ctx.Pool(processes=int(workers)) as pool:
-        yield from pool.imap_unordered(_work, [(s, config) for s in todo], chunksize=1)
