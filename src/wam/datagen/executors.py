@@ -4,6 +4,10 @@ Every executor maps a picklable function over a list of independent tasks and yi
 they finish (in any order); the caller's single writer puts them back in episode order. A task
 carries everything it needs (its episode's seed included), so a task retried elsewhere after a
 worker dies returns exactly the same result.
+
+Tasks report progress within themselves (a scoop done) with :func:`tick`: in this process and in
+local worker processes it advances a shared counter that :attr:`Executor.ticks` reads; on a Dask
+cluster it does nothing and progress advances per finished task.
 """
 
 from __future__ import annotations
@@ -12,14 +16,40 @@ import multiprocessing as mp
 import sys
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Any
 
 from wam.errors import InputError
 
-__all__ = ["Executor", "open_executor", "parse_scheduler"]
+__all__ = ["Executor", "open_executor", "parse_scheduler", "tick"]
 
-# ``Executor(fn, tasks)`` yields ``fn(task)`` for every task, in completion order.
-Executor = Callable[[Callable[[Any], Any], Iterable[Any]], Iterator[Any]]
+_ticks = None  # this process's shared progress counter (a multiprocessing Value), if any
+
+
+def tick(n: int = 1) -> None:
+    """Report ``n`` units of progress from inside a task (a no-op where nobody counts)."""
+    if _ticks is not None:
+        with _ticks.get_lock():
+            _ticks.value += n
+
+
+def _count_into(counter) -> None:
+    global _ticks
+    _ticks = counter
+
+
+@dataclass
+class Executor:
+    """``map(fn, tasks)`` yields ``fn(task)`` for every task, in completion order; ``counter`` is the
+    shared value the tasks' :func:`tick` calls advance (None on a Dask cluster)."""
+
+    map: Callable[[Callable[[Any], Any], Iterable[Any]], Iterator[Any]]
+    counter: Any = None
+
+    @property
+    def ticks(self) -> int | None:
+        """Progress units reported by the tasks so far (None: not counted, see :func:`tick`)."""
+        return None if self.counter is None else int(self.counter.value)
 
 
 def parse_scheduler(text: str) -> tuple[str, int | None]:
@@ -50,13 +80,19 @@ def open_executor(*, workers: int = 1, scheduler: str | None = None,
     """
     if scheduler:
         with _dask(scheduler, log) as run:
-            yield run
-    elif workers <= 1:
-        yield _serial
+            yield Executor(run)
+        return
+    ctx = mp.get_context("spawn" if sys.platform == "darwin" else "fork")
+    counter = ctx.Value("q", 0)
+    if workers <= 1:
+        _count_into(counter)
+        try:
+            yield Executor(_serial, counter)
+        finally:
+            _count_into(None)
     else:
-        ctx = mp.get_context("spawn" if sys.platform == "darwin" else "fork")
-        with ctx.Pool(processes=int(workers)) as pool:
-            yield lambda fn, tasks: pool.imap_unordered(fn, list(tasks), chunksize=1)
+        with ctx.Pool(processes=int(workers), initializer=_count_into, initargs=(counter,)) as pool:
+            yield Executor(lambda fn, tasks: pool.imap_unordered(fn, list(tasks), chunksize=1), counter)
 
 
 def _serial(fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[Any]:
@@ -65,7 +101,7 @@ def _serial(fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[Any]:
 
 
 @contextmanager
-def _dask(scheduler: str, log: Callable[[str], None] | None) -> Iterator[Executor]:
+def _dask(scheduler: str, log: Callable[[str], None] | None) -> Iterator[Callable[..., Iterator[Any]]]:
     try:
         from distributed import Client, LocalCluster, as_completed
     except ImportError:

@@ -4,8 +4,8 @@ Episodes are planned up front from the seed: episode ``i`` gets its split from a
 (14 train, 3 val, 3 test, interleaved so that small runs hold every split), a pile geometry of that
 split (so splits are geometry-disjoint: the split of an episode is its geometry's split), a
 material, and its own seed from ``SeedSequence([seed, i])``.
-Worker processes simulate whole episodes and convert them to samples (the shared geometry core); one
-writer process appends them in episode-id order (:class:`wam.schemas.store.EpisodeReorderBuffer`),
+Worker processes (local, or Dask workers with ``scheduler``; see :mod:`wam.datagen.executors`)
+simulate whole episodes and convert them to samples (the shared geometry core); one writer appends them in episode-id order (:class:`wam.schemas.store.EpisodeReorderBuffer`),
 so the same seed gives identical arrays whatever the number of workers, and a killed run resumes by
 skipping the committed episodes. The provenance records :data:`GENERATOR_VERSION`, which changes
 whenever the simulator's physics does; a store written by another version is never resumed.
@@ -13,7 +13,10 @@ whenever the simulator's physics does; a store written by another version is nev
 
 from __future__ import annotations
 
+import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -22,7 +25,7 @@ import numpy as np
 import wam
 from wam.adapters.minslope import MINSLOPE_TAU_H_M, record_samples, scoop_record
 from wam.datagen.episodes import EpisodeSpec
-from wam.datagen.executors import open_executor, parse_scheduler
+from wam.datagen.executors import open_executor, parse_scheduler, tick
 from wam.datagen.minslope.behaviour import BehaviourPolicy, volume_stratum
 from wam.datagen.minslope.env import MinSlopeEnv
 from wam.datagen.minslope.materials import MATERIALS
@@ -127,6 +130,7 @@ def simulate_episode(
         records.append(scoop_record(result, spec=config.roi))
         t_policy += tb - ta
         t_convert += clock() - tc
+        tick()  # the progress line advances per scoop, not per episode
     ta = clock()
     samples = record_samples(records, episode=spec.episode, bucket=bucket, spec=config.roi)
     t_convert += clock() - ta
@@ -197,10 +201,11 @@ def generate(
     t0 = time.perf_counter()
     scoops = 0
     cpu = {"simulate": 0.0, "policy": 0.0, "convert": 0.0, "write": 0.0}
+    tasks = [(s, config) for s in todo]
     try:
         with open_executor(workers=workers if len(todo) > 1 else 1, scheduler=scheduler,
-                           log=None if progress is False else print) as run:
-            for eid, samples, context, split, n, stage_cpu in run(_work, [(s, config) for s in todo]):
+                           log=None if progress is False else print) as executor, _follow(executor, bar):
+            for eid, samples, context, split, n, stage_cpu in executor.map(_work, tasks):
                 tw = time.process_time()
                 buffer.push(eid, samples, context=context, split=split)
                 cpu["write"] += time.process_time() - tw
@@ -208,7 +213,8 @@ def generate(
                     cpu[stage] += seconds
                 scoops += n
                 bar.total -= config.max_scoops - n
-                bar.update(n)
+                if executor.ticks is None:
+                    bar.update(n)
         tw = time.process_time()
         buffer.flush()
         cpu["write"] += time.process_time() - tw
@@ -231,6 +237,31 @@ def generate(
         "cpu_s": cpu,
         "strata": strata.tolist(),
     }
+
+
+@contextmanager
+def _follow(executor, bar, *, every_s: float = 0.25) -> Iterator[None]:
+    """Move ``bar`` to the executor's scoop count while the block runs (when the executor counts)."""
+    if executor.ticks is None:
+        yield
+        return
+    stop = threading.Event()
+
+    def sync() -> None:
+        bar.update(executor.ticks - bar.n)
+
+    def follow() -> None:
+        while not stop.wait(every_s):
+            sync()
+
+    thread = threading.Thread(target=follow, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+        sync()
 
 
 def _refuse_other_version(out: Path) -> None:
