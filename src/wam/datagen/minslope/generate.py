@@ -5,9 +5,10 @@ Episodes are planned up front from the seed: episode ``i`` gets its split from a
 split (so splits are geometry-disjoint: the split of an episode is its geometry's split), a
 material, and its own seed from ``SeedSequence([seed, i])``.
 Worker processes (local, or Dask workers with ``scheduler``; see :mod:`wam.datagen.executors`)
-simulate whole episodes and convert them to samples (the shared geometry core); one writer appends them in episode-id order (:class:`wam.schemas.store.EpisodeReorderBuffer`),
-so the same seed gives identical arrays whatever the number of workers, and a killed run resumes by
-skipping the committed episodes. The provenance records :data:`GENERATOR_VERSION`, which changes
+simulate whole episodes and convert them to samples (the shared geometry core); one writer appends
+them in episode-id order (:class:`wam.schemas.store.EpisodeReorderBuffer`), so the same seed gives
+identical arrays whatever the number or kind of workers, and a killed run resumes by skipping the
+committed episodes. The provenance records :data:`GENERATOR_VERSION`, which changes
 whenever the simulator's physics does; a store written by another version is never resumed.
 """
 
