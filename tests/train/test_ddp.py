@@ -27,13 +27,13 @@ PER_RANK_BATCH = 4
 TOLERANCE = 0.02  # relative, on train and validation loss
 
 
-def _torchrun(store, out: Path, *, epochs: int) -> str:
+def _torchrun(store, out: Path, *, epochs: int, extra: tuple[str, ...] = ()) -> str:
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([SRC, os.environ.get("PYTHONPATH", "")]),
            "OMP_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
            "-m", "wam.cli.main", "train", "--data", str(store.path), "--out", str(out), "--model", "unet",
            "--device", "cpu", "--epochs", str(epochs), "--batch-size", str(PER_RANK_BATCH),
-           "--data-mode", "resident", "--no-progress"]
+           "--data-mode", "resident", "--no-progress", *extra]
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stdout + done.stderr
     return done.stdout
@@ -51,10 +51,11 @@ def test_shards_of_two_ranks_are_disjoint_halves_of_the_global_batches():
 
 def test_torchrun_two_ranks_match_one_process_write_once_and_resume(tiny_store, tmp_path):
     run = tmp_path / "ddp"
-    first = _torchrun(tiny_store, run, epochs=1)
+    # A zero time budget stops both ranks together after the first epoch (no length estimate before).
+    first = _torchrun(tiny_store, run, epochs=2, extra=("--time-budget-s", "0"))
     # One process prints: one epoch line, one summary.
     assert sum(line.startswith("epoch ") for line in first.splitlines()) == 1, first
-    assert first.count(": done, 1 epochs") == 1, first
+    assert first.count(": time-budget, 1 epochs") == 1, first
     resumed = _torchrun(tiny_store, run, epochs=2)
     assert resumed.count("resuming after epoch 1") == 1, resumed
     assert sum(line.startswith("epoch ") for line in resumed.splitlines()) == 1, resumed

@@ -8,7 +8,8 @@ Every epoch saves the run folder (see :mod:`wam.train.checkpoint`), so a killed 
 time-boxed run resumes from its last finished epoch with the same result as an uninterrupted one.
 
 Launched by ``torchrun`` (``WORLD_SIZE > 1``) it trains with DistributedDataParallel: every rank
-draws the same balanced epoch order and takes a strided share of it (DistributedSampler style).
+draws the same balanced epoch order and takes a strided share of it (DistributedSampler style);
+rank 0 alone prints and writes the run folder, and a time budget stops every rank at the same step.
 """
 
 from __future__ import annotations
@@ -303,6 +304,17 @@ def _set_rng_state(state: dict[str, Any]) -> None:
         torch.cuda.set_rng_state_all([s.cpu() for s in state["cuda"]])
 
 
+def _any_rank(flag: bool, dist: _Dist, device: torch.device) -> bool:
+    """Whether any rank raises ``flag``: ranks stop together, or the others hang in DDP's all-reduce."""
+    if dist.world_size <= 1:
+        return flag
+    import torch.distributed as tdist
+
+    votes = torch.tensor([float(flag)], device=device)
+    tdist.all_reduce(votes, op=tdist.ReduceOp.MAX)
+    return bool(votes.item())
+
+
 def _silent(_line: str) -> None:
     pass
 
@@ -472,7 +484,8 @@ def _train_epoch(net, train_split, step_fn, graphed: CapturedStep | None, *, epo
         if show and step % 50 == 0:
             bar.set_postfix(loss=f"{out.sums[0].item() / (step + 1):.4f}")
         # A hard stop inside an epoch keeps a time-boxed command from being killed mid-save.
-        if budget is not None and step % 50 == 49 and time.perf_counter() - t_start > budget:
+        if budget is not None and step % 50 == 49 and _any_rank(time.perf_counter() - t_start > budget,
+                                                                dist, device):
             out.aborted = True
             break
     bar.close()
@@ -570,7 +583,8 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
     events = EpochEvents(run) if dist.main else None
     for epoch in range(state.start_epoch, config.epochs):
         elapsed = time.perf_counter() - t_start
-        if budget is not None and epoch_estimate is not None and elapsed + epoch_estimate > budget:
+        if budget is not None and _any_rank(epoch_estimate is not None and elapsed + epoch_estimate > budget,
+                                            dist, device):
             status = "time-budget"
             break
         t_epoch = time.perf_counter()
