@@ -26,7 +26,7 @@ import numpy as np
 import wam
 from wam.adapters.minslope import MINSLOPE_TAU_H_M, record_samples, scoop_record
 from wam.datagen.episodes import EpisodeSpec
-from wam.datagen.executors import open_executor, parse_scheduler, tick
+from wam.datagen.executors import open_executor, tick
 from wam.datagen.minslope.behaviour import BehaviourPolicy, volume_stratum
 from wam.datagen.minslope.env import MinSlopeEnv
 from wam.datagen.minslope.materials import MATERIALS
@@ -171,8 +171,6 @@ def generate(
 
     spec = roi_spec(config.roi)
     bucket = Bucket()
-    if scheduler:
-        parse_scheduler(scheduler)  # a malformed --scheduler is refused before the store exists
     _refuse_other_version(Path(out))
     provenance = {
         "generator": "wam.datagen.minslope",
@@ -181,48 +179,50 @@ def generate(
         "config": asdict(config),
         "seed": int(config.seed),
     }
-    writer = StoreWriter(
-        out,
-        domain="minslope",
-        roi_cells=spec.cells,
-        bucket_capacity_m3=bucket.heaped_capacity_m3,
-        tau_h_m=MINSLOPE_TAU_H_M,
-        provenance=provenance,
-    )
-    specs = episode_specs(config)
-    buffer = EpisodeReorderBuffer(writer, [s.episode for s in specs], batch=batch)
-    todo = [s for s in specs if s.episode in set(buffer.pending)]
-    bar = progress_bar(
-        total=len(todo) * config.max_scoops,
-        unit="scoop",
-        desc="minslope",
-        disable=progress is False,
-        dynamic_ncols=True,
-    )
-    t0 = time.perf_counter()
-    scoops = 0
-    cpu = {"simulate": 0.0, "policy": 0.0, "convert": 0.0, "write": 0.0}
-    tasks = [(s, config) for s in todo]
-    try:
-        with open_executor(workers=workers if len(todo) > 1 else 1, scheduler=scheduler,
-                           log=None if progress is False else print) as executor, _follow(executor, bar):
-            for eid, samples, context, split, n, stage_cpu in executor.map(_work, tasks):
-                tw = time.process_time()
-                buffer.push(eid, samples, context=context, split=split)
-                cpu["write"] += time.process_time() - tw
-                for stage, seconds in stage_cpu.items():
-                    cpu[stage] += seconds
-                scoops += n
-                bar.total -= config.max_scoops - n
-                if executor.ticks is None:
-                    bar.update(n)
-        tw = time.process_time()
-        buffer.flush()
-        cpu["write"] += time.process_time() - tw
-    finally:
-        bar.close()
-        writer.close()
-    elapsed = time.perf_counter() - t0
+    # The workers start before the store is opened: an unreachable scheduler leaves nothing behind.
+    with open_executor(workers=workers if config.episodes > 1 else 1, scheduler=scheduler,
+                       log=None if progress is False else print) as executor:
+        writer = StoreWriter(
+            out,
+            domain="minslope",
+            roi_cells=spec.cells,
+            bucket_capacity_m3=bucket.heaped_capacity_m3,
+            tau_h_m=MINSLOPE_TAU_H_M,
+            provenance=provenance,
+        )
+        specs = episode_specs(config)
+        buffer = EpisodeReorderBuffer(writer, [s.episode for s in specs], batch=batch)
+        todo = [s for s in specs if s.episode in set(buffer.pending)]
+        bar = progress_bar(
+            total=len(todo) * config.max_scoops,
+            unit="scoop",
+            desc="minslope",
+            disable=progress is False,
+            dynamic_ncols=True,
+        )
+        t0 = time.perf_counter()
+        scoops = 0
+        cpu = {"simulate": 0.0, "policy": 0.0, "convert": 0.0, "write": 0.0}
+        tasks = [(s, config) for s in todo]
+        try:
+            with _follow(executor, bar):
+                for eid, samples, context, split, n, stage_cpu in executor.map(_work, tasks):
+                    tw = time.process_time()
+                    buffer.push(eid, samples, context=context, split=split)
+                    cpu["write"] += time.process_time() - tw
+                    for stage, seconds in stage_cpu.items():
+                        cpu[stage] += seconds
+                    scoops += n
+                    bar.total -= config.max_scoops - n
+                    if executor.ticks is None:
+                        bar.update(n)
+            tw = time.process_time()
+            buffer.flush()
+            cpu["write"] += time.process_time() - tw
+        finally:
+            bar.close()
+            writer.close()
+        elapsed = time.perf_counter() - t0  # the workers' start and stop are not generation time
     store = SampleStore.open(out)
     volumes = store.read("volume")
     strata = np.bincount(volume_stratum(volumes, bucket.heaped_capacity_m3), minlength=5) / max(
