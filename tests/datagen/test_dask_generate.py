@@ -56,8 +56,12 @@ def test_scheduler_names_are_checked():
         parse_scheduler("local:zero")
 
 
-def test_a_worker_killed_mid_run_leaves_the_store_identical(pool_store, tmp_path):
+def test_a_worker_killed_mid_run_leaves_the_store_identical(tmp_path):
     from distributed import default_client
+
+    # Episodes long enough (about a second each) that a worker is caught in the middle of one.
+    config = GenerateConfig(episodes=3, seed=11, roi="roi10", max_scoops=40)
+    generate(tmp_path / "pool", config, workers=2, progress=False)
 
     killed = []
 
@@ -79,7 +83,7 @@ def test_a_worker_killed_mid_run_leaves_the_store_identical(pool_store, tmp_path
 
     thread = threading.Thread(target=kill_one_worker, daemon=True)
     thread.start()
-    generate(tmp_path / "killed", CONFIG, scheduler="local:2", progress=False)
+    generate(tmp_path / "killed", config, scheduler="local:2", progress=False)
     thread.join(timeout=5)
     assert killed, "no worker was killed"
-    _same(_arrays(pool_store), _arrays(tmp_path / "killed"))
+    _same(_arrays(tmp_path / "pool"), _arrays(tmp_path / "killed"))
