@@ -4,19 +4,20 @@ Episodes are planned up front from the seed: episode ``i`` gets its split from a
 (14 train, 3 val, 3 test, interleaved so that small runs hold every split), a pile geometry of that
 split (so splits are geometry-disjoint: the split of an episode is its geometry's split), a
 material, and its own seed from ``SeedSequence([seed, i])``.
-Worker processes simulate whole episodes and convert them to samples (the shared geometry core); one
-writer process appends them in episode-id order (:class:`wam.schemas.store.EpisodeReorderBuffer`),
-so the same seed gives identical arrays whatever the number of workers, and a killed run resumes by
-skipping the committed episodes. The provenance records :data:`GENERATOR_VERSION`, which changes
+Worker processes (local, or Dask workers with ``scheduler``; see :mod:`wam.datagen.executors`)
+simulate whole episodes and convert them to samples (the shared geometry core); one writer appends
+them in episode-id order (:class:`wam.schemas.store.EpisodeReorderBuffer`), so the same seed gives
+identical arrays whatever the number or kind of workers, and a killed run resumes by skipping the
+committed episodes. The provenance records :data:`GENERATOR_VERSION`, which changes
 whenever the simulator's physics does; a store written by another version is never resumed.
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import sys
+import threading
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -25,6 +26,7 @@ import numpy as np
 import wam
 from wam.adapters.minslope import MINSLOPE_TAU_H_M, record_samples, scoop_record
 from wam.datagen.episodes import EpisodeSpec
+from wam.datagen.executors import open_executor, tick
 from wam.datagen.minslope.behaviour import BehaviourPolicy, volume_stratum
 from wam.datagen.minslope.env import MinSlopeEnv
 from wam.datagen.minslope.materials import MATERIALS
@@ -129,6 +131,7 @@ def simulate_episode(
         records.append(scoop_record(result, spec=config.roi))
         t_policy += tb - ta
         t_convert += clock() - tc
+        tick()  # the progress line advances per scoop, not per episode
     ta = clock()
     samples = record_samples(records, episode=spec.episode, bucket=bucket, spec=config.roi)
     t_convert += clock() - ta
@@ -155,9 +158,14 @@ def _work(args):
 
 
 def generate(
-    out: str | Path, config: GenerateConfig, *, workers: int = 1, progress: bool | None = None, batch: int = 4
+    out: str | Path, config: GenerateConfig, *, workers: int = 1, scheduler: str | None = None,
+    progress: bool | None = None, batch: int = 4
 ) -> dict:
-    """Simulate ``config`` into the store ``out`` (resuming it if present); returns a summary."""
+    """Simulate ``config`` into the store ``out`` (resuming it if present); returns a summary.
+
+    Episodes run in ``workers`` local processes, or as tasks on the Dask ``scheduler`` (an address or
+    ``local[:N]``, see :func:`wam.datagen.executors.open_executor`); the store is the same either way.
+    """
     from wam.progress import progress_bar
     from wam.schemas.store import EpisodeReorderBuffer, SampleStore, StoreWriter
 
@@ -171,44 +179,50 @@ def generate(
         "config": asdict(config),
         "seed": int(config.seed),
     }
-    writer = StoreWriter(
-        out,
-        domain="minslope",
-        roi_cells=spec.cells,
-        bucket_capacity_m3=bucket.heaped_capacity_m3,
-        tau_h_m=MINSLOPE_TAU_H_M,
-        provenance=provenance,
-    )
-    specs = episode_specs(config)
-    buffer = EpisodeReorderBuffer(writer, [s.episode for s in specs], batch=batch)
-    todo = [s for s in specs if s.episode in set(buffer.pending)]
-    bar = progress_bar(
-        total=len(todo) * config.max_scoops,
-        unit="scoop",
-        desc="minslope",
-        disable=progress is False,
-        dynamic_ncols=True,
-    )
-    t0 = time.perf_counter()
-    scoops = 0
-    cpu = {"simulate": 0.0, "policy": 0.0, "convert": 0.0, "write": 0.0}
-    try:
-        for eid, samples, context, split, n, stage_cpu in _results(todo, config, workers):
+    # The workers start before the store is opened: an unreachable scheduler leaves nothing behind.
+    with open_executor(workers=workers if config.episodes > 1 else 1, scheduler=scheduler,
+                       log=None if progress is False else print) as executor:
+        writer = StoreWriter(
+            out,
+            domain="minslope",
+            roi_cells=spec.cells,
+            bucket_capacity_m3=bucket.heaped_capacity_m3,
+            tau_h_m=MINSLOPE_TAU_H_M,
+            provenance=provenance,
+        )
+        specs = episode_specs(config)
+        buffer = EpisodeReorderBuffer(writer, [s.episode for s in specs], batch=batch)
+        todo = [s for s in specs if s.episode in set(buffer.pending)]
+        bar = progress_bar(
+            total=len(todo) * config.max_scoops,
+            unit="scoop",
+            desc="minslope",
+            disable=progress is False,
+            dynamic_ncols=True,
+        )
+        t0 = time.perf_counter()
+        scoops = 0
+        cpu = {"simulate": 0.0, "policy": 0.0, "convert": 0.0, "write": 0.0}
+        tasks = [(s, config) for s in todo]
+        try:
+            with _follow(executor, bar):
+                for eid, samples, context, split, n, stage_cpu in executor.map(_work, tasks):
+                    tw = time.process_time()
+                    buffer.push(eid, samples, context=context, split=split)
+                    cpu["write"] += time.process_time() - tw
+                    for stage, seconds in stage_cpu.items():
+                        cpu[stage] += seconds
+                    scoops += n
+                    bar.total -= config.max_scoops - n
+                    if executor.ticks is None:
+                        bar.update(n)
             tw = time.process_time()
-            buffer.push(eid, samples, context=context, split=split)
+            buffer.flush()
             cpu["write"] += time.process_time() - tw
-            for stage, seconds in stage_cpu.items():
-                cpu[stage] += seconds
-            scoops += n
-            bar.total -= config.max_scoops - n
-            bar.update(n)
-        tw = time.process_time()
-        buffer.flush()
-        cpu["write"] += time.process_time() - tw
-    finally:
-        bar.close()
-        writer.close()
-    elapsed = time.perf_counter() - t0
+        finally:
+            bar.close()
+            writer.close()
+        elapsed = time.perf_counter() - t0  # the workers' start and stop are not generation time
     store = SampleStore.open(out)
     volumes = store.read("volume")
     strata = np.bincount(volume_stratum(volumes, bucket.heaped_capacity_m3), minlength=5) / max(
@@ -224,6 +238,31 @@ def generate(
         "cpu_s": cpu,
         "strata": strata.tolist(),
     }
+
+
+@contextmanager
+def _follow(executor, bar, *, every_s: float = 0.25) -> Iterator[None]:
+    """Move ``bar`` to the executor's scoop count while the block runs (when the executor counts)."""
+    if executor.ticks is None:
+        yield
+        return
+    stop = threading.Event()
+
+    def sync() -> None:
+        bar.update(executor.ticks - bar.n)
+
+    def follow() -> None:
+        while not stop.wait(every_s):
+            sync()
+
+    thread = threading.Thread(target=follow, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+        sync()
 
 
 def _refuse_other_version(out: Path) -> None:
@@ -243,13 +282,3 @@ def _refuse_other_version(out: Path) -> None:
             f"{out}: cannot resume: written by MinSlope generator version {found if found else 1}, "
             f"this is version {GENERATOR_VERSION} (different physics); write a new store"
         )
-
-
-def _results(todo: list[EpisodeSpec], config: GenerateConfig, workers: int) -> Iterator[tuple]:
-    if workers <= 1 or len(todo) <= 1:
-        for s in todo:
-            yield simulate_episode(s, config)
-        return
-    ctx = mp.get_context("spawn" if sys.platform == "darwin" else "fork")
-    with ctx.Pool(processes=int(workers)) as pool:
-        yield from pool.imap_unordered(_work, [(s, config) for s in todo], chunksize=1)
