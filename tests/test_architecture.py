@@ -33,8 +33,8 @@ ROOT = "wam"
 # Planner modules that must work on any domain through wam.plan.protocol.PlanningEnv. The others
 # are MinSlope-bound by definition: Table V's test episodes (evaluate), the proposal model's
 # behaviour data (proposal_data) and the SAC baseline's gym environment (sac).
-DOMAIN_FREE_PLAN = ("admissibility", "closed_loop", "diffusion", "geometric", "policies", "proposal_net",
-                    "proposals", "protocol", "seeding", "table_v")
+DOMAIN_FREE_PLAN = ("admissibility", "closed_loop", "diffusion", "geometric", "lookahead", "policies",
+                    "proposal_net", "proposals", "protocol", "seeding", "table_v")
 
 # A simulated domain may start from another's pile generator (MPM and the field-log simulator dig
 # MinSlope piles), never reach into its simulator's internals.
