@@ -25,7 +25,9 @@ def test_a_run_writes_tensorboard_events_per_epoch_and_appends_on_resume(tiny_st
     tags = set(acc.Tags()["scalars"])
     for tag in ("train/loss", "val/loss", "val/changed_iou", "optim/lr", "throughput/samples_per_s"):
         assert tag in tags, tag
-    loss = [(e.step, e.value) for e in acc.Scalars("val/loss")]
+    # The resumed run writes a second event file; files created in the same second may be read in
+    # either order, and TensorBoard plots by step, so compare by step.
+    loss = sorted((e.step, e.value) for e in acc.Scalars("val/loss"))
     assert [s for s, _ in loss] == [1, 2, 3]
     for (_, value), row in zip(loss, result.history, strict=True):
         assert value == pytest.approx(row["val_loss"], rel=1e-6)
