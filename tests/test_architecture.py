@@ -36,9 +36,11 @@ ROOT = "wam"
 DOMAIN_FREE_PLAN = ("admissibility", "closed_loop", "diffusion", "geometric", "lookahead", "policies",
                     "proposal_net", "proposals", "protocol", "seeding", "table_v")
 
-# A simulated domain may start from another's pile generator (MPM and the field-log simulator dig
-# MinSlope piles), never reach into its simulator's internals.
-DATAGEN_DOMAINS = ("wam.datagen.minslope", "wam.datagen.mpm", "wam.datagen.field_sim")
+# A simulated domain may start from another's pile generator (the particle domains and the field-log
+# simulator dig MinSlope piles), never reach into its simulator's internals. What the particle domains
+# share (wam.datagen.particle_piles, particle_paths, repose, warp_env) lives beside them, in no domain.
+DATAGEN_DOMAINS = ("wam.datagen.minslope", "wam.datagen.mpm", "wam.datagen.field_sim", "wam.datagen.dem",
+                   "wam.datagen.pybullet")
 PILE_SOURCE = ("wam.datagen.minslope", "wam.datagen.minslope.env", "wam.datagen.minslope.piles",
                "wam.datagen.minslope.materials")
 

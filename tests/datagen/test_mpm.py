@@ -78,10 +78,10 @@ def test_material_map_and_calibration_table():
 @pytest.fixture(scope="module")
 def scooped():
     """Two piles in one model: env 0 cuts into the face, env 1 runs the same path 3 m higher (air)."""
-    from wam.datagen.mpm.generate import trim_approach
     from wam.datagen.mpm.scene import MpmScene
     from wam.datagen.mpm.scoop import run_scoops
     from wam.datagen.mpm.settings import COARSE
+    from wam.datagen.particle_piles import trim_approach
     from wam.geometry.bucket import Bucket
     from wam.geometry.scoop_path import scoop_path
     from wam.geometry.trajectory import BucketTrajectory
@@ -201,11 +201,11 @@ def test_full_face_cut_loads_a_plausible_fraction_of_capacity(bench_face):
     domain's path (level crowd, curl once full) the bucket must come out with a stockpile loader's
     fill factor (physics.md: 1.0-1.1 easy loading of sand; 0.8 is a poor one), and the
     surface-following shared path fills less (measured 0.70 vs 1.00, docs/mpm.md)."""
-    from wam.datagen.mpm.generate import trim_approach
-    from wam.datagen.mpm.paths import MPM_PATH_STYLE, SURFACE_STYLE, mpm_scoop_path
     from wam.datagen.mpm.scene import MpmScene
     from wam.datagen.mpm.scoop import run_scoops
     from wam.datagen.mpm.settings import COARSE
+    from wam.datagen.particle_paths import LEVEL_CROWD_STYLE, SURFACE_STYLE, particle_scoop_path
+    from wam.datagen.particle_piles import trim_approach
     from wam.geometry.bucket import Bucket
     from wam.geometry.edge_strip import swept_volumes
     from wam.geometry.scoop_path import scoop_profiles
@@ -216,8 +216,8 @@ def test_full_face_cut_loads_a_plausible_fraction_of_capacity(bench_face):
     bucket = Bucket()
     swept = float(swept_volumes(terrain, scoop_profiles(terrain, a[None], anchor), bucket=bucket)[0])
     assert swept > bucket.heaped_capacity_m3  # a full face: the cut alone could fill the bucket
-    paths = [mpm_scoop_path(terrain, a, anchor_xy=anchor, bucket=bucket, style=st)
-             for st in (MPM_PATH_STYLE, SURFACE_STYLE)]
+    paths = [particle_scoop_path(terrain, a, anchor_xy=anchor, bucket=bucket, style=st)
+             for st in (LEVEL_CROWD_STYLE, SURFACE_STYLE)]
     scene = MpmScene([terrain, terrain], material=MPM_PRESETS["dry_sand"], settings=COARSE, bucket=bucket,
                      seed=3, walls=True)
     scene.settle(max_time_s=0.5, min_time_s=0.5)

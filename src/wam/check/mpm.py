@@ -23,11 +23,11 @@ def bench_scoop(spacing_m: float, *, settle_s: float = 0.5, seed: int = 3):
     """(scene, [cut outcome, air outcome], active particles before) of one cut into a 6 m x 5 m bench
     (1 m high), beside the same pile with the same path 3 m higher (the settling alone)."""
     from wam.datagen.minslope.materials import MATERIALS
-    from wam.datagen.mpm.generate import trim_approach
     from wam.datagen.mpm.materials import mpm_material
     from wam.datagen.mpm.scene import MpmScene
     from wam.datagen.mpm.scoop import run_scoops
     from wam.datagen.mpm.settings import COARSE
+    from wam.datagen.particle_piles import trim_approach
     from wam.geometry.bucket import Bucket
     from wam.geometry.grid import HeightGrid
     from wam.geometry.scoop_path import scoop_path

@@ -30,8 +30,7 @@ def run(args: argparse.Namespace) -> int:
     from wam.datagen.dem.materials import dem_material
     from wam.datagen.dem.scene import DemScene
     from wam.datagen.dem.scoop import run_scoops, surface
-    from wam.datagen.mpm.episode import choose_action, pile_section
-    from wam.datagen.mpm.generate import episode_specs, trim_approach
+    from wam.datagen.particle_piles import choose_action, episode_specs, pile_section, trim_approach
     from wam.geometry.bucket import DEFAULT_BUCKET
 
     device = resolve_device(args.device)

@@ -21,12 +21,11 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from wam.cli.generate_mpm import solver_settings
-    from wam.datagen.mpm.episode import choose_action, pile_section
-    from wam.datagen.mpm.generate import episode_specs, trim_approach
     from wam.datagen.mpm.materials import mpm_material
     from wam.datagen.mpm.scene import MpmScene
     from wam.datagen.mpm.scoop import run_scoops, surface
-    from wam.datagen.mpm.warp_env import versions
+    from wam.datagen.particle_piles import choose_action, episode_specs, pile_section, trim_approach
+    from wam.datagen.warp_env import versions
     from wam.geometry.bucket import DEFAULT_BUCKET
 
     device = options.warp_device(args.device)

@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def resolve_device(device: str) -> str:
     """``auto``: the first CUDA device when Warp sees one, else the CPU; others are checked."""
-    from wam.datagen.mpm.warp_env import device_name, init_warp
+    from wam.datagen.warp_env import device_name, init_warp
 
     if device == "auto":
         init_warp()

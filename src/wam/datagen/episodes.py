@@ -1,8 +1,9 @@
 """The episode plan shared by the pile domains: which pile, material and seed each episode digs.
 
-MinSlope (:mod:`wam.datagen.minslope.generate`) and the MPM domain (:mod:`wam.datagen.mpm.generate`)
-both plan their episodes as a list of :class:`EpisodeSpec` over the MinSlope pile geometries and
-materials; each domain decides its own split pattern, material rotation and seeds.
+MinSlope (:mod:`wam.datagen.minslope.generate`) and the particle domains
+(:mod:`wam.datagen.particle_piles`) both plan their episodes as a list of :class:`EpisodeSpec` over the
+MinSlope pile geometries and materials; each domain decides its own split pattern, material rotation and
+seeds.
 """
 
 from __future__ import annotations

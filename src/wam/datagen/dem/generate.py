@@ -1,8 +1,8 @@
 """``wam generate dem``: episodes of Warp-DEM scoops on MinSlope pile sections, into a sample store.
 
-The episodes, sections, splits and actions are the MPM domain's
-(:func:`wam.datagen.mpm.generate.episode_specs`, :func:`wam.datagen.mpm.episode.pile_section`,
-:func:`~wam.datagen.mpm.episode.choose_action`): only the simulator differs. Episodes run in batches
+The episodes, sections, splits and actions are those of every particle domain
+(:func:`wam.datagen.particle_piles.episode_specs`, :func:`~wam.datagen.particle_piles.pile_section`,
+:func:`~wam.datagen.particle_piles.choose_action`): only the simulator differs. Episodes run in batches
 of ``envs`` piles simulated together; an episode is appended to the store (atomically) when its
 scoops are done, so a killed run resumes at the first batch not yet stored, and the same seed gives
 the same store. With ``usd_out`` every episode is also written as a USD stage
@@ -24,9 +24,8 @@ import numpy as np
 from wam.adapters.core import make_sample
 from wam.adapters.isaac.write import write_episode_stage
 from wam.datagen.minslope.materials import MATERIALS
-from wam.datagen.mpm.episode import choose_action, pile_section
-from wam.datagen.mpm.generate import episode_specs, trim_approach
-from wam.datagen.mpm.paths import MPM_PATH_STYLE
+from wam.datagen.particle_paths import LEVEL_CROWD_STYLE
+from wam.datagen.particle_piles import choose_action, episode_specs, pile_section, trim_approach
 from wam.geometry.bucket import DEFAULT_BUCKET, Bucket
 from wam.geometry.grid import GridSpec
 from wam.geometry.roi import roi_spec
@@ -48,7 +47,7 @@ def _provenance(*, seed: int, scoops: int, envs: int, device: str, section_m: fl
     return {
         "generator": "wam.datagen.dem",
         "config": {"radius_m": radius_m, "radius_spread": RADIUS_SPREAD, "scoops_per_episode": scoops,
-                   "section_m": section_m, "settle_s": settle_s, "path_style": asdict(MPM_PATH_STYLE),
+                   "section_m": section_m, "settle_s": settle_s, "path_style": asdict(LEVEL_CROWD_STYLE),
                    "materials": {k: dem_material(k).to_dict() for k in MATERIALS}},
         "seed": int(seed),
         "simulator": {"name": "wam.datagen.dem (Warp spring-dashpot DEM)", "warp": str(wp.config.version),

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from wam.datagen.mpm.scene import PARK_HEIGHT_M
-from wam.datagen.mpm.warp_env import init_warp
+from wam.datagen.particle_piles import PARK_HEIGHT_M
+from wam.datagen.warp_env import init_warp
 from wam.errors import InputError, StoreError
 from wam.geometry.bucket import Bucket
 from wam.geometry.grid import HeightGrid

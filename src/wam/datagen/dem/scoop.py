@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from wam.datagen.mpm.scoop import pose_at
+from wam.datagen.particle_piles import pose_at
 from wam.geometry.bucket import rotation_matrices
 from wam.geometry.grid import GridSpec, HeightGrid
 from wam.geometry.particles import loaded_mask, loaded_volume_m3

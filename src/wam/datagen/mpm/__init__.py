@@ -13,21 +13,16 @@ from .materials import (
     MpmMaterial,
     mpm_material,
 )
-from .paths import MPM_PATH_STYLE, SURFACE_STYLE, MpmPathStyle, mpm_scoop_path
 from .settings import COARSE, FINE, REFERENCE, SolverSettings
 
 __all__ = [
     "COARSE",
     "FINE",
-    "MPM_PATH_STYLE",
     "MPM_PRESETS",
     "REFERENCE",
     "REPOSE_CALIBRATION",
     "REPOSE_CALIBRATION_BY_COHESION",
-    "SURFACE_STYLE",
     "MpmMaterial",
-    "MpmPathStyle",
     "SolverSettings",
     "mpm_material",
-    "mpm_scoop_path",
 ]

@@ -25,56 +25,28 @@ import numpy as np
 from wam.adapters.mpm import MPM_TAU_H_M, outcome_sample
 from wam.datagen.episodes import EpisodeSpec
 from wam.datagen.minslope.materials import MATERIALS
-from wam.datagen.minslope.piles import geometries
+from wam.datagen.particle_paths import LEVEL_CROWD_STYLE
+from wam.datagen.particle_piles import (
+    APPROACH_LEAD_S,
+    choose_action,
+    episode_specs,
+    pile_section,
+    trim_approach,
+)
+from wam.datagen.warp_env import versions
 from wam.errors import StoreError
 from wam.geometry.bucket import DEFAULT_BUCKET, Bucket
 from wam.geometry.grid import HeightGrid
 from wam.geometry.roi import roi_spec
-from wam.geometry.trajectory import PHASE_APPROACH, BucketTrajectory
 from wam.schemas.atomic_store import atomic_write, atomic_write_text
 from wam.schemas.store import StoreWriter
 
-from .episode import choose_action, pile_section
 from .materials import REPOSE_CALIBRATION_BY_COHESION, mpm_material
-from .paths import MPM_PATH_STYLE
 from .scene import WALL_BELOW_GROUND_M, MpmScene
 from .scoop import below_ground_mask, run_scoops, surface
 from .settings import COARSE, SolverSettings
-from .warp_env import versions
 
-__all__ = ["APPROACH_LEAD_S", "episode_specs", "generate_mpm", "trim_approach"]
-
-# Simulated time kept before the bucket reaches the face: earlier approach frames are in free air.
-APPROACH_LEAD_S = 0.6
-_SPLIT_OF_INDEX = ("train", "train", "train", "val", "test")
-
-
-def episode_specs(n: int, *, seed: int) -> list[EpisodeSpec]:
-    """``n`` episodes: pile geometries of their split, materials in rotation, seeds from ``seed``."""
-    mats = list(MATERIALS.values())
-    out = []
-    counters = {"train": 0, "val": 0, "test": 0}
-    for i in range(n):
-        split = _SPLIT_OF_INDEX[i % 5]
-        geoms = geometries(split)
-        k = counters[split]
-        counters[split] += 1
-        mat = mats[(i + i // 5) % len(mats)]
-        out.append(EpisodeSpec(i, split, geoms[k % len(geoms)], mat, seed * 100_003 + i))
-    return out
-
-
-def trim_approach(trajectory: BucketTrajectory, *, lead_s: float = APPROACH_LEAD_S) -> BucketTrajectory:
-    """The trajectory from ``lead_s`` before the cut starts (the bucket is in the air before)."""
-    approach = np.flatnonzero(trajectory.phase == PHASE_APPROACH)
-    if len(approach) == 0:
-        return trajectory
-    t_cut = trajectory.t_s[approach[-1]]
-    t0 = max(trajectory.t_s[0], t_cut - lead_s)
-    keep = trajectory.t_s >= t0
-    return BucketTrajectory(trajectory.t_s[keep], trajectory.lip_xyz[keep], trajectory.heading_rad[keep],
-                            trajectory.pitch_rad[keep], trajectory.roll_rad[keep], trajectory.phase[keep],
-                            source=trajectory.source)
+__all__ = ["generate_mpm"]
 
 
 def _provenance(settings: SolverSettings, *, seed: int, scoops: int, envs: int, device: str,
@@ -85,7 +57,7 @@ def _provenance(settings: SolverSettings, *, seed: int, scoops: int, envs: int, 
                    "approach_lead_s": APPROACH_LEAD_S, "wall_below_ground_m": WALL_BELOW_GROUND_M,
                    "repose_calibration": {str(c): [list(r) for r in t]
                                           for c, t in REPOSE_CALIBRATION_BY_COHESION.items()},
-                   "path_style": asdict(MPM_PATH_STYLE),
+                   "path_style": asdict(LEVEL_CROWD_STYLE),
                    "materials": {k: mpm_material(m).to_dict() for k, m in MATERIALS.items()}},
         "seed": int(seed),
         "simulator": {"name": "newton.solvers.SolverImplicitMPM", **versions(), "device": device,

@@ -1,7 +1,7 @@
 """The docs' scoop picture: before, after and delta_h of one MPM scoop into a dry-sand bench.
 
 ``python -m wam.datagen.mpm.picture docs/img/mpm_scoop.png`` simulates one scoop along the MPM
-domain's path (:data:`~wam.datagen.mpm.paths.MPM_PATH_STYLE`) on the CPU (about a minute at
+domain's path (:data:`~wam.datagen.particle_paths.LEVEL_CROWD_STYLE`) on the CPU (about a minute at
 ``COARSE``) and writes the three panels with the lip's path dashed.
 """
 
@@ -12,11 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
+from wam.datagen.particle_paths import LEVEL_CROWD_STYLE, particle_scoop_path
 from wam.geometry.bucket import Bucket
 from wam.geometry.grid import HeightGrid
 
 from .materials import MPM_PRESETS
-from .paths import MPM_PATH_STYLE, mpm_scoop_path
 from .scene import MpmScene
 from .scoop import ScoopOutcome, run_scoops
 from .settings import COARSE
@@ -36,13 +36,13 @@ def bench_terrain(*, height_m: float = 2.0, repose_deg: float = 34.0, back_m: fl
 
 def simulate_picture_scoop(*, seed: int = 3) -> tuple[ScoopOutcome, int]:
     """One scoop (4.5 m cut cap, 0.48 m depth) into :func:`bench_terrain`, and the particle count."""
-    from .generate import trim_approach
+    from wam.datagen.particle_piles import trim_approach
 
     terrain, anchor = bench_terrain()
     bucket = Bucket()
     a = np.zeros(7)
     a[3], a[4] = 1.0, 0.6
-    path = mpm_scoop_path(terrain, a, anchor_xy=anchor, bucket=bucket, style=MPM_PATH_STYLE)
+    path = particle_scoop_path(terrain, a, anchor_xy=anchor, bucket=bucket, style=LEVEL_CROWD_STYLE)
     scene = MpmScene([terrain], material=MPM_PRESETS["dry_sand"], settings=COARSE, bucket=bucket, seed=seed,
                      walls=True)
     scene.settle(max_time_s=0.5, min_time_s=0.5)

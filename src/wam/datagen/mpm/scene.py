@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from wam.datagen.particle_piles import PARK_HEIGHT_M
+from wam.datagen.warp_env import init_warp
 from wam.errors import InputError, StoreError
 from wam.geometry.bucket import Bucket, BucketPose
 from wam.geometry.grid import HeightGrid
@@ -32,18 +34,14 @@ from wam.schemas.atomic_store import atomic_write
 
 from .materials import MpmMaterial
 from .settings import COARSE, SolverSettings
-from .warp_env import init_warp
 
 __all__ = [
-    "PARK_HEIGHT_M",
     "WALL_BELOW_GROUND_M",
     "MpmScene",
     "collider_bucket_mesh",
     "particles_from_heights",
 ]
 
-# Where an idle bucket waits: far above any pile, so it never meets a particle.
-PARK_HEIGHT_M = 40.0
 WALL_BELOW_GROUND_M = 1.0  # how deep the section walls reach under the ground plane [m]
 
 

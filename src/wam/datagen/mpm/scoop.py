@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wam.datagen.particle_piles import pose_at
 from wam.geometry.bucket import BucketPose
 from wam.geometry.grid import GridSpec, HeightGrid
 from wam.geometry.particles import loaded_mask, loaded_volume_m3
@@ -29,7 +30,7 @@ from wam.geometry.trajectory import BucketTrajectory
 
 from .scene import MpmScene
 
-__all__ = ["ScoopOutcome", "below_ground_mask", "pose_at", "run_scoops", "surface"]
+__all__ = ["ScoopOutcome", "below_ground_mask", "run_scoops", "surface"]
 
 
 def surface(scene: MpmScene, env: int, grid: GridSpec | HeightGrid) -> HeightGrid:
@@ -40,15 +41,6 @@ def surface(scene: MpmScene, env: int, grid: GridSpec | HeightGrid) -> HeightGri
     y1 = spec.y0_m + spec.ny * spec.resolution_m
     inside = (pts[:, 0] >= spec.x0_m) & (pts[:, 0] < x1) & (pts[:, 1] >= spec.y0_m) & (pts[:, 1] < y1)
     return rasterize_top_surface(pts[inside], 0.5 * scene.settings.spacing_m, spec, empty_is_ground=True)
-
-
-def pose_at(trajectory: BucketTrajectory, t_s: float) -> BucketPose:
-    """The bucket pose linearly interpolated at time ``t_s`` (clamped to the trajectory's span)."""
-    t = trajectory.t_s
-    lip = np.array([np.interp(t_s, t, trajectory.lip_xyz[:, k]) for k in range(3)])
-    heading = np.interp(t_s, t, np.unwrap(trajectory.heading_rad))
-    pitch = np.interp(t_s, t, trajectory.pitch_rad)
-    return BucketPose(lip, heading, pitch, np.interp(t_s, t, trajectory.roll_rad))
 
 
 def _velocity(a: BucketPose, b: BucketPose, dt: float) -> tuple[np.ndarray, np.ndarray]:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-from wam.datagen.mpm.calibrate import cone_terrain, flank_angle_deg
+from wam.datagen.repose import cone_terrain, flank_angle_deg
 from wam.geometry.bucket import DEFAULT_BUCKET
 
 from .materials import PYBULLET_PRESETS, SphereMaterial

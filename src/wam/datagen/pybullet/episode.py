@@ -1,8 +1,9 @@
 """One pybullet episode: scoops on a sphere bed of a MinSlope pile section, written as Chrono output.
 
-The section, its material and the scoops are those of the MPM domain (:mod:`wam.datagen.mpm.episode`:
-the MinSlope pile and anchor, the working-face section, actions drawn near the anchor and planned on
-the current surface with the shared scoop path, the crowd-style path). Per scoop:
+The section, its material and the scoops are those of every particle domain
+(:mod:`wam.datagen.particle_piles`: the MinSlope pile and anchor, the working-face section, actions drawn
+near the anchor and planned on the current surface with the shared scoop path, the level-crowd path).
+Per scoop:
 
 1. the bucket stands parked above the section while the bed settles; frames are written every
    ``frame_dt_s`` throughout (``step%06d.<ext>`` particles, ``step%06d_mesh.vtk`` the bucket mesh in
@@ -25,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from wam.adapters.chrono.formats import write_particle_frame, write_pose_log, write_vtk_mesh
-from wam.datagen.mpm.episode import EpisodeSpec, choose_action, pile_section
-from wam.datagen.mpm.scoop import pose_at
+from wam.datagen.episodes import EpisodeSpec
+from wam.datagen.particle_piles import choose_action, pile_section, pose_at
 from wam.geometry.bucket import Bucket, BucketPose
 from wam.geometry.grid import HeightGrid
 from wam.geometry.particles import loaded_mask

@@ -6,7 +6,7 @@ converts each finished folder with :mod:`wam.adapters.chrono` and appends it in 
 as folders complete, so the bytes do not depend on ``workers``. A killed
 run resumes: complete folders are not simulated again, committed episodes not converted again.
 Episodes, splits (pile-geometry disjoint) and materials are those of the MPM domain
-(:func:`wam.datagen.mpm.generate.episode_specs`).
+(:func:`wam.datagen.particle_piles.episode_specs`).
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ import yaml
 
 import wam
 from wam.adapters.chrono import ChronoReport, convert_run, load_profile, store_writer
-from wam.datagen.mpm.episode import EpisodeSpec
-from wam.datagen.mpm.generate import episode_specs
+from wam.datagen.episodes import EpisodeSpec
+from wam.datagen.particle_piles import episode_specs
 from wam.errors import InputError
 from wam.geometry.bucket import DEFAULT_BUCKET
 

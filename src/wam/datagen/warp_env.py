@@ -1,4 +1,4 @@
-"""Warp start-up for the MPM domain: a known kernel cache, and a note when kernels must compile.
+"""Warp start-up for the Warp-based domains (MPM, DEM): a known kernel cache, and a note when kernels compile.
 
 Warp compiles every kernel on first use (several minutes on a 2-core CPU for the implicit MPM
 solver) and caches the binaries. The cache lives in ``$WARP_CACHE_PATH`` when set, else in
@@ -40,12 +40,12 @@ def init_warp(*, quiet: bool = True) -> None:
     cached = any(path.rglob("*.o")) or any(path.rglob("*.so")) or any(path.rglob("*.cubin"))
     if not cached:
         print(
-            f"wam mpm: compiling Warp kernels into {path} (first run only; minutes on a small CPU)",
+            f"wam: compiling Warp kernels into {path} (first run only; minutes on a small CPU)",
             file=sys.stderr,
             flush=True,
         )
     else:
-        print(f"wam mpm: Warp kernel cache {path} (kernels not yet cached compile now)", file=sys.stderr,
+        print(f"wam: Warp kernel cache {path} (kernels not yet cached compile now)", file=sys.stderr,
               flush=True)
     _STARTED = True
 

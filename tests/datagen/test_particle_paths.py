@@ -1,4 +1,4 @@
-"""The MPM domain's path variants (``wam.datagen.mpm.paths``): geometry only, no simulation."""
+"""The MPM domain's path variants (``wam.datagen.particle_paths``): geometry only, no simulation."""
 
 from __future__ import annotations
 
@@ -7,7 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from wam.datagen.mpm.paths import MPM_PATH_STYLE, SURFACE_STYLE, MpmPathStyle, mpm_scoop_path
+from wam.datagen.particle_paths import (
+    LEVEL_CROWD_STYLE,
+    SURFACE_STYLE,
+    ParticlePathStyle,
+    particle_scoop_path,
+)
 from wam.geometry.bucket import Bucket
 from wam.geometry.scoop_path import scoop_path
 from wam.geometry.trajectory import PHASE_CURL, PHASE_CUT
@@ -22,7 +27,7 @@ def _full_face_action():
 def test_surface_style_is_the_shared_path(bench_face):
     terrain, anchor = bench_face
     a = _full_face_action()
-    ours = mpm_scoop_path(terrain, a, anchor_xy=anchor, style=SURFACE_STYLE).trajectory
+    ours = particle_scoop_path(terrain, a, anchor_xy=anchor, style=SURFACE_STYLE).trajectory
     shared = scoop_path(terrain, a, anchor_xy=anchor).trajectory
     np.testing.assert_array_equal(ours.lip_xyz, shared.lip_xyz)
     np.testing.assert_array_equal(ours.t_s, shared.t_s)
@@ -33,8 +38,8 @@ def test_crowd_path_drives_in_low_and_curls_once_full(bench_face):
     bucket = Bucket()
     a = _full_face_action()
     shared = scoop_path(terrain, a, anchor_xy=anchor)
-    style = MpmPathStyle(crowd_angle_deg=10.0, crowd_fill_target=1.1)
-    crowd = mpm_scoop_path(terrain, a, anchor_xy=anchor, bucket=bucket, style=style)
+    style = ParticlePathStyle(crowd_angle_deg=10.0, crowd_fill_target=1.1)
+    crowd = particle_scoop_path(terrain, a, anchor_xy=anchor, bucket=bucket, style=style)
     cut = crowd.s_m > 0
     # The lip rises at most at the crowd angle from b and never above the surface-following profile.
     rise = crowd.edge_z_m[crowd.n_approach] + crowd.s_m[cut] * math.tan(math.radians(10.0))
@@ -62,9 +67,10 @@ def test_crowd_path_drives_in_low_and_curls_once_full(bench_face):
 def test_style_changes_only_what_it_names(bench_face):
     terrain, anchor = bench_face
     a = _full_face_action()
-    base = mpm_scoop_path(terrain, a, anchor_xy=anchor).trajectory
-    slow_curl = mpm_scoop_path(terrain, a, anchor_xy=anchor, style=MpmPathStyle(curl_time_s=3.0)).trajectory
+    base = particle_scoop_path(terrain, a, anchor_xy=anchor).trajectory
+    slow_curl = particle_scoop_path(terrain, a, anchor_xy=anchor,
+                                    style=ParticlePathStyle(curl_time_s=3.0)).trajectory
     np.testing.assert_array_equal(slow_curl.lip_xyz, base.lip_xyz)  # same geometry
     assert slow_curl.t_s[-1] - base.t_s[-1] == pytest.approx(1.5)  # 1.5 s longer curl
     # The default MPM style is a crowd path.
-    assert MPM_PATH_STYLE.crowd_angle_deg is not None
+    assert LEVEL_CROWD_STYLE.crowd_angle_deg is not None

@@ -1,7 +1,7 @@
-"""MPM-specific variants of the shared scoop path (bucket fill study, issue 5).
+"""Particle-domain variants of the shared scoop path (MPM, DEM, pybullet).
 
 The shared generator (:mod:`wam.geometry.scoop_path`, owned by MinSlope) drives the lip along the
-pre-scoop surface at the cutting depth. For the MPM domain two variants can be tried without
+pre-scoop surface at the cutting depth. For the particle domains two variants can be tried without
 changing that generator's behaviour for MinSlope:
 
 * ``curl_time_s`` / ``cut_speed_m_s``: the generator's own constants, passed through a
@@ -12,7 +12,7 @@ changing that generator's behaviour for MinSlope:
   (the curl begins) once the material above the lip over the inner width reaches
   ``crowd_fill_target`` of the heaped capacity.
 
-:func:`mpm_scoop_path` returns a :class:`~wam.geometry.scoop_path.ScoopPath` like ``scoop_path``.
+:func:`particle_scoop_path` returns a :class:`~wam.geometry.scoop_path.ScoopPath` like ``scoop_path``.
 """
 
 from __future__ import annotations
@@ -32,12 +32,12 @@ from wam.geometry.scoop_path import (
     scoop_profiles,
 )
 
-__all__ = ["MPM_PATH_STYLE", "SURFACE_STYLE", "MpmPathStyle", "mpm_scoop_path"]
+__all__ = ["LEVEL_CROWD_STYLE", "SURFACE_STYLE", "ParticlePathStyle", "particle_scoop_path"]
 
 
 @dataclass(frozen=True)
-class MpmPathStyle:
-    """How the MPM domain turns an action into a bucket path.
+class ParticlePathStyle:
+    """How a particle domain turns an action into a bucket path.
 
     Attributes:
         curl_time_s: Duration of the curl [s] (None: the shared generator's 1.5 s).
@@ -63,10 +63,10 @@ class MpmPathStyle:
 
 
 # The shared generator's path, unchanged.
-SURFACE_STYLE = MpmPathStyle()
-# The MPM domain's default: crowd in level from b, curl at 1.3 x the heaped capacity above the lip
+SURFACE_STYLE = ParticlePathStyle()
+# The particle domains' default: crowd in level from b, curl at 1.3 x the heaped capacity above the lip
 # (docs/mpm.md, "Bucket fill": the full dry-sand face loads 1.00 of capacity instead of 0.70).
-MPM_PATH_STYLE = MpmPathStyle(crowd_angle_deg=0.0, crowd_fill_target=1.3)
+LEVEL_CROWD_STYLE = ParticlePathStyle(crowd_angle_deg=0.0, crowd_fill_target=1.3)
 
 
 def _surface_along(terrain: HeightGrid, xy: np.ndarray) -> np.ndarray:
@@ -77,7 +77,7 @@ def _surface_along(terrain: HeightGrid, xy: np.ndarray) -> np.ndarray:
     return np.where(inside, z, 0.0)
 
 
-def _crowd(profiles, terrain: HeightGrid, *, style: MpmPathStyle, bucket: Bucket):
+def _crowd(profiles, terrain: HeightGrid, *, style: ParticlePathStyle, bucket: Bucket):
     """Row 0 of ``profiles`` with a crowd edge profile and the cut cut short at the fill target."""
     na, nc = int(profiles.n_approach[0]), int(profiles.n_cut[0])
     nf = na + nc + 1
@@ -104,10 +104,10 @@ def _crowd(profiles, terrain: HeightGrid, *, style: MpmPathStyle, bucket: Bucket
     return out
 
 
-def mpm_scoop_path(terrain: HeightGrid, action: np.ndarray, *, anchor_xy: np.ndarray,
-                   bucket: Bucket = DEFAULT_BUCKET, style: MpmPathStyle = SURFACE_STYLE,
+def particle_scoop_path(terrain: HeightGrid, action: np.ndarray, *, anchor_xy: np.ndarray,
+                   bucket: Bucket = DEFAULT_BUCKET, style: ParticlePathStyle = SURFACE_STYLE,
                    config: ScoopPathConfig = DEFAULT_CONFIG) -> ScoopPath:
-    """The MPM domain's path of one normalized action (``style`` = :data:`SURFACE_STYLE`: the shared one)."""
+    """The particle path of one normalized action (``style`` = :data:`SURFACE_STYLE`: the shared one)."""
     cfg = style.config(config)
     prof = scoop_profiles(terrain, np.asarray(action, float), np.asarray(anchor_xy, float), config=cfg)
     if style.crowd_angle_deg is not None:
