@@ -30,25 +30,20 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from functools import cached_property
 
 import numpy as np
 
 from wam.errors import InputError
 from wam.geometry.admissibility import AdmissibilityConfig as _GeometryAdmissibility
-from wam.geometry.admissibility import DecisionState, entry_displacement_m, inside_workspace
+from wam.geometry.admissibility import DecisionState
 from wam.geometry.bucket import Bucket
-from wam.geometry.edge_strip import swept_volumes
 from wam.geometry.grid import HeightGrid
 from wam.geometry.roi import resample_to_world, roi_frames_for
 from wam.geometry.scoop_path import (
     DEFAULT_CONFIG,
-    ScoopPath,
     ScoopPathConfig,
-    path_from_profiles,
-    scoop_profiles,
 )
-from wam.geometry.trajectory import BucketTrajectory
+from wam.geometry.scoop_plan import ScoopPlan, plan_scoops
 from wam.plan.admissibility import AdmissibilityConfig, config_for_env
 from wam.plan.geometric import TARGET_FILL
 from wam.plan.policies import STAGES, Decision, WorldModelRanker
@@ -130,32 +125,6 @@ class LookaheadConfig:
         return cls(**kw)
 
 
-@dataclass
-class _PredictedPlan:
-    """What an action would do on a predicted terrain (the :class:`PlannedScoop` fields)."""
-
-    action: np.ndarray
-    e_xy: np.ndarray
-    b_xy: np.ndarray
-    c_xy: np.ndarray
-    swept_volume_m3: float
-    corridor_height_m: float
-    entry_displacement_m: float
-    in_workspace: bool
-    face_found: bool
-    _profiles: object = field(repr=False, compare=False)
-    _row: int = field(repr=False, compare=False)
-    _config: ScoopPathConfig = field(repr=False, compare=False, default=DEFAULT_CONFIG)
-
-    @cached_property
-    def path(self) -> ScoopPath:
-        return path_from_profiles(self._profiles, self._row, config=self._config)
-
-    @property
-    def trajectory(self) -> BucketTrajectory:
-        return self.path.trajectory
-
-
 class PredictedEnv:
     """A :class:`~wam.plan.protocol.PlanningEnv` on a predicted terrain: plans, never steps.
 
@@ -223,20 +192,11 @@ class PredictedEnv:
     def reset(self) -> HeightGrid:
         return self._terrain
 
-    def plan_batch(self, actions: np.ndarray) -> list[_PredictedPlan]:
+    def plan_batch(self, actions: np.ndarray) -> list[ScoopPlan]:
         """Plans of N normalized actions ``(N, 7)`` on the predicted terrain (no side effects)."""
-        a = np.atleast_2d(np.asarray(actions, dtype=np.float64))
-        grid = self._terrain
-        prof = scoop_profiles(grid, a, self.anchor_xy, config=self.path_config)
-        g = swept_volumes(grid, prof, bucket=self.bucket)
-        inside = inside_workspace(np.stack([prof.e_xy, prof.b_xy, prof.c_xy], axis=1))
-        disp = entry_displacement_m(prof.e_xy, DecisionState.from_env(self))
-        return [
-            _PredictedPlan(a[k].copy(), prof.e_xy[k].copy(), prof.b_xy[k].copy(), prof.c_xy[k].copy(),
-                           float(g[k]), float(prof.corridor_height_m[k]), float(disp[k]), bool(inside[k]),
-                           bool(prof.face_found[k]), prof, k, self.path_config)
-            for k in range(len(a))
-        ]
+        return plan_scoops(self._terrain, actions, anchor_xy=self.anchor_xy, bucket=self.bucket,
+                           capacity_m3=self.capacity_m3, state=DecisionState.from_env(self),
+                           config=self.path_config)
 
     def step(self, action: np.ndarray):
         raise RuntimeError("a predicted terrain is planned on, never dug")

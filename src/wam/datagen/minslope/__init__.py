@@ -10,7 +10,7 @@ The environment the planner, SAC and the dataset generator use::
 from __future__ import annotations
 
 from wam.datagen.minslope.cutting import LoaderSpec
-from wam.datagen.minslope.env import LOW_VOLUME_M3, MinSlopeEnv, ScoopPlan, ScoopResult, admissible_mask
+from wam.datagen.minslope.env import LOW_VOLUME_M3, MinSlopeEnv, ScoopResult, admissible_mask
 from wam.datagen.minslope.materials import MATERIALS, Material, material
 from wam.datagen.minslope.piles import (
     FAMILIES,
@@ -29,7 +29,6 @@ __all__ = [
     "Material",
     "MinSlopeEnv",
     "PileSpec",
-    "ScoopPlan",
     "ScoopResult",
     "admissible_mask",
     "geometries",

@@ -17,8 +17,7 @@ An episode ends when the remaining volume is at most ``residual_threshold`` of t
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from functools import cached_property
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -34,73 +33,22 @@ from wam.geometry.admissibility import (
     DecisionState,
     PlanQuantities,
     check,
-    entry_displacement_m,
-    inside_workspace,
 )
 from wam.geometry.bucket import Bucket
-from wam.geometry.edge_strip import swept_volumes
 from wam.geometry.grid import HeightGrid, workspace_grid
 from wam.geometry.scoop_path import (
     DEFAULT_CONFIG,
-    ScoopPath,
     ScoopPathConfig,
-    ScoopProfiles,
-    path_from_profiles,
-    scoop_profiles,
 )
-from wam.geometry.trajectory import BucketTrajectory
+from wam.geometry.scoop_plan import ScoopPlan, plan_scoops
 
-__all__ = ["LOW_VOLUME_M3", "MinSlopeEnv", "ScoopPlan", "ScoopResult"]
+__all__ = ["LOW_VOLUME_M3", "MinSlopeEnv", "ScoopResult"]
 
 _ADMISSIBILITY = AdmissibilityConfig()
 # The relocation dynamics follow the admissibility rule that lifts the entry-displacement limit.
 LOW_VOLUME_M3 = _ADMISSIBILITY.low_volume_m3
 RELOCATION_STREAK = _ADMISSIBILITY.relocation_streak
 _WORKSPACE = workspace_grid()
-
-
-@dataclass
-class ScoopPlan:
-    """What an action would do on the current terrain, without doing it.
-
-    Attributes:
-        action: The normalized action ``(7,)`` as given.
-        e_xy, b_xy, c_xy: Entry, cutting-start and cutting-end points [m].
-        swept_volume_m3: G(H_t, a): terrain volume above the cutting edge's path [m^3].
-        corridor_height_m: h_cor [m].
-        entry_displacement_m: Distance from the previous entry point (0 for the first scoop) [m].
-        in_workspace: e, b and c all lie in Omega.
-        face_found: The approach line met the face.
-        capacity_m3: Bucket capacity C [m^3].
-    """
-
-    action: np.ndarray
-    e_xy: np.ndarray
-    b_xy: np.ndarray
-    c_xy: np.ndarray
-    swept_volume_m3: float
-    corridor_height_m: float
-    entry_displacement_m: float
-    in_workspace: bool
-    face_found: bool
-    capacity_m3: float
-    _profiles: ScoopProfiles = field(repr=False, compare=False)
-    _row: int = field(repr=False, compare=False)
-    _config: ScoopPathConfig = field(repr=False, compare=False, default=DEFAULT_CONFIG)
-
-    @property
-    def capacity_limited_volume_m3(self) -> float:
-        """min(G, C) [m^3]."""
-        return min(self.swept_volume_m3, self.capacity_m3)
-
-    @cached_property
-    def path(self) -> ScoopPath:
-        """The full path (edge profile, attitude, trajectory), built on first use."""
-        return path_from_profiles(self._profiles, self._row, config=self._config)
-
-    @property
-    def trajectory(self) -> BucketTrajectory:
-        return self.path.trajectory
 
 
 @dataclass
@@ -267,29 +215,9 @@ class MinSlopeEnv:
         if not np.all(np.isfinite(a)):
             raise ValueError("actions must be finite")
         grid = HeightGrid(self._z, 0.0, 0.0, self._res)
-        prof = scoop_profiles(grid, a, self.anchor_xy, config=self.path_config)
-        g = swept_volumes(grid, prof, bucket=self.bucket)
-        pts = np.stack([prof.e_xy, prof.b_xy, prof.c_xy], axis=1)
-        inside = inside_workspace(pts)
-        disp = entry_displacement_m(prof.e_xy, DecisionState.from_env(self))
-        plans = [
-            ScoopPlan(
-                action=a[k].copy(),
-                e_xy=prof.e_xy[k].copy(),
-                b_xy=prof.b_xy[k].copy(),
-                c_xy=prof.c_xy[k].copy(),
-                swept_volume_m3=float(g[k]),
-                corridor_height_m=float(prof.corridor_height_m[k]),
-                entry_displacement_m=float(disp[k]),
-                in_workspace=bool(inside[k]),
-                face_found=bool(prof.face_found[k]),
-                capacity_m3=self.capacity_m3,
-                _profiles=prof,
-                _row=k,
-                _config=self.path_config,
-            )
-            for k in range(len(a))
-        ]
+        plans = plan_scoops(grid, a, anchor_xy=self.anchor_xy, bucket=self.bucket,
+                            capacity_m3=self.capacity_m3, state=DecisionState.from_env(self),
+                            config=self.path_config)
         # Remembered for step(): the behaviour policy plans its candidates, then executes one of
         # them, which need not be planned twice. Invisible otherwise (no state changes).
         self._planned = (self._plan_key(), a.copy(), plans)
