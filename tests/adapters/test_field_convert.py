@@ -103,8 +103,8 @@ def test_rerun_of_a_complete_conversion_keeps_it(converted, sim_log, tmp_path):
     store = tmp_path / "field.zarr"
     shutil.copytree(converted[0], store)
     report = convert_field_logs([sim_log], out=store, progress=False)
-    assert [e.status for e in report.events] == ["converted"] * EVENTS
-    assert all("earlier run" in e.reason for e in report.events)
+    assert [e.status for e in report.records] == ["converted"] * EVENTS
+    assert all("earlier run" in e.reason for e in report.records)
     _same_store(store, converted[0])
     assert validate_store(store) == []
 
@@ -297,7 +297,7 @@ def test_per_event_problems_are_skipped_or_kept(sim_log, tmp_path):
     bag = rewrite(sim_log, tmp_path / "b", edit)
     out = tmp_path / "s.zarr"
     report = convert_field_logs([bag], out=out, progress=False, report_path=tmp_path / "r.json")
-    by_index = {e.index: e for e in report.events}
+    by_index = {e.index: e for e in report.records}
     assert (
         by_index[0].status == "skipped"
         and "no LiDAR points in the post-scoop keyframes" in by_index[0].reason
@@ -330,7 +330,7 @@ def test_event_that_never_penetrates_the_pile_is_skipped(sim_log, tmp_path):
 
     bag = rewrite(sim_log, tmp_path / "b", edit)
     report = convert_field_logs([bag], out=tmp_path / "s.zarr", progress=False)
-    by_index = {e.index: e for e in report.events}
+    by_index = {e.index: e for e in report.records}
     assert by_index[1].status == "skipped" and "no penetration: the lip never goes" in by_index[1].reason
     assert by_index[0].status == by_index[2].status == "converted"
 
@@ -410,8 +410,8 @@ def test_keyframe_windows_use_header_stamps_not_receive_times(converted, sim_log
     store = tmp_path / "lag.zarr"
     report = convert_field_logs([bag], out=store, progress=False)
     ref = converted[1]
-    assert [(e.pre_points, e.post_points) for e in report.events] == [
-        (e.pre_points, e.post_points) for e in ref.events]
+    assert [(e.pre_points, e.post_points) for e in report.records] == [
+        (e.pre_points, e.post_points) for e in ref.records]
     _same_store(store, converted[0])
 
 
@@ -457,7 +457,7 @@ def test_shared_dwell_between_scoops_gives_both_events_their_keyframes(tmp_path)
     bag = tmp_path / "standing"
     simulate_field_log(bag, _StandingBetweenScoops(seed=5), events=2, seed=11, progress=False)
     report = convert_field_logs([bag], out=tmp_path / "s.zarr", progress=False)
-    events = [e for e in report.events if e.index >= 0]
+    events = [e for e in report.records if e.index >= 0]
     assert len(events) == 2
     # The post-scoop dwell of the first event is the pre-scoop dwell of the second: one dwell.
     assert events[1].t_start_s < events[0].t_end_s

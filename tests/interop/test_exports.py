@@ -114,6 +114,8 @@ def test_cli_export_then_import_both_formats(source, tmp_path, capsys):
         assert main(["export", str(source.path), "--format", fmt, "--out", str(out)]) == 0
         assert f"{out}: {len(source)} samples" in capsys.readouterr().out
         assert main(["import", fmt, str(out), "--out", str(tmp_path / f"back-{fmt}")]) == 0
+        assert capsys.readouterr().out == (f"{tmp_path / f'back-{fmt}'}: {len(source)} samples, "
+                                           f"{source.n_episodes} episodes ({source.domain})\n")
         assert_same_store(source, SampleStore.open(tmp_path / f"back-{fmt}"))
     assert main(["import", "hf", str(tmp_path / "s.h5"), "--out", str(tmp_path / "x")]) == 1
     assert "not a wam Hugging Face export" in capsys.readouterr().err

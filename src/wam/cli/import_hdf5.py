@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from wam.cli import _store_import
+
 COMMAND = ("import", "hdf5")
 HELP = "rebuild a sample store from an HDF5 file written by `wam export --format hdf5`"
 DESCRIPTION = (
@@ -13,13 +15,10 @@ DESCRIPTION = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("source", help="exported .h5 file")
-    parser.add_argument("--out", required=True, help="new store directory (must not exist)")
+    _store_import.add_arguments(parser, source_help="exported .h5 file")
 
 
 def run(args: argparse.Namespace) -> int:
     from wam.interop import import_hdf5
 
-    store = import_hdf5(args.source, args.out)
-    print(f"{store.path}: {store.n} samples, {store.n_episodes} episodes ({store.domain})")
-    return 0
+    return _store_import.run(args, import_hdf5)

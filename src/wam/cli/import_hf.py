@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from wam.cli import _store_import
+
 COMMAND = ("import", "hf")
 HELP = "rebuild a sample store from a Hugging Face folder written by `wam export --format hf`"
 DESCRIPTION = (
@@ -14,13 +16,10 @@ DESCRIPTION = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("source", help="exported folder (holds wam_store.json)")
-    parser.add_argument("--out", required=True, help="new store directory (must not exist)")
+    _store_import.add_arguments(parser, source_help="exported folder (holds wam_store.json)")
 
 
 def run(args: argparse.Namespace) -> int:
     from wam.interop import import_hf
 
-    store = import_hf(args.source, args.out)
-    print(f"{store.path}: {store.n} samples, {store.n_episodes} episodes ({store.domain})")
-    return 0
+    return _store_import.run(args, import_hf)

@@ -15,14 +15,15 @@ from __future__ import annotations
 import json
 import shutil
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 import wam
 from wam.adapters.core import make_samples_batch
+from wam.adapters.report import ConversionReport, ReportTerms
 from wam.errors import InputError, StoreError
 from wam.geometry.bucket import DEFAULT_BUCKET, Bucket, BucketPose
 from wam.geometry.grid import GridSpec, HeightGrid
@@ -56,38 +57,13 @@ class ScoopRecord:
     volume_m3: float | None = None
     valid_cells: int = 0
 
+    def where(self) -> str:
+        return f"{Path(self.run).name} scoop {self.index} [frames {self.first_frame}..{self.last_frame}]"
 
-@dataclass
-class ChronoReport:
-    """What a conversion found, converted and skipped, and why."""
 
-    store: str
-    runs: list[str]
-    scoops: list[ScoopRecord] = field(default_factory=list)
-    seconds: float = 0.0
-
-    @property
-    def converted(self) -> list[ScoopRecord]:
-        return [s for s in self.scoops if s.status == "converted"]
-
-    @property
-    def skipped(self) -> list[ScoopRecord]:
-        return [s for s in self.scoops if s.status == "skipped"]
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"store": self.store, "runs": self.runs, "seconds": self.seconds,
-                "converted": len(self.converted), "skipped": len(self.skipped),
-                "scoops": [asdict(s) for s in self.scoops]}
-
-    def write(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
-
-    def summary(self) -> str:
-        lines = [f"{len(self.scoops)} scoop(s) found in {len(self.runs)} run(s): {len(self.converted)} "
-                 f"converted, {len(self.skipped)} skipped, in {self.seconds:.1f} s"]
-        lines += [f"  skipped {Path(s.run).name} scoop {s.index} [frames {s.first_frame}..{s.last_frame}]: "
-                  f"{s.reason}" for s in self.skipped]
-        return "\n".join(lines)
+# A Chrono conversion's report: ``ChronoReport(store, runs)``, one record per scoop of each run.
+ChronoReport = partial(ConversionReport, terms=ReportTerms(source="run", record="scoop", sources_key="runs",
+                                                           records_key="scoops"))
 
 
 def run_folders(root: str | Path) -> list[Path]:
@@ -161,7 +137,7 @@ def _sidecar(folder: Path) -> dict:
     return data
 
 
-def convert_run(folder: str | Path, *, profile: ChronoProfile, episode: int, report: ChronoReport,
+def convert_run(folder: str | Path, *, profile: ChronoProfile, episode: int, report: ConversionReport,
                 bucket: Bucket = DEFAULT_BUCKET) -> tuple[dict[str, np.ndarray] | None, dict]:
     """The samples of one run (stacked, or None when no scoop converts) and its sidecar (split, context)."""
     folder = Path(folder)
@@ -177,7 +153,7 @@ def convert_run(folder: str | Path, *, profile: ChronoProfile, episode: int, rep
     # (only a load taken out of the run lowers it).
     first_solid = float((4.0 / 3.0 * np.pi * first_r**3).sum())
     for a, b, reason in odd:
-        report.scoops.append(ScoopRecord(str(folder), -1, int(run.numbers[a]), int(run.numbers[b]),
+        report.records.append(ScoopRecord(str(folder), -1, int(run.numbers[a]), int(run.numbers[b]),
                                          "skipped", reason))
     actions = side.get("actions")
     if actions is not None and len(actions) != len(events):
@@ -189,7 +165,7 @@ def convert_run(folder: str | Path, *, profile: ChronoProfile, episode: int, rep
     records = []
     for k, ev in enumerate(events):
         rec = ScoopRecord(str(folder), k, int(run.numbers[ev.start]), int(run.numbers[ev.end]), "skipped")
-        report.scoops.append(rec)
+        report.records.append(rec)
         pre_pts, pre_r = run.particles(ev.pre)
         pre = _surface(pre_pts, pre_r, pose[ev.pre], spec, bucket, profile)
         sl = slice(ev.start, ev.end + 1)
@@ -231,7 +207,8 @@ def convert_run(folder: str | Path, *, profile: ChronoProfile, episode: int, rep
 
 
 def convert_chrono(root: str | Path, *, out: str | Path, profile: ChronoProfile | str | Path | None = None,
-                   report_path: str | Path | None = None, bucket: Bucket = DEFAULT_BUCKET) -> ChronoReport:
+                   report_path: str | Path | None = None,
+                   bucket: Bucket = DEFAULT_BUCKET) -> ConversionReport:
     """Convert the Chrono run(s) under ``root`` into the new store ``out``; return (and write) the report.
 
     Raises:

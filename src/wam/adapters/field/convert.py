@@ -17,13 +17,11 @@ as an uninterrupted run would have).
 from __future__ import annotations
 
 import bisect
-import json
 import shutil
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -39,6 +37,7 @@ from wam.adapters.field.heightmap import (
 from wam.adapters.field.profile import LogProfile, load_profile
 from wam.adapters.field.segment import LoadingEvent, find_events, signed_speed
 from wam.adapters.field.streams import LogStreams, read_streams
+from wam.adapters.report import ConversionReport, ReportTerms
 from wam.errors import InputError, StoreError
 from wam.geometry.bucket import Bucket
 from wam.geometry.grid import GridSpec
@@ -52,7 +51,7 @@ from wam.progress import progress_bar
 from wam.schemas.invariants import VOLUME_CAPACITY_FACTOR
 from wam.schemas.store import SampleStore, StoreWriter, sample_chunk_length
 
-__all__ = ["ConversionReport", "EventRecord", "convert_field_logs", "event_heightmaps"]
+__all__ = ["EventRecord", "convert_field_logs", "event_heightmaps"]
 
 # Distance ahead of the first lip position to the centre of the gridded window [m]: the scoop
 # happens ahead of the lip, and the local ROI spans x in [-1, L - 1] from it.
@@ -93,53 +92,13 @@ class EventRecord:
     icp_residual_after_m: float | None = None
     valid_cells: int = 0
 
+    def where(self) -> str:
+        return f"{Path(self.bag).name} event {self.index} [{self.t_start_s:.1f} s, {self.t_end_s:.1f} s]"
 
-@dataclass
-class ConversionReport:
-    """What a conversion found, converted and skipped, and why."""
 
-    store: str
-    bags: list[str]
-    events: list[EventRecord] = field(default_factory=list)
-    seconds: float = 0.0
-
-    @property
-    def converted(self) -> list[EventRecord]:
-        return [e for e in self.events if e.status == "converted"]
-
-    @property
-    def skipped(self) -> list[EventRecord]:
-        return [e for e in self.events if e.status == "skipped"]
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "store": self.store,
-            "bags": self.bags,
-            "seconds": self.seconds,
-            "converted": len(self.converted),
-            "skipped": len(self.skipped),
-            "without_label": sum(1 for e in self.converted if not e.volume_valid),
-            "events": [asdict(e) for e in self.events],
-        }
-
-    def write(self, path: str | Path) -> None:
-        try:
-            Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
-        except OSError as err:
-            raise InputError(f"report {path}: cannot write it ({err.strerror})") from None
-
-    def summary(self) -> str:
-        lines = [
-            f"{len(self.events)} loading event(s) found in {len(self.bags)} bag(s): "
-            f"{len(self.converted)} converted ({sum(1 for e in self.converted if not e.volume_valid)} "
-            f"without a volume label), {len(self.skipped)} skipped, in {self.seconds:.1f} s"
-        ]
-        for e in self.skipped:
-            lines.append(
-                f"  skipped {Path(e.bag).name} event {e.index} "
-                f"[{e.t_start_s:.1f} s, {e.t_end_s:.1f} s]: {e.reason}"
-            )
-        return "\n".join(lines)
+# A field-log conversion's report, one record per loading event of each bag.
+REPORT_TERMS = ReportTerms(source="bag", record="loading event", sources_key="bags", records_key="events",
+                           optional_label=True)
 
 
 @dataclass
@@ -454,7 +413,7 @@ class _Converter:
                         break
                 pending.append(item)
             for s in skipped:
-                report.events.append(EventRecord(str(path), -1, s.t0_s, s.t1_s, "skipped", s.reason))
+                report.records.append(EventRecord(str(path), -1, s.t0_s, s.t1_s, "skipped", s.reason))
             self._scan_clouds(bag, path, clock, pending, report)
 
     def _scan_clouds(
@@ -561,7 +520,7 @@ class _Converter:
 
     def _finish(self, item: _Pending, clock: _Clock, report: ConversionReport) -> None:
         rec = item.record
-        report.events.append(rec)
+        report.records.append(rec)
         earlier = self.done.get((Path(rec.bag).name, rec.index))
         if earlier is not None:
             rec.status, rec.episode = "converted", earlier
@@ -669,7 +628,7 @@ def convert_field_logs(
         raise InputError("convert field-logs: no bag given")
     if report_path is not None:
         _prepare_report(Path(report_path))
-    report = ConversionReport(str(out), [str(b) for b in paths])
+    report = ConversionReport(str(out), [str(b) for b in paths], terms=REPORT_TERMS)
     conv = _Converter(out, profile, progress, bags=paths)
     try:
         if resuming:
