@@ -18,6 +18,7 @@ from wam.datagen.field_sim.log import simulate_field_log, truth_path
 from wam.datagen.field_sim.minslope_source import MinSlopeScoops
 from wam.datagen.field_sim.recovery import recovery_metrics
 from wam.errors import InputError, StoreError
+from wam.geometry.linkage import LoaderKinematics
 from wam.io.ros.bag import BagReader, BagWriter, stamp_ns, time_msg
 from wam.schemas.store import SampleStore
 from wam.schemas.validate import validate_store
@@ -229,6 +230,26 @@ def test_joint_angles_in_degrees_are_refused(sim_log, tmp_path):
     msg = _fails([bag], tmp_path, r"topic /loader/joint_states: joint '(boom|bucket)' reads .* outside the "
                                   r"loader model's range .*degrees")
     assert str(bag) in msg and "\n" not in msg
+
+
+def test_a_boom_angle_past_the_models_stop_is_refused(sim_log, tmp_path):
+    stop = LoaderKinematics.from_profile({}, source="test").joint_range_rad("boom")[1]
+    with BagReader(sim_log) as b:
+        joints = b.messages("/loader/joint_states", ("sensor_msgs/msg/JointState",))
+        booms = [m.position[0] for _, m in joints]
+    assert max(booms) < stop  # the simulated loader keeps inside it
+    hit = []
+
+    def edit(tp, t_ns, m):
+        if tp == "/loader/joint_states" and not hit:
+            m.position = np.array([stop + 0.05, m.position[1]])
+            hit.append(t_ns)
+        return [(tp, t_ns, m)]
+
+    bag = rewrite(sim_log, tmp_path / "b", edit)
+    msg = _fails([bag], tmp_path, rf"joint 'boom' reads {stop + 0.05:.3f} rad .* outside the loader model's "
+                                  rf"range \[-1.20, {stop:.2f}\] rad")
+    assert str(bag) in msg
 
 
 def test_time_going_backwards(sim_log, tmp_path):

@@ -7,10 +7,13 @@ import pytest
 
 from wam.datagen.field_sim.lidar import LidarSpec, cast_rays, default_lidars, surface_height
 from wam.datagen.field_sim.log import Scoop, simulate_field_log, truth_path
+from wam.datagen.field_sim.minslope_source import MinSlopeScoops
+from wam.datagen.field_sim.motion import MotionOptions, reachable_path, scoop_states
 from wam.datagen.field_sim.sensors import AngleSensorModel, RtkModel, VolumeLabelModel
 from wam.errors import InputError
 from wam.geometry.grid import HeightGrid, workspace_grid
-from wam.geometry.trajectory import BucketTrajectory
+from wam.geometry.linkage import LoaderKinematics
+from wam.geometry.trajectory import PHASE_LIFT, BucketTrajectory
 from wam.io.ros.bag import BagReader
 from wam.io.ros.pointcloud2 import read_points
 
@@ -151,3 +154,24 @@ def test_failed_simulation_leaves_nothing(tmp_path):
     with pytest.raises(RuntimeError):
         simulate_field_log(tmp_path / "log", Broken(), events=2, seed=0, progress=False)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_loader_lifts_no_higher_than_its_boom_reaches():
+    """MinSlope's lift raises the lip higher than the model loader's boom reaches (hinge pin about
+    4.2 m at loader.xml's 0.6 rad stop): the simulated loader holds the boom just short of its stop,
+    and the path it follows (the truth's) is where its angles put the lip."""
+    kin = LoaderKinematics.from_profile({}, source="test")
+    motion = MotionOptions()
+    top = kin.joint_range_rad("boom")[1] - motion.boom_stop_margin_rad
+    scoop = MinSlopeScoops(seed=0).next_scoop()
+    path = reachable_path(scoop.trajectory, kin, scoop.pre, options=motion)
+    lowered = path.lip_xyz[:, 2] < scoop.trajectory.lip_xyz[:, 2]
+    assert lowered.any() and (path.phase[lowered] == PHASE_LIFT).all()
+    np.testing.assert_array_equal(path.lip_xyz[~lowered], scoop.trajectory.lip_xyz[~lowered])
+    np.testing.assert_array_equal(path.pitch_rad, scoop.trajectory.pitch_rad)
+    keys = scoop_states(path, kin, scoop.pre, 0.0, options=motion)
+    assert keys.boom_rad.max() <= top + 1e-9
+    np.testing.assert_allclose(keys.boom_rad[lowered], top, atol=1e-6)
+    fk = kin.forward(keys.boom_rad, keys.bucket_rad)
+    np.testing.assert_allclose(keys.base_xyz[:, 2] + fk["lip"][:, 2], path.lip_xyz[:, 2], atol=1e-6)
+    np.testing.assert_allclose(fk["pitch"], path.pitch_rad, atol=1e-9)

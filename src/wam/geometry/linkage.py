@@ -180,8 +180,7 @@ class LoaderKinematics:
         """
         d = self.dims
         theta = -np.asarray(pitch_rad, dtype=np.float64)  # floor angle up from horizontal
-        dx = d.lip_x_m * np.cos(theta) - d.lip_z_m * np.sin(theta)
-        dz = d.lip_x_m * np.sin(theta) + d.lip_z_m * np.cos(theta)
+        dx, dz = self._pin_to_lip(theta)
         pin_z = np.asarray(lip_z_m, dtype=np.float64) - dz
         s = (pin_z - d.boom_pivot_z_m) / d.boom_length_m
         if np.any(np.abs(s) > 1.0):
@@ -194,6 +193,24 @@ class LoaderKinematics:
             "reach_m": reach,
             "base_shift_m": np.asarray(lip_x_m, dtype=np.float64) - reach,
         }
+
+    def joint_range_rad(self, name: str) -> tuple[float, float]:
+        """The model's stops of joint ``name`` ("boom" or "bucket") [rad]."""
+        lo, hi = self.model.joint(name).range
+        return float(lo), float(hi)
+
+    def lip_height_m(self, boom_rad: np.ndarray, pitch_rad: np.ndarray) -> np.ndarray:
+        """Lip height in base_link with the boom at ``boom_rad`` and the bucket at pitch ``pitch_rad``
+        (the closed form of :meth:`forward`'s ``lip`` z; :meth:`inverse` undoes it)."""
+        d = self.dims
+        _, dz = self._pin_to_lip(-np.asarray(pitch_rad, dtype=np.float64))
+        return d.boom_pivot_z_m + d.boom_length_m * np.sin(np.asarray(boom_rad, dtype=np.float64)) + dz
+
+    def _pin_to_lip(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bucket pin to lip, forward and up in base_link, with the floor ``theta`` up from horizontal."""
+        d = self.dims
+        return (d.lip_x_m * np.cos(theta) - d.lip_z_m * np.sin(theta),
+                d.lip_x_m * np.sin(theta) + d.lip_z_m * np.cos(theta))
 
     def describe(self) -> dict[str, float]:
         return asdict(self.dims)

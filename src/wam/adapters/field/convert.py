@@ -291,11 +291,7 @@ class _Converter:
         self.spec = roi_spec(profile.roi)
         self.kin = LoaderKinematics.from_profile(profile.kinematics, source=f"log profile {profile.source}")
         # The joint stops of the loader model (loader.xml), for checking the angle streams.
-        boom_range, bucket_range = (self.kin.model.joint(n).range for n in ("boom", "bucket"))
-        self.joint_ranges_rad = (
-            (float(boom_range[0]), float(boom_range[1])),
-            (float(bucket_range[0]), float(bucket_range[1])),
-        )
+        self.joint_ranges_rad = (self.kin.joint_range_rad("boom"), self.kin.joint_range_rad("bucket"))
         self.writer: StoreWriter | None = None
         self.next_episode = 0
         self.bags = [p.name for p in bags]

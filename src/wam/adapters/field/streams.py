@@ -148,12 +148,6 @@ def read_poses(
     return PoseSeries(t_ns * 1e-9, xyz_a, rot)
 
 
-# A sensor may read past the model's joint stop (a calibration offset, a loader whose linkage
-# reaches further than the model's) [rad]; far past it the log is not in radians or not this
-# joint. Angles logged in degrees are tens of units, well outside.
-JOINT_RANGE_SLACK_RAD = 0.4
-
-
 def read_joints(
     bag: BagReader,
     topic: str,
@@ -164,8 +158,8 @@ def read_joints(
 ) -> JointSeries:
     """Boom and bucket angles from JointState messages (by joint name, in any order).
 
-    ``ranges_rad``: the loader model's (boom, bucket) joint ranges; an angle beyond one by more than
-    :data:`JOINT_RANGE_SLACK_RAD` is refused (angles logged in degrees, or the wrong joint).
+    ``ranges_rad``: the loader model's (boom, bucket) joint stops; an angle past one is refused (angles
+    logged in degrees, the wrong joint, or a loader whose linkage is not the model's).
     """
     bag.require(topic, JOINT_TYPES)
     t, a, b = [], [], []
@@ -196,13 +190,13 @@ def read_joints(
             f"bag {bag.path}: topic {topic}: angle is not finite at t={t_ns[bad[0]] * 1e-9:.3f} s"
         )
     for name, values, (lo, hi) in zip((boom, bucket), (a_arr, b_arr), ranges_rad or (), strict=False):
-        out = np.flatnonzero((values < lo - JOINT_RANGE_SLACK_RAD) | (values > hi + JOINT_RANGE_SLACK_RAD))
+        out = np.flatnonzero((values < lo) | (values > hi))
         if out.size:
             k = int(out[0])
             raise InputError(
                 f"bag {bag.path}: topic {topic}: joint {name!r} reads {values[k]:.3f} rad at "
                 f"t={t_ns[k] * 1e-9:.3f} s, outside the loader model's range [{lo:.2f}, {hi:.2f}] rad "
-                f"(angles logged in degrees? JointState positions are radians)"
+                f"(angles logged in degrees? JointState positions are radians; or not this loader's linkage)"
             )
     _check_time(bag, topic, t_ns)
     return JointSeries(t_ns * 1e-9, a_arr, b_arr)

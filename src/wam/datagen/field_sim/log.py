@@ -24,14 +24,20 @@ import os
 import shutil
 import tempfile
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
 from wam.datagen.field_sim.lidar import LidarSpec, cast_rays, default_lidars
-from wam.datagen.field_sim.motion import MotionOptions, StateKeys, retreat_states, scoop_states
+from wam.datagen.field_sim.motion import (
+    MotionOptions,
+    StateKeys,
+    reachable_path,
+    retreat_states,
+    scoop_states,
+)
 from wam.datagen.field_sim.sensors import AngleSensorModel, RtkModel, VolumeLabelModel
 from wam.errors import InputError
 from wam.geometry.grid import HeightGrid
@@ -317,6 +323,9 @@ def simulate_field_log(
                 disable=(not show) if show is not None else None,
             ):
                 scoop = source.next_scoop()
+                # The loader's own path (its boom's reach), also the truth's.
+                path = reachable_path(scoop.trajectory, kin, scoop.pre, options=mo)
+                scoop = replace(scoop, trajectory=path)
                 first = scoop_states(scoop.trajectory, kin, scoop.pre, 0.0, options=mo)
                 transit = _transit(prev, first, t, mo)
                 t_pre0 = float(transit.t_s[-1])

@@ -3,7 +3,10 @@
 Each scoop's bucket path (from the height-field simulator) is turned into loader states by the
 closed-form inverse kinematics of :class:`wam.geometry.linkage.LoaderKinematics`: the lip
 height and pitch fix the two angles, and the base sits behind the lip by the linkage's reach. The
-loader is taken to stand level (zero pitch and roll) on the ground under its rear axle.
+loader is taken to stand level (zero pitch and roll) on the ground under its rear axle. The boom
+stays inside the loader model's range: where the path would lift the lip higher than the boom
+reaches, the lip stops at the height of the boom held just short of its upper stop
+(:func:`reachable_path` is the path the loader follows).
 
 One loading event is, in time order: a dwell at the approach start (pre-scoop keyframe scans), the
 scoop (approach, cut, curl, lift), a retreat in reverse with the bucket lowered to carry, a dwell at
@@ -13,7 +16,7 @@ the next approach start). States in between keyframes are linear interpolations.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -22,7 +25,7 @@ from wam.geometry.grid import HeightGrid
 from wam.geometry.linkage import LoaderKinematics
 from wam.geometry.trajectory import BucketTrajectory
 
-__all__ = ["EventTimes", "MotionOptions", "StateKeys", "scoop_states"]
+__all__ = ["EventTimes", "MotionOptions", "StateKeys", "reachable_path", "retreat_states", "scoop_states"]
 
 
 @dataclass(frozen=True)
@@ -43,6 +46,9 @@ class MotionOptions:
     post_scans_s: tuple[float, ...] = (1.5, 2.5, 3.5, 4.6)
     start_run_m: float = 4.0
     label_delay_s: float = 0.6
+    # The operator ends the lift this far short of the boom's upper stop (loader.xml) [rad]: the
+    # cylinder's end cushioning; also keeps the angle sensor's noise (0.1 deg) inside the range.
+    boom_stop_margin_rad: float = float(np.deg2rad(1.0))
 
 
 @dataclass
@@ -99,17 +105,42 @@ class EventTimes:
 def scoop_states(
     traj: BucketTrajectory, kin: LoaderKinematics, terrain: HeightGrid, t0_s: float, *, options: MotionOptions
 ) -> StateKeys:
-    """Loader states that put the lip along ``traj`` (times shifted to start at ``t0_s``)."""
+    """Loader states that put the lip along :func:`reachable_path` of ``traj`` (times shifted to start
+    at ``t0_s``)."""
+    base, ik, _ = _follow(traj, kin, terrain, options)
+    heading = np.unwrap(traj.heading_rad)
+    return StateKeys(t0_s + traj.t_s - traj.t_s[0], base, heading, ik["boom"], ik["bucket"])
+
+
+def reachable_path(
+    traj: BucketTrajectory, kin: LoaderKinematics, terrain: HeightGrid, *, options: MotionOptions
+) -> BucketTrajectory:
+    """``traj`` as the loader follows it: the lip no higher than the boom lifts it (at the same pitch)."""
+    base, _, lip_z = _follow(traj, kin, terrain, options)
+    held = lip_z < traj.lip_xyz[:, 2] - base[:, 2]
+    if not held.any():
+        return traj
+    lip = traj.lip_xyz.copy()
+    lip[held, 2] = base[held, 2] + lip_z[held]
+    return replace(traj, lip_xyz=lip)
+
+
+def _follow(
+    traj: BucketTrajectory, kin: LoaderKinematics, terrain: HeightGrid, options: MotionOptions
+) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
+    """Base positions (world), joint angles and lip heights above the base that follow ``traj``."""
     heading = np.unwrap(traj.heading_rad)
     fwd = np.stack([np.cos(heading), np.sin(heading)], axis=1)
     lip = traj.lip_xyz
+    # The highest lip above the base at each sample's pitch: the boom short of its upper stop.
+    top = kin.lip_height_m(kin.joint_range_rad("boom")[1] - options.boom_stop_margin_rad, traj.pitch_rad)
     base_xy = lip[:, :2] - 6.0 * fwd
     for _ in range(3):  # the ground under the axle depends on where the base ends up
         base_z = surface_height(terrain, base_xy[:, 0], base_xy[:, 1]) + options.axle_height_m
-        ik = kin.inverse(np.zeros(len(traj)), lip[:, 2] - base_z, traj.pitch_rad)
+        lip_z = np.minimum(lip[:, 2] - base_z, top)
+        ik = kin.inverse(np.zeros(len(traj)), lip_z, traj.pitch_rad)
         base_xy = lip[:, :2] - ik["reach_m"][:, None] * fwd
-    base = np.column_stack([base_xy, base_z])
-    return StateKeys(t0_s + traj.t_s - traj.t_s[0], base, heading, ik["boom"], ik["bucket"])
+    return np.column_stack([base_xy, base_z]), ik, lip_z
 
 
 def retreat_states(last: StateKeys, t0_s: float, *, options: MotionOptions, terrain: HeightGrid) -> StateKeys:
