@@ -149,29 +149,52 @@ def test_killed_conversion_resumes(converted, sim_log, tmp_path):
     assert validate_store(store) == []
 
 
-def test_utm_coordinates_keep_the_roi_pose_to_the_millimetre(converted, sim_log, tmp_path):
-    """The same log in UTM-sized coordinates (easting 5e5 m, northing 6.7e6 m): roi_pose is relative to
-    a float64 world origin in the store's provenance, so origin + roi_pose is the same place."""
-    shift = np.array([512_300.0, 6_712_400.0])
+# Easting and northing of a UTM-sized site [m].
+UTM_SHIFT = np.array([512_300.0, 6_712_400.0])
+
+
+@pytest.fixture(scope="module")
+def utm_log(sim_log, tmp_path_factory):
+    """The simulated log in UTM-sized coordinates, its truth shifted with it, and its conversion."""
 
     def edit(tp, t_ns, m):
         if tp == "/rtk/odom":
-            m.pose.pose.position.x += shift[0]
-            m.pose.pose.position.y += shift[1]
+            m.pose.pose.position.x += UTM_SHIFT[0]
+            m.pose.pose.position.y += UTM_SHIFT[1]
         return [(tp, t_ns, m)]
 
-    bag = rewrite(sim_log, tmp_path / "sim", edit)
-    store = tmp_path / "utm.zarr"
+    root = tmp_path_factory.mktemp("utm")
+    bag = rewrite(sim_log, root / "sim", edit)
+    t = dict(truth(sim_log))
+    t["x0_m"], t["y0_m"] = t["x0_m"] + UTM_SHIFT[0], t["y0_m"] + UTM_SHIFT[1]
+    t["traj_lip"] = t["traj_lip"] + np.array([*UTM_SHIFT, 0.0])
+    np.savez_compressed(truth_path(bag), **t)
+    store = root / "utm.zarr"
     convert_field_logs([bag], out=store, progress=False)
-    ref, st = SampleStore.open(converted[0]), SampleStore.open(store)
+    return bag, store
+
+
+def test_utm_coordinates_keep_the_roi_pose_to_the_millimetre(converted, utm_log):
+    """roi_pose is relative to a float64 world origin in the store's provenance, so origin + roi_pose
+    is the same place as in the log without the shift."""
+    ref, st = SampleStore.open(converted[0]), SampleStore.open(utm_log[1])
     origin = np.asarray(st.provenance.get("world_origin_m", [0.0, 0.0])[:2], dtype=np.float64)
-    where = origin + st.read("roi_pose")[:, :2].astype(np.float64) - shift
+    where = origin + st.read("roi_pose")[:, :2].astype(np.float64) - UTM_SHIFT
     ref_origin = np.asarray(ref.provenance.get("world_origin_m", [0.0, 0.0])[:2], dtype=np.float64)
     where_ref = ref_origin + ref.read("roi_pose")[:, :2].astype(np.float64)
     np.testing.assert_allclose(where, where_ref, atol=1e-3)
-    assert np.all(np.abs(origin - shift) < 1_000.0) and np.array_equal(ref_origin, [0.0, 0.0])
+    assert np.all(np.abs(origin - UTM_SHIFT) < 1_000.0) and np.array_equal(ref_origin, [0.0, 0.0])
     np.testing.assert_allclose(st.read("roi_pose")[:, 2], ref.read("roi_pose")[:, 2], atol=1e-5)
     np.testing.assert_allclose(st.read("height"), ref.read("height"), atol=1e-4)
+
+
+def test_recovery_of_a_utm_log_is_that_of_the_same_log_unshifted(sim_log, converted, utm_log):
+    shifted, ref = recovery_metrics(*utm_log), recovery_metrics(sim_log, converted[0])
+    assert shifted["matched"] == ref["matched"] == EVENTS
+    assert shifted["valid_cells_per_event"] == ref["valid_cells_per_event"] > 500
+    for key in ("pre_mae_m", "pre_p95_m", "post_mae_m"):
+        assert shifted[key] == pytest.approx(ref[key], abs=2e-4), key
+    assert shifted["volume_mae_m3"] == pytest.approx(ref["volume_mae_m3"], abs=1e-6)
 
 
 def test_report_path_that_is_a_directory_fails_before_converting(sim_log, tmp_path):

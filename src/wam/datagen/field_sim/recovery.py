@@ -1,9 +1,11 @@
 """How well a conversion of a simulated log recovers its ground truth.
 
 Each converted episode is matched to the simulated event whose pre-scoop dwell it starts in. The
-true pre- and post-scoop heights are resampled into the episode's own ROI frame (its ``roi_pose``)
-and compared with the stored ``height`` and ``height + delta_h`` on the valid cells; the stored
-volume is compared with the true volume where the event has a label.
+true pre- and post-scoop heights are resampled into the episode's own ROI frame (its ``roi_pose``,
+relative to the store's ``world_origin_m``: a log in UTM coordinates is converted relative to a
+float64 origin near its first pose) and compared with the stored ``height`` and ``height + delta_h``
+(also relative to that origin) on the valid cells; the stored volume is compared with the true
+volume where the event has a label.
 """
 
 from __future__ import annotations
@@ -39,6 +41,9 @@ def recovery_metrics(bag: str | Path, store: str | Path) -> dict[str, float]:
     spec = roi_spec(st.roi_cells)
     res = float(truth["resolution_m"])
     arrays = st.load_all(["height", "delta_h", "valid", "volume", "volume_valid", "roi_pose"])
+    # Poses and heights are stored relative to this world position (float64, the log's frame).
+    origin = np.zeros(3)
+    origin[:] = st.provenance.get("world_origin_m") or 0.0
     pre_err, post_err, vol_err, z_err, label_err = [], [], [], [], []
     t_scoop0 = truth["t_scoop0"]
     matched = 0
@@ -52,12 +57,13 @@ def recovery_metrics(bag: str | Path, store: str | Path) -> dict[str, float]:
         e = int(inside[0])
         matched += 1
         k = int(table["first_sample"][row])
-        pose = arrays["roi_pose"][k]
-        frame = RoiFrame(float(pose[0]), float(pose[1]), float(pose[2]))
+        pose = arrays["roi_pose"][k].astype(np.float64)
+        frame = RoiFrame(origin[0] + pose[0], origin[1] + pose[1], pose[2])
         valid = arrays["valid"][k].astype(bool)
+        height = origin[2] + arrays["height"][k].astype(np.float64)
         for name, errs, stored in (
-            ("pre", pre_err, arrays["height"][k]),
-            ("post", post_err, arrays["height"][k] + arrays["delta_h"][k]),
+            ("pre", pre_err, height),
+            ("post", post_err, height + arrays["delta_h"][k]),
         ):
             grid = HeightGrid(
                 truth[name][e].astype(np.float64), float(truth["x0_m"][e]), float(truth["y0_m"][e]), res
