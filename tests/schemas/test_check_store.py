@@ -58,7 +58,7 @@ def test_refuses_in_one_line(store, kind):
     CORRUPTIONS[kind](store)
     with pytest.raises(StoreError) as err:
         check_store(store)
-    assert "\n" not in str(err.value) and str(store) in str(err.value)
+    assert "\n" not in str(err.value) and str(err.value).count(str(store)) == 1, str(err.value)
 
 
 def test_refuses_a_norm_from_another_store(store, tmp_path):

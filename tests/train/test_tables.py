@@ -113,7 +113,7 @@ def test_cli_reports_errors_in_one_line(tmp_path, capsys):
     missing = str(tmp_path / "none")
     assert main(["train", "--data", missing, "--out", str(tmp_path / "r"), "--device", "cpu"]) == 1
     err = capsys.readouterr().err
-    assert "store_missing" in err and f"{missing} is not a directory" in err
+    assert f"{missing}: store_missing: not a directory" in err and err.count(missing) == 1
 
 
 def test_evaluate_draws_predictions_beside_the_truth(evaluated_run, tmp_path, capsys):

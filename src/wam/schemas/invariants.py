@@ -72,7 +72,8 @@ class Violation:
 
     Attributes:
         kind: Short identifier, e.g. ``"height_not_finite"``.
-        message: What is wrong, in words.
+        message: What is wrong, in words; a path in it is relative to the store (whoever reports the
+            violation names the store).
         samples: The first few offending sample indices (global store indices).
         count: Number of offending samples (or items) in total.
     """

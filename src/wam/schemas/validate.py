@@ -148,12 +148,12 @@ def _open(path: Path, name: str) -> zarr.Array:
 def _check_root(s: _Store) -> list[Violation]:
     if not s.path.is_dir():
         s.stop = True
-        return [Violation("store_missing", f"{s.path} is not a directory")]
+        return [Violation("store_missing", "not a directory")]
     root, err = _read_json(s.path / "zarr.json")
     if root is None or root.get("zarr_format") != 3 or root.get("node_type") != "group":
         s.stop = True
         what = err if root is None else "not a zarr v3 group"
-        return [Violation("zarr_json_invalid", f"{s.path / 'zarr.json'} is {what}")]
+        return [Violation("zarr_json_invalid", f"zarr.json is {what}")]
     s.root, s.attrs = root, root.get("attributes") or {}
     return []
 
@@ -213,7 +213,7 @@ def _check_arrays(s: _Store) -> list[Violation]:
                 if err == "missing" and not (path / name).exists()
                 else "array_metadata_invalid"
             )
-            out.append(Violation(kind, f"array {name!r}: {path / name / 'zarr.json'} is {err}"))
+            out.append(Violation(kind, f"array {name!r}: {name}/zarr.json is {err}"))
             continue
         problems = []
         shape = tuple(meta.get("shape") or ())
@@ -644,5 +644,5 @@ def check_store(store, *, for_training: bool = True, domain: str | None = None) 
         found.append(Violation("norm_invalid", "the store has no train samples (no norm to train with)"))
     if found:
         v = found[0]
-        more = f" (+{len(found) - 1} more; run `wam validate {path}`)" if len(found) > 1 else ""
+        more = f" (+{len(found) - 1} more; `wam validate` lists them)" if len(found) > 1 else ""
         raise StoreError(f"{path}: {v.kind}: {v.message}{more}")
