@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -58,6 +60,21 @@ def test_time_budget_stops_resumably(tiny_store, tmp_path):
     assert cut.status == "time-budget" and cut.epochs_completed == 1
     done = train(config(tiny_store, epochs=5, batch_size=8), out=tmp_path / "r", log=None)
     assert done.status == "done" and done.epochs_completed == 5 and done.epochs_this_call == 4
+
+
+def test_a_budget_that_runs_out_records_time_budget(store_factory, tmp_path):
+    # 100 train samples: 50 steps an epoch at batch 2 (the budget is looked at every 50 steps), 100 at 1.
+    store = store_factory("tb", episodes=12, per_episode=10, splits=["train"] * 10 + ["val", "test"])
+    # Out of time at the epoch's last step: the complete epoch is kept, and the run stops after it.
+    run = tmp_path / "whole"
+    cut = train(config(store, epochs=3, batch_size=2, time_budget_s=0.0), out=run, log=None)
+    assert cut.status == "time-budget" and cut.epochs_completed == 1 and len(read_history(run)) == 1
+    assert json.loads((run / "config.json").read_text())["status"] == "time-budget"
+    # Out of time mid-epoch before any epoch completed: nothing kept, and still a time-budget stop.
+    run = tmp_path / "part"
+    cut = train(config(store, epochs=3, batch_size=1, time_budget_s=0.0), out=run, log=None)
+    assert cut.status == "time-budget" and cut.epochs_completed == 0
+    assert json.loads((run / "config.json").read_text())["status"] == "time-budget"
 
 
 def test_early_stopping_on_validation_loss(tiny_store, tmp_path):

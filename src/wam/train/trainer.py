@@ -483,9 +483,10 @@ def _train_epoch(net, train_split, step_fn, graphed: CapturedStep | None, *, epo
         bar.update(1)
         if show and step % 50 == 0:
             bar.set_postfix(loss=f"{out.sums[0].item() / (step + 1):.4f}")
-        # A hard stop inside an epoch keeps a time-boxed command from being killed mid-save.
-        if budget is not None and step % 50 == 49 and _any_rank(time.perf_counter() - t_start > budget,
-                                                                dist, device):
+        # A hard stop inside an epoch keeps a time-boxed command from being killed mid-save. After the
+        # epoch's last step there is nothing left to cut: the complete epoch is validated and saved.
+        if budget is not None and step % 50 == 49 and step + 1 < steps and _any_rank(
+                time.perf_counter() - t_start > budget, dist, device):
             out.aborted = True
             break
     bar.close()
@@ -626,10 +627,10 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
             break
     if dist.main:
         events.close()
-    if dist.main and (status == "time-budget" or not history):
-        config.save(run / CONFIG, extra={"status": "time-budget" if history else "running",
-                                         "epoch": len(history), "best_epoch": state.best_epoch,
-                                         "best_val_loss": state.best, "parameters": n_params})
+    if dist.main and status == "time-budget":
+        config.save(run / CONFIG, extra={"status": status, "epoch": len(history),
+                                         "best_epoch": state.best_epoch, "best_val_loss": state.best,
+                                         "parameters": n_params})
     if dist.world_size > 1:
         import torch.distributed as tdist
 
