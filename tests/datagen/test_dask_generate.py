@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from wam.datagen.executors import parse_scheduler
+from wam.datagen.executors import open_executor, parse_scheduler
 from wam.datagen.minslope.generate import GenerateConfig, generate
 from wam.errors import InputError
 from wam.schemas.store import SampleStore
@@ -48,12 +48,36 @@ def test_a_local_cluster_of_two_processes_writes_the_same_store(pool_store, tmp_
     assert "dashboard http" in capsys.readouterr().out
 
 
+def test_at_most_max_in_flight_tasks_reach_the_scheduler():
+    from distributed import default_client
+
+    def tasks_on_scheduler():
+        return default_client().run_on_scheduler(lambda dask_scheduler: len(dask_scheduler.tasks))
+
+    seen = []
+    with open_executor(scheduler="local:2", max_in_flight=2, log=None) as executor:
+        for _ in executor.map(time.sleep, [0.2] * 6):
+            seen.append(tasks_on_scheduler())
+    assert len(seen) == 6
+    # Unbounded, the scheduler would hold the five unfinished tasks after the first result; a release
+    # or a submission may reach it a moment late, so it may hold fewer than two, never more.
+    assert 1 <= max(seen) <= 2, seen
+
+
+def test_the_store_is_the_same_with_a_small_window_on_the_cluster(pool_store, tmp_path):
+    out = tmp_path / "window"
+    generate(out, CONFIG, scheduler="local:2", max_in_flight=1, progress=False)
+    _same(_arrays(pool_store), _arrays(out))
+
+
 def test_scheduler_names_are_checked():
     assert parse_scheduler("local") == ("local", None)
     assert parse_scheduler("local:3") == ("local", 3)
     assert parse_scheduler("tcp://10.0.0.2:8786") == ("tcp://10.0.0.2:8786", None)
     with pytest.raises(InputError, match="local:N"):
         parse_scheduler("local:zero")
+    with pytest.raises(InputError, match="max_in_flight"), open_executor(scheduler="local", max_in_flight=0):
+        pass
 
 
 def test_a_worker_killed_mid_run_leaves_the_store_identical(tmp_path):

@@ -5,6 +5,10 @@ they finish (in any order); the caller's single writer puts them back in episode
 carries everything it needs (its episode's seed included), so a task retried elsewhere after a
 worker dies returns exactly the same result.
 
+On a Dask cluster only a bounded window of tasks is in flight at a time (by default two per worker
+thread the cluster has, looked up as tasks finish, so workers that join later get work); the rest wait
+on the client, so a run of a million episodes does not put a million tasks on the scheduler.
+
 Tasks report progress within themselves (a scoop done) with :func:`tick`: in this process and in
 local worker processes it advances a shared counter that :attr:`Executor.ticks` reads; on a Dask
 cluster it does nothing and progress advances per finished task.
@@ -12,6 +16,7 @@ cluster it does nothing and progress advances per finished task.
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing as mp
 import sys
 from collections.abc import Callable, Iterable, Iterator
@@ -68,7 +73,7 @@ def parse_scheduler(text: str) -> tuple[str, int | None]:
 
 
 @contextmanager
-def open_executor(*, workers: int = 1, scheduler: str | None = None,
+def open_executor(*, workers: int = 1, scheduler: str | None = None, max_in_flight: int | None = None,
                   log: Callable[[str], None] | None = print) -> Iterator[Executor]:
     """The executor of ``workers`` local processes, or of the Dask ``scheduler`` when given.
 
@@ -76,10 +81,14 @@ def open_executor(*, workers: int = 1, scheduler: str | None = None,
         workers: Local processes (1: run in this process). Ignored with ``scheduler``.
         scheduler: A Dask scheduler address, or ``local[:N]`` for a local cluster of N worker
             processes (default: one per core).
+        max_in_flight: Tasks on the Dask cluster at a time at most (default: two per worker thread,
+            at least two). Ignored without ``scheduler``.
         log: Receives the Dask dashboard address (None: silent).
     """
     if scheduler:
-        with _dask(scheduler, log) as run:
+        if max_in_flight is not None and int(max_in_flight) < 1:
+            raise InputError(f"max_in_flight must be >= 1, got {max_in_flight}")
+        with _dask(scheduler, max_in_flight, log) as run:
             yield Executor(run)
         return
     ctx = mp.get_context("spawn" if sys.platform == "darwin" else "fork")
@@ -101,7 +110,8 @@ def _serial(fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[Any]:
 
 
 @contextmanager
-def _dask(scheduler: str, log: Callable[[str], None] | None) -> Iterator[Callable[..., Iterator[Any]]]:
+def _dask(scheduler: str, max_in_flight: int | None,
+          log: Callable[[str], None] | None) -> Iterator[Callable[..., Iterator[Any]]]:
     try:
         from distributed import Client, LocalCluster, as_completed
     except ImportError:
@@ -120,13 +130,30 @@ def _dask(scheduler: str, log: Callable[[str], None] | None) -> Iterator[Callabl
     if log is not None:
         log(f"dask: {len(client.scheduler_info()['workers'])} workers, dashboard {client.dashboard_link}")
 
+    def window() -> int:
+        if max_in_flight is not None:
+            return int(max_in_flight)
+        return max(2, 2 * sum(client.nthreads().values()))
+
     def run(fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[Any]:
         # pure=False: every task is submitted even if two look alike; a worker lost mid-task has its
         # tasks rescheduled by the scheduler, and the result is the same since the task holds its seed.
-        futures = client.map(fn, list(tasks), pure=False)
-        for future in as_completed(futures):
+        waiting = iter(tasks)
+        running = as_completed()
+        in_flight = 0
+
+        def refill() -> None:
+            nonlocal in_flight
+            for task in itertools.islice(waiting, max(0, window() - in_flight)):
+                running.add(client.submit(fn, task, pure=False))
+                in_flight += 1
+
+        refill()
+        for future in running:  # futures added while iterating are waited for too
             result = future.result()
             future.release()
+            in_flight -= 1
+            refill()
             yield result
 
     try:

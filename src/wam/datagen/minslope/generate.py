@@ -159,12 +159,13 @@ def _work(args):
 
 def generate(
     out: str | Path, config: GenerateConfig, *, workers: int = 1, scheduler: str | None = None,
-    progress: bool | None = None, batch: int = 4
+    max_in_flight: int | None = None, progress: bool | None = None, batch: int = 4
 ) -> dict:
     """Simulate ``config`` into the store ``out`` (resuming it if present); returns a summary.
 
     Episodes run in ``workers`` local processes, or as tasks on the Dask ``scheduler`` (an address or
-    ``local[:N]``, see :func:`wam.datagen.executors.open_executor`); the store is the same either way.
+    ``local[:N]``, see :func:`wam.datagen.executors.open_executor`, which also says what
+    ``max_in_flight`` bounds); the store is the same either way.
     """
     from wam.progress import progress_bar
     from wam.schemas.store import EpisodeReorderBuffer, SampleStore, StoreWriter
@@ -181,7 +182,7 @@ def generate(
     }
     # The workers start before the store is opened: an unreachable scheduler leaves nothing behind.
     with open_executor(workers=workers if config.episodes > 1 else 1, scheduler=scheduler,
-                       log=None if progress is False else print) as executor:
+                       max_in_flight=max_in_flight, log=None if progress is False else print) as executor:
         writer = StoreWriter(
             out,
             domain="minslope",
