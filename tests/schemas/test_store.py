@@ -279,6 +279,37 @@ def _writer_kw(**extra):
     )
 
 
+def test_episodes_prepared_elsewhere_write_the_same_bytes_and_are_held_to_the_store(tmp_path):
+    from wam.schemas.store import prepare_episode
+
+    raw, prepared = tmp_path / "raw.zarr", tmp_path / "prepared.zarr"
+    write_store(raw, n_episodes=5)  # splits by the hash: train and other episodes both appear
+    with StoreWriter(prepared, **_writer_kw()) as w:
+        ready = [prepare_episode(episode(e), e, roi_cells=R, bucket_capacity_m3=6.0) for e in range(5)]
+        with pytest.raises(InputError, match="prepared as episode 0"):
+            w.append_episode(1, ready[0], context=synthetic_context(1))
+        other_r = prepare_episode(episode(0, roi_cells=8), 0, roi_cells=8, bucket_capacity_m3=6.0)
+        other_c = prepare_episode(episode(0), 0, roi_cells=R, bucket_capacity_m3=5.0)
+        for wrong in (other_r, other_c):
+            with pytest.raises(InputError, match="prepared for R = "):
+                w.append_episode(0, wrong, context=synthetic_context(0))
+        assert w.n_episodes == 0
+        w.append_episodes([0, 1], ready[:2], contexts=[synthetic_context(e) for e in (0, 1)])
+        for e in (2, 3, 4):
+            w.append_episode(e, ready[e], context=synthetic_context(e))
+    assert _files(raw) == _files(prepared)
+    assert SampleStore.open(prepared).norm["n_train_samples"] > 0
+
+
+def test_a_bad_episode_is_refused_where_it_is_prepared():
+    from wam.schemas.store import prepare_episode
+
+    bad = episode(2)
+    bad["volume"][1] = -1.0
+    with pytest.raises(InputError, match=r"^worker 1: episode 2: .*volume"):
+        prepare_episode(bad, 2, roi_cells=R, bucket_capacity_m3=6.0, where="worker 1: episode 2")
+
+
 def test_commit_every_buffers_episodes_until_the_batch_is_full(tmp_path):
     path = tmp_path / "buffered.zarr"
     with StoreWriter(path, **_writer_kw(commit_every=3)) as w:

@@ -17,6 +17,9 @@ per-channel (count, mean, M2) merged with Chan's parallel update (stable where p
 would cancel), and sparse histograms of ``|delta_h|`` and of volumes on fine log-spaced bins, whose
 percentile is exact to within a bin ratio of 1.004 (relative error < 0.5 %). The accumulator
 serialises to plain JSON (:meth:`NormAccumulator.to_dict`) so it can live in the store's attributes.
+The costly part of adding samples, their moments and histograms (:meth:`NormMoments.of`), can run
+where the samples are made (a generator's worker process); the writer then only merges them
+(:meth:`NormAccumulator.add_moments`), to the same floats as adding the arrays there.
 
 :func:`compute_norm` builds the same statistics from scratch over arrays (chunk by chunk through
 :meth:`NormAccumulator.add`), which the validator uses to check the stored ``norm`` and
@@ -41,6 +44,7 @@ __all__ = [
     "NORM_INPUTS",
     "LogHistogram",
     "NormAccumulator",
+    "NormMoments",
     "compute_norm",
     "norm_close",
 ]
@@ -142,6 +146,53 @@ def _moments(x: np.ndarray) -> tuple[int, float, float]:
     return n, mean, float(np.square(x - mean).sum())
 
 
+@dataclass(frozen=True)
+class NormMoments:
+    """What a block of training samples adds to a :class:`NormAccumulator` (picklable, cheap to merge).
+
+    Attributes:
+        channels: Per channel (count, mean, M2) of the valid cells of the block.
+        delta_h_hist, volume_hist: Histograms of the block's ``|delta_h|`` and labelled volumes.
+        n_samples: Samples in the block.
+        digest_sum: Sum of their content digests modulo 2**64.
+    """
+
+    channels: tuple[tuple[int, float, float], ...]
+    delta_h_hist: LogHistogram
+    volume_hist: LogHistogram
+    n_samples: int
+    digest_sum: int
+
+    @classmethod
+    def of(
+        cls,
+        *,
+        height: np.ndarray,
+        normals: np.ndarray,
+        sweep: np.ndarray,
+        dig_depth: np.ndarray,
+        delta_h: np.ndarray,
+        valid: np.ndarray,
+        volume: np.ndarray,
+        volume_valid: np.ndarray,
+        digest: np.ndarray,
+    ) -> NormMoments:
+        """The moments of samples (schema arrays with a leading sample axis)."""
+        mask = np.asarray(valid) == 1
+        channels = (height, normals[:, 0], normals[:, 1], normals[:, 2], sweep, dig_depth)
+        delta_h_hist, volume_hist = LogHistogram(), LogHistogram()
+        delta_h_hist.add(np.abs(np.asarray(delta_h)[mask]))
+        vmask = np.asarray(volume_valid) == 1
+        volume_hist.add(np.maximum(np.asarray(volume)[vmask], 0.0))
+        return cls(
+            channels=tuple(_moments(np.asarray(arr)[mask]) for arr in channels),
+            delta_h_hist=delta_h_hist,
+            volume_hist=volume_hist,
+            n_samples=int(np.shape(volume)[0]),
+            digest_sum=digest_sum(digest),
+        )
+
+
 @dataclass
 class NormAccumulator:
     """Mergeable sufficient statistics of the normalization over training samples.
@@ -174,29 +225,18 @@ class NormAccumulator:
         self.m2[c] += m2_b + delta * delta * n_a * n_b / n
         self.count[c] = n
 
-    def add(
-        self,
-        *,
-        height: np.ndarray,
-        normals: np.ndarray,
-        sweep: np.ndarray,
-        dig_depth: np.ndarray,
-        delta_h: np.ndarray,
-        valid: np.ndarray,
-        volume: np.ndarray,
-        volume_valid: np.ndarray,
-        digest: np.ndarray,
-    ) -> None:
-        """Add training samples (schema arrays with a leading sample axis)."""
-        mask = np.asarray(valid) == 1
-        channels = (height, normals[:, 0], normals[:, 1], normals[:, 2], sweep, dig_depth)
-        for c, arr in enumerate(channels):
-            self._merge_channel(c, *_moments(np.asarray(arr)[mask]))
-        self.delta_h_hist.add(np.abs(np.asarray(delta_h)[mask]))
-        vmask = np.asarray(volume_valid) == 1
-        self.volume_hist.add(np.maximum(np.asarray(volume)[vmask], 0.0))
-        self.n_samples += int(np.shape(volume)[0])
-        self.digest_sum = (self.digest_sum + digest_sum(digest)) % _DIGEST_MOD
+    def add(self, **arrays: np.ndarray) -> None:
+        """Add training samples (the schema arrays of :data:`NORM_INPUTS`, leading sample axis)."""
+        self.add_moments(NormMoments.of(**arrays))
+
+    def add_moments(self, moments: NormMoments) -> None:
+        """Add training samples by their :class:`NormMoments` (the same floats as :meth:`add`)."""
+        for c, channel in enumerate(moments.channels):
+            self._merge_channel(c, *channel)
+        self.delta_h_hist.merge(moments.delta_h_hist)
+        self.volume_hist.merge(moments.volume_hist)
+        self.n_samples += moments.n_samples
+        self.digest_sum = (self.digest_sum + moments.digest_sum) % _DIGEST_MOD
 
     def merge(self, other: NormAccumulator) -> None:
         for c in range(len(CHANNELS)):

@@ -5,8 +5,9 @@ Episodes are planned up front from the seed: episode ``i`` gets its split from a
 split (so splits are geometry-disjoint: the split of an episode is its geometry's split), a
 material, and its own seed from ``SeedSequence([seed, i])``.
 Worker processes (local, or Dask workers with ``scheduler``; see :mod:`wam.datagen.executors`)
-simulate whole episodes and convert them to samples (the shared geometry core); one writer appends
-them in episode-id order (:class:`wam.schemas.store.EpisodeReorderBuffer`), so the same seed gives
+simulate whole episodes, convert them to samples (the shared geometry core) and cast, check and digest
+them for the store (:func:`wam.schemas.store.prepare_episode`); one writer appends them in episode-id
+order (:class:`wam.schemas.store.EpisodeReorderBuffer`), so the same seed gives
 identical arrays whatever the number or kind of workers, and a killed run resumes by skipping the
 committed episodes. The provenance records :data:`GENERATOR_VERSION`, which changes
 whenever the simulator's physics does; a store written by another version is never resumed.
@@ -153,8 +154,16 @@ def simulate_episode(
 
 
 def _work(args):
-    spec, config = args
-    return simulate_episode(spec, config)
+    """One episode simulated and made ready for the store here, in the worker (see
+    :func:`wam.schemas.store.prepare_episode`), so the single writer only appends it."""
+    from wam.schemas.store import prepare_episode
+
+    spec, config, capacity_m3, where = args
+    eid, samples, context, split, n, cpu = simulate_episode(spec, config)
+    t0 = time.process_time()
+    prepared = prepare_episode(samples, eid, roi_cells=roi_spec(config.roi).cells,
+                               bucket_capacity_m3=capacity_m3, where=f"{where}: episode {eid}")
+    return eid, prepared, context, split, n, {**cpu, "check": time.process_time() - t0}
 
 
 def generate(
@@ -203,8 +212,8 @@ def generate(
         )
         t0 = time.perf_counter()
         scoops = 0
-        cpu = {"simulate": 0.0, "policy": 0.0, "convert": 0.0, "write": 0.0}
-        tasks = [(s, config) for s in todo]
+        cpu = {"simulate": 0.0, "policy": 0.0, "convert": 0.0, "check": 0.0, "write": 0.0}
+        tasks = [(s, config, bucket.heaped_capacity_m3, str(out)) for s in todo]
         try:
             with _follow(executor, bar):
                 for eid, samples, context, split, n, stage_cpu in executor.map(_work, tasks):

@@ -34,7 +34,8 @@ chunks and ~20 small file writes; ``commit_every`` spreads that over several epi
 Concurrency. zarr is only safe when writers touch distinct chunks; appends share the last chunk, so
 one writer holds an exclusive lock and a second one fails with :class:`~wam.errors.StoreError`.
 Parallel generation sends finished episodes to that one writer, which appends them in episode-id
-order, so the bytes do not depend on the number of workers.
+order, so the bytes do not depend on the number of workers; the workers cast, check and digest their
+episodes first (:func:`prepare_episode`), so the writer is left with zarr and the statistics' merge.
 
 Example::
 
@@ -55,6 +56,7 @@ from wam.schemas.store.layout import (
     KNOWN_SCHEMA_VERSIONS,
     sample_chunk_length,
 )
+from wam.schemas.store.prepare import PreparedEpisode, prepare_episode
 from wam.schemas.store.reader import SampleStore
 from wam.schemas.store.reorder import EpisodeReorderBuffer
 from wam.schemas.store.resplit import resplit
@@ -65,8 +67,10 @@ __all__ = [
     "EPISODE_GROUP",
     "KNOWN_SCHEMA_VERSIONS",
     "EpisodeReorderBuffer",
+    "PreparedEpisode",
     "SampleStore",
     "StoreWriter",
+    "prepare_episode",
     "resplit",
     "sample_chunk_length",
 ]

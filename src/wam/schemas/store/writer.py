@@ -7,19 +7,17 @@ import shutil
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import zarr
 
 from wam.errors import InputError, StoreError
 from wam.schemas.atomic_store import AtomicLocalStore, WriterLock, remove_stale_temp_files
-from wam.schemas.digest import sample_digests
-from wam.schemas.invariants import check_samples
 from wam.schemas.sample import ARRAYS, SCHEMA_VERSION
 from wam.schemas.splits import check_fractions, split_code, split_of_group
-from wam.schemas.stats import NORM_INPUTS, NormAccumulator
-from wam.schemas.store.coerce import coerce_samples, context_kind, flatten_context, jsonable
+from wam.schemas.stats import NormAccumulator, NormMoments
+from wam.schemas.store.coerce import context_kind, flatten_context, jsonable
 from wam.schemas.store.integrity import locate_read_error
 from wam.schemas.store.layout import (
     EMPTY_GROUP_DOC,
@@ -39,6 +37,7 @@ from wam.schemas.store.layout import (
     truncate_array,
     write_root,
 )
+from wam.schemas.store.prepare import PreparedEpisode, prepare_episode
 
 __all__ = ["StoreWriter"]
 
@@ -49,6 +48,16 @@ def _writable(arr: zarr.Array) -> zarr.Array:
     # Every committed chunk is written, even one holding only the fill value (zarr skips those by
     # default), so a deleted chunk is a missing file, never a silent block of fill values.
     return arr.with_config({"write_empty_chunks": True})
+
+class _Waiting(NamedTuple):
+    """An appended episode waiting for its commit."""
+
+    eid: int
+    data: dict  # the schema arrays with split and digest
+    code: int  # split code
+    row: dict  # flattened context
+    moments: NormMoments  # of its samples
+
 
 class StoreWriter:
     """Create or resume a sample store and append episodes to it (single writer, crash safe).
@@ -176,7 +185,7 @@ class StoreWriter:
         self.commit_every = int(commit_every)
         self.commit_interval_s = commit_interval_s
         # Validated episodes waiting for the next commit, and when the oldest arrived (monotonic s).
-        self._pending: list[tuple[int, dict, int, dict]] = []
+        self._pending: list[_Waiting] = []
         self._pending_since = 0.0
         if params is not None and not store_exists(path):
             create_store(path, params, durable=durable)
@@ -300,7 +309,7 @@ class StoreWriter:
     @property
     def pending_episodes(self) -> list[int]:
         """Ids of the appended episodes waiting for the next commit (``commit_every > 1``), in order."""
-        return [eid for eid, _, _, _ in self._pending]
+        return [entry.eid for entry in self._pending]
 
     @property
     def attrs(self) -> dict:
@@ -315,7 +324,7 @@ class StoreWriter:
     def append_episode(
         self,
         episode_id: int,
-        samples: Mapping[str, np.ndarray],
+        samples: Mapping[str, np.ndarray] | PreparedEpisode,
         *,
         context: Mapping[str, Any] | None = None,
         split: int | str | None = None,
@@ -329,7 +338,9 @@ class StoreWriter:
             episode_id: The grouping unit (int32); must not be committed yet.
             samples: Every array of the schema except ``split``, with a leading axis of the episode's
                 samples; ``episode`` may be omitted (filled with ``episode_id``), ``step`` too (0..n-1).
-                Values are cast to the schema dtypes (float64 to float32, bool to uint8).
+                Values are cast to the schema dtypes (float64 to float32, bool to uint8). Or the
+                episode already cast and checked elsewhere
+                (:func:`~wam.schemas.store.prepare.prepare_episode`, e.g. in a worker process).
             context: Per-episode context (pile geometry id, material parameters); nested dicts are
                 flattened with ``.``; numbers, bools and strings; lists are stored as JSON strings.
                 Every episode of a store must give the same fields.
@@ -346,7 +357,7 @@ class StoreWriter:
     def append_episodes(
         self,
         episode_ids: Sequence[int],
-        samples: Sequence[Mapping[str, np.ndarray]],
+        samples: Sequence[Mapping[str, np.ndarray] | PreparedEpisode],
         *,
         contexts: Sequence[Mapping[str, Any] | None] | None = None,
         splits: Sequence[int | str | None] | None = None,
@@ -365,7 +376,7 @@ class StoreWriter:
                 f"{self.path}: append_episodes needs as many samples, contexts and splits as ids"
             )
         prepared = []
-        waiting = {eid for eid, _, _, _ in self._pending}
+        waiting = {entry.eid for entry in self._pending}
         seen = self._episode_ids | waiting
         fields = self._fields
         for eid, episode, context, split in zip(episode_ids, samples, contexts, splits, strict=True):
@@ -382,12 +393,12 @@ class StoreWriter:
                     else f"{where} appears twice in one append"
                 )
             seen.add(eid)
-            data = coerce_samples(episode, eid, roi_cells=self.roi_cells, where=where)
-            violations = check_samples(data, bucket_capacity_m3=self._attrs["bucket_capacity_m3"])
-            if violations:
-                raise InputError(
-                    f"{where}: " + "; ".join(str(v) for v in violations) + " (indices within the episode)"
-                )
+            capacity = self._attrs["bucket_capacity_m3"]
+            if isinstance(episode, PreparedEpisode):
+                episode.check_for(eid, roi_cells=self.roi_cells, bucket_capacity_m3=capacity, where=where)
+            else:
+                episode = prepare_episode(episode, eid, roi_cells=self.roi_cells,
+                                          bucket_capacity_m3=capacity, where=where)
             if split is None:
                 cfg = self._attrs["split"]
                 code = split_of_group(eid, seed=cfg["seed"], fractions=cfg["fractions"])
@@ -396,11 +407,10 @@ class StoreWriter:
                     code = split_code(split)
                 except ValueError as err:
                     raise InputError(f"{where}: {err}") from None
-            data["split"] = np.full(data["height"].shape[0], code, dtype=np.uint8)
-            data["digest"] = sample_digests(data)
+            data = {**episode.data, "split": np.full(episode.n_samples, code, dtype=np.uint8)}
             first = self._n_episodes + len(self._pending) + len(prepared) == 0
             row, fields = self._context_row(context, where, fields, first=first)
-            prepared.append((eid, data, code, row))
+            prepared.append(_Waiting(eid, data, code, row, episode.moments))
         if not self._pending:
             self._pending_since = time.monotonic()
         self._pending.extend(prepared)
@@ -420,38 +430,38 @@ class StoreWriter:
         m = len(prepared)
         fields = self._fields
         n0, e0 = self._n, self._n_episodes
-        counts = [d["height"].shape[0] for _, d, _, _ in prepared]
+        counts = [entry.data["height"].shape[0] for entry in prepared]
         k = int(sum(counts))
         for name, arr in self._arrays.items():
-            block = prepared[0][1][name] if m == 1 else np.concatenate([d[name] for _, d, _, _ in prepared])
+            block = prepared[0].data[name] if m == 1 else np.concatenate([e.data[name] for e in prepared])
             self._write_rows(name, arr, n0, block)
         table = {
-            "id": [eid for eid, _, _, _ in prepared],
+            "id": [entry.eid for entry in prepared],
             "first_sample": (n0 + np.concatenate([[0], np.cumsum(counts)[:-1]])).tolist(),
             "n_samples": counts,
-            "split": [code for _, _, code, _ in prepared],
+            "split": [entry.code for entry in prepared],
         }
         for name, arr in self._table.items():
             self._write_rows(f"{EPISODE_GROUP}/{name}", arr, e0, np.asarray(table[name], dtype=arr.dtype))
         self._ensure_context_columns(fields)
         for name, arr in self._context.items():
-            values = [row[name] for _, _, _, row in prepared]
+            values = [entry.row[name] for entry in prepared]
             block = np.array(values, dtype=str if fields[name] == "str" else arr.dtype)
             self._write_rows(f"{EPISODE_GROUP}/{name}", arr, e0, block)
 
         acc = NormAccumulator.from_dict(self._acc.to_dict())
-        for _, data, code, _ in prepared:  # one episode at a time: the same floats as single appends
-            if code == 0:
-                acc.add(**{name: data[name] for name in NORM_INPUTS})
+        for entry in prepared:  # one episode at a time: the same floats as single appends
+            if entry.code == 0:
+                acc.add_moments(entry.moments)
         attrs = dict(self._attrs)
         attrs["norm_accumulator"] = acc.to_dict()
         attrs["norm"] = acc.norm(bucket_capacity_m3=attrs["bucket_capacity_m3"], tau_h_m=attrs["tau_h_m"])
         attrs["context_fields"] = dict(fields)
-        attrs["committed"] = {"n_samples": n0 + k, "n_episodes": e0 + m, "last_episode": prepared[-1][0]}
+        attrs["committed"] = {"n_samples": n0 + k, "n_episodes": e0 + m, "last_episode": prepared[-1].eid}
         self._commit(attrs, n_samples=n0 + k, n_episodes=e0 + m)
         self._acc = acc
         self._n, self._n_episodes = n0 + k, e0 + m
-        self._episode_ids.update(eid for eid, _, _, _ in prepared)
+        self._episode_ids.update(entry.eid for entry in prepared)
         self._pending = []
         return m
 
