@@ -31,6 +31,9 @@ the marker, is rewritten once per chunk and trimmed at :meth:`StoreWriter.close`
 ``zarr.json`` is dumped by the C JSON encoder. What is left per commit is re-encoding the partial
 chunks and ~20 small file writes; ``commit_every`` spreads that over several episodes.
 
+Remote stores. :func:`publish_store` uploads a committed store to an fsspec URL (the root
+``zarr.json`` last) and :meth:`SampleStore.open` reads one (:mod:`wam.schemas.store.remote`).
+
 Concurrency. zarr is only safe when writers touch distinct chunks; appends share the last chunk, so
 one writer holds an exclusive lock and a second one fails with :class:`~wam.errors.StoreError`.
 Parallel generation sends finished episodes to that one writer, which appends them in episode-id
@@ -58,6 +61,7 @@ from wam.schemas.store.layout import (
 )
 from wam.schemas.store.prepare import PreparedEpisode, prepare_episode
 from wam.schemas.store.reader import SampleStore
+from wam.schemas.store.remote import publish_store
 from wam.schemas.store.reorder import EpisodeReorderBuffer
 from wam.schemas.store.resplit import resplit
 from wam.schemas.store.writer import StoreWriter
@@ -71,6 +75,7 @@ __all__ = [
     "SampleStore",
     "StoreWriter",
     "prepare_episode",
+    "publish_store",
     "resplit",
     "sample_chunk_length",
 ]

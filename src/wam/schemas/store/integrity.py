@@ -3,7 +3,7 @@ chunk that fails its checksum or decoding becomes one line naming the array, the
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import zarr
@@ -52,10 +52,18 @@ def chunk_error(root: Path, name: str, ci: int, chunk: int, n: int, what: str) -
     return f"{root}: array {name!r}: chunk {ci} ({_rows(ci, chunk, n)}) {what}"
 
 
-def check_chunks(root: Path, name: str, arr: zarr.Array, chunks: Iterable[int], n: int) -> None:
-    """Raise :class:`StoreError` when a chunk among ``chunks`` is missing (it would read as fill values)."""
+def check_chunks(root: Path, name: str, arr: zarr.Array, chunks: Iterable[int], n: int, *,
+                 exists: Callable[[str], bool] | None = None) -> None:
+    """Raise :class:`StoreError` when a chunk among ``chunks`` is missing (it would read as fill values).
+
+    ``exists`` tests a key relative to the store's root (a remote store); default: the local file.
+    """
     for ci in chunks:
-        if not chunk_file(root, name, int(ci), arr.ndim).is_file():
+        if exists is not None:
+            present = exists(chunk_file(Path(), name, int(ci), arr.ndim).as_posix())
+        else:
+            present = chunk_file(root, name, int(ci), arr.ndim).is_file()
+        if not present:
             raise StoreError(
                 chunk_error(root, name, int(ci), arr.chunks[0], n, "is missing; the store is damaged")
             )

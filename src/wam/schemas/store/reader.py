@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import zarr
@@ -20,6 +21,7 @@ from wam.schemas.store.layout import (
     open_group,
     schema_version_problem,
 )
+from wam.schemas.store.remote import is_url, open_url_group
 
 __all__ = ["SampleStore"]
 
@@ -27,13 +29,15 @@ class SampleStore:
     """Read-only view of the committed samples of a store (use :meth:`open`).
 
     Attributes:
-        path: Store directory.
+        path: Store directory, or its URL (a store read through fsspec).
         n: Committed samples (every read is limited to ``[0:n]``).
         attrs: Group attributes (see the module docstring).
     """
 
-    def __init__(self, path: Path, group: zarr.Group, attrs: dict) -> None:
+    def __init__(self, path: Path | str, group: zarr.Group, attrs: dict, *,
+                 exists: Callable[[str], bool] | None = None) -> None:
         self.path = path
+        self._exists = exists  # tests a chunk key of a store at a URL (None: local files)
         self._group = group
         self.attrs = attrs
         committed = attrs["committed"]
@@ -44,19 +48,26 @@ class SampleStore:
 
     @classmethod
     def open(
-        cls, path: str | os.PathLike, *, schema_versions: Sequence[str] = KNOWN_SCHEMA_VERSIONS
+        cls, path: str | os.PathLike, *, schema_versions: Sequence[str] = KNOWN_SCHEMA_VERSIONS,
+        storage_options: Mapping[str, Any] | None = None,
     ) -> SampleStore:
         """Open a store; raises :class:`StoreError` naming the path when it is missing or damaged.
 
-        The arrays' metadata (dtype, shape and chunks beyond the sample axis) must match the schema;
+        ``path`` is a directory or an fsspec URL (``memory://``, ``file://``, ``s3://`` ...; see
+        :mod:`wam.schemas.store.remote`; ``storage_options`` go to its filesystem). The arrays'
+        metadata (dtype, shape and chunks beyond the sample axis) must match the schema;
         ``schema_versions`` lists the versions accepted (older ones only for ``wam migrate``).
         """
-        path = Path(path)
-        if not path.is_dir():
-            raise StoreError(f"{path}: no such store directory")
-        if not (path / "zarr.json").is_file():
-            raise StoreError(f"{path}: zarr.json is missing; not a zarr store")
-        group = open_group(path, mode="r", consolidated=True)
+        exists = None
+        if is_url(path):
+            group, exists = open_url_group(path, storage_options=storage_options)
+        else:
+            path = Path(path)
+            if not path.is_dir():
+                raise StoreError(f"{path}: no such store directory")
+            if not (path / "zarr.json").is_file():
+                raise StoreError(f"{path}: zarr.json is missing; not a zarr store")
+            group = open_group(path, mode="r", consolidated=True)
         attrs = dict(group.attrs)
         for key in ("schema_version", "domain", "roi_cells", "committed", "norm"):
             if key not in attrs:
@@ -67,7 +78,7 @@ class SampleStore:
         problem = committed_problem(attrs["committed"])
         if problem:
             raise StoreError(f"{path}: {problem}")
-        self = cls(path, group, attrs)
+        self = cls(path, group, attrs, exists=exists)
         roi_cells, chunk = self.roi_cells, None
         for name in arrays_of_version(version):
             try:
@@ -154,7 +165,7 @@ class SampleStore:
         arr = self.array(name)
         chunks = self._chunks_of(index, arr.chunks[0])
         if self.schema_version in KNOWN_SCHEMA_VERSIONS:  # older writers left all-fill chunks unwritten
-            check_chunks(self.path, name, arr, chunks, self.n)
+            check_chunks(self.path, name, arr, chunks, self.n, exists=self._exists)
         try:
             return self._read(arr, index)
         except (IndexError, KeyError):

@@ -1,0 +1,79 @@
+"""Stores at fsspec URLs (``memory://``, ``file://``, ``s3://``, ``gs://`` ...): read one, publish one.
+
+The writer works on a local directory (atomic renames and a file lock are what make it crash safe);
+an object store gets a committed store by :func:`publish_store`, which uploads every file and the root
+``zarr.json`` last. A reader of the URL sees the committed marker of the last upload that finished
+and, under it, only chunks whose committed rows are those the marker names: an append rewrites the
+last partial chunk with its committed rows unchanged, so publishing a grown store over an older copy
+never shows a reader a half-updated store. :meth:`wam.schemas.store.SampleStore.open` reads a URL
+through zarr's ``FsspecStore`` (the filesystem's package must be installed: ``s3fs`` for ``s3://``).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import zarr
+
+from wam.errors import InputError, StoreError
+
+__all__ = ["is_url", "open_url_group", "publish_store"]
+
+
+def is_url(path: str | os.PathLike) -> bool:
+    """Whether ``path`` names a store by URL (``scheme://...``) rather than a local directory."""
+    return isinstance(path, str) and "://" in path
+
+
+def _filesystem(url: str, storage_options: Mapping[str, Any] | None):
+    import fsspec
+
+    try:
+        return fsspec.core.url_to_fs(url, **dict(storage_options or {}))
+    except (ImportError, ValueError) as err:
+        raise InputError(f"{url}: cannot open the filesystem of this URL ({err})") from None
+
+
+def open_url_group(url: str, *, storage_options: Mapping[str, Any] | None = None
+                   ) -> tuple[zarr.Group, Callable[[str], bool]]:
+    """The store's group at ``url`` (read-only, consolidated metadata) and a test of a key's presence."""
+    from zarr.storage import FsspecStore
+
+    fs, root = _filesystem(url, storage_options)
+    root = root.rstrip("/")
+    if not fs.exists(f"{root}/zarr.json"):
+        raise StoreError(f"{url}: zarr.json is missing; not a zarr store")
+    try:
+        store = FsspecStore.from_url(url, read_only=True, storage_options=dict(storage_options or {}))
+        group = zarr.open_group(store=store, mode="r", use_consolidated=True)
+    except Exception as err:  # zarr and fsspec raise many kinds
+        raise StoreError(f"{url}: cannot open the zarr group ({type(err).__name__}: {err})") from err
+    return group, lambda key: fs.exists(f"{root}/{key}")
+
+
+def publish_store(path: str | os.PathLike, url: str, *,
+                  storage_options: Mapping[str, Any] | None = None) -> int:
+    """Upload the committed store at local ``path`` to ``url``; returns the files uploaded.
+
+    The store's writer lock is held while it uploads (a running writer makes it fail, never upload a
+    store between commits); the root ``zarr.json`` goes last.
+    """
+    from wam.schemas.atomic_store import WriterLock
+    from wam.schemas.store.reader import SampleStore
+
+    path = Path(path)
+    SampleStore.open(path)  # a committed, readable store, or a one-line error naming it
+    fs, root = _filesystem(url, storage_options)
+    root = root.rstrip("/")
+    with WriterLock(path):
+        files = sorted(f for f in path.rglob("*") if f.is_file()
+                       and not any(part.startswith(".") for part in f.relative_to(path).parts))
+        files.sort(key=lambda f: f.relative_to(path) == Path("zarr.json"))  # the marker last
+        for f in files:
+            key = f.relative_to(path).as_posix()
+            fs.makedirs(f"{root}/{key}".rsplit("/", 1)[0], exist_ok=True)
+            fs.pipe_file(f"{root}/{key}", f.read_bytes())
+    return len(files)
