@@ -41,7 +41,8 @@ def pool_store(tmp_path_factory):
 
 def test_a_local_cluster_of_two_processes_writes_the_same_store(pool_store, tmp_path, capsys):
     out = tmp_path / "dask"
-    summary = generate(out, CONFIG, scheduler="local:2", progress=None)
+    # A window of 2 of the 4 episodes: the later two are submitted as the first ones finish.
+    summary = generate(out, CONFIG, scheduler="local:2", max_in_flight=2, progress=None)
     assert summary["simulated_episodes"] == CONFIG.episodes
     _same(_arrays(pool_store), _arrays(out))
     assert SampleStore.open(out).provenance == SampleStore.open(pool_store).provenance
@@ -62,12 +63,6 @@ def test_at_most_max_in_flight_tasks_reach_the_scheduler():
     # Unbounded, the scheduler would hold the five unfinished tasks after the first result; a release
     # or a submission may reach it a moment late, so it may hold fewer than two, never more.
     assert 1 <= max(seen) <= 2, seen
-
-
-def test_the_store_is_the_same_with_a_small_window_on_the_cluster(pool_store, tmp_path):
-    out = tmp_path / "window"
-    generate(out, CONFIG, scheduler="local:2", max_in_flight=1, progress=False)
-    _same(_arrays(pool_store), _arrays(out))
 
 
 def test_scheduler_names_are_checked():
