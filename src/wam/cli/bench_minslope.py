@@ -50,8 +50,11 @@ def run(args: argparse.Namespace) -> int:
 
     from wam.datagen.cost import ScalingPoint, fit_cost_model, machine, plot_scaling, write_record
     from wam.datagen.minslope.generate import GenerateConfig, generate
+    from wam.errors import InputError
     from wam.schemas.store import SampleStore
 
+    if args.out and Path(args.out).exists():
+        raise InputError(f"{args.out}: exists; the bench writes new stores (a resumed one simulates nothing)")
     roi = options.roi_name(args.roi)
     largest = max(args.workers)
     needed = max(largest, -(-args.scoops // PER_EPISODE))

@@ -102,6 +102,8 @@ def fit_cost_model(points: Sequence[ScalingPoint], *, cores: int) -> CostModel:
     if not points:
         raise InputError("the cost model needs at least one measured point")
     n = sum(p.scoops for p in points)
+    if n == 0 or any(p.seconds <= 0 for p in points):
+        raise InputError("the measured points hold no scoops or no time")
     worker = sum(sum(p.cpu_s.get(s, 0.0) for s in WORKER_STAGES) for p in points) / n
     writer = sum(sum(p.cpu_s.get(s, 0.0) for s in WRITER_STAGES) for p in points) / n
     if not (worker > 0 and writer > 0):
