@@ -5,8 +5,9 @@ Episodes are planned up front from the seed: episode ``i`` gets its split from a
 split (so splits are geometry-disjoint: the split of an episode is its geometry's split), a
 material, and its own seed from ``SeedSequence([seed, i])``.
 Worker processes (local, or Dask workers with ``scheduler``; see :mod:`wam.datagen.executors`)
-simulate whole episodes and convert them to samples (the shared geometry core); one writer appends
-them in episode-id order (:class:`wam.schemas.store.EpisodeReorderBuffer`), so the same seed gives
+simulate whole episodes, convert them to samples (the shared geometry core) and cast, check and digest
+them for the store (:func:`wam.schemas.store.prepare_episode`); one writer appends them in episode-id
+order (:class:`wam.schemas.store.EpisodeReorderBuffer`), so the same seed gives
 identical arrays whatever the number or kind of workers, and a killed run resumes by skipping the
 committed episodes. The provenance records :data:`GENERATOR_VERSION`, which changes
 whenever the simulator's physics does; a store written by another version is never resumed.
@@ -153,18 +154,27 @@ def simulate_episode(
 
 
 def _work(args):
-    spec, config = args
-    return simulate_episode(spec, config)
+    """One episode simulated and made ready for the store here, in the worker (see
+    :func:`wam.schemas.store.prepare_episode`), so the single writer only appends it."""
+    from wam.schemas.store import prepare_episode
+
+    spec, config, capacity_m3, where = args
+    eid, samples, context, split, n, cpu = simulate_episode(spec, config)
+    t0 = time.process_time()
+    prepared = prepare_episode(samples, eid, roi_cells=roi_spec(config.roi).cells,
+                               bucket_capacity_m3=capacity_m3, where=f"{where}: episode {eid}")
+    return eid, prepared, context, split, n, {**cpu, "check": time.process_time() - t0}
 
 
 def generate(
     out: str | Path, config: GenerateConfig, *, workers: int = 1, scheduler: str | None = None,
-    progress: bool | None = None, batch: int = 4
+    max_in_flight: int | None = None, progress: bool | None = None, batch: int = 4
 ) -> dict:
     """Simulate ``config`` into the store ``out`` (resuming it if present); returns a summary.
 
     Episodes run in ``workers`` local processes, or as tasks on the Dask ``scheduler`` (an address or
-    ``local[:N]``, see :func:`wam.datagen.executors.open_executor`); the store is the same either way.
+    ``local[:N]``, see :func:`wam.datagen.executors.open_executor`, which also says what
+    ``max_in_flight`` bounds); the store is the same either way.
     """
     from wam.progress import progress_bar
     from wam.schemas.store import EpisodeReorderBuffer, SampleStore, StoreWriter
@@ -181,7 +191,7 @@ def generate(
     }
     # The workers start before the store is opened: an unreachable scheduler leaves nothing behind.
     with open_executor(workers=workers if config.episodes > 1 else 1, scheduler=scheduler,
-                       log=None if progress is False else print) as executor:
+                       max_in_flight=max_in_flight, log=None if progress is False else print) as executor:
         writer = StoreWriter(
             out,
             domain="minslope",
@@ -202,8 +212,8 @@ def generate(
         )
         t0 = time.perf_counter()
         scoops = 0
-        cpu = {"simulate": 0.0, "policy": 0.0, "convert": 0.0, "write": 0.0}
-        tasks = [(s, config) for s in todo]
+        cpu = {"simulate": 0.0, "policy": 0.0, "convert": 0.0, "check": 0.0, "write": 0.0}
+        tasks = [(s, config, bucket.heaped_capacity_m3, str(out)) for s in todo]
         try:
             with _follow(executor, bar):
                 for eid, samples, context, split, n, stage_cpu in executor.map(_work, tasks):

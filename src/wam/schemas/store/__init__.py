@@ -31,10 +31,14 @@ the marker, is rewritten once per chunk and trimmed at :meth:`StoreWriter.close`
 ``zarr.json`` is dumped by the C JSON encoder. What is left per commit is re-encoding the partial
 chunks and ~20 small file writes; ``commit_every`` spreads that over several episodes.
 
+Remote stores. :func:`publish_store` uploads a committed store to an fsspec URL (the root
+``zarr.json`` last) and :meth:`SampleStore.open` reads one (:mod:`wam.schemas.store.remote`).
+
 Concurrency. zarr is only safe when writers touch distinct chunks; appends share the last chunk, so
 one writer holds an exclusive lock and a second one fails with :class:`~wam.errors.StoreError`.
 Parallel generation sends finished episodes to that one writer, which appends them in episode-id
-order, so the bytes do not depend on the number of workers.
+order, so the bytes do not depend on the number of workers; the workers cast, check and digest their
+episodes first (:func:`prepare_episode`), so the writer is left with zarr and the statistics' merge.
 
 Example::
 
@@ -55,7 +59,9 @@ from wam.schemas.store.layout import (
     KNOWN_SCHEMA_VERSIONS,
     sample_chunk_length,
 )
+from wam.schemas.store.prepare import PreparedEpisode, prepare_episode
 from wam.schemas.store.reader import SampleStore
+from wam.schemas.store.remote import publish_store
 from wam.schemas.store.reorder import EpisodeReorderBuffer
 from wam.schemas.store.resplit import resplit
 from wam.schemas.store.writer import StoreWriter
@@ -65,8 +71,11 @@ __all__ = [
     "EPISODE_GROUP",
     "KNOWN_SCHEMA_VERSIONS",
     "EpisodeReorderBuffer",
+    "PreparedEpisode",
     "SampleStore",
     "StoreWriter",
+    "prepare_episode",
+    "publish_store",
     "resplit",
     "sample_chunk_length",
 ]
