@@ -1,10 +1,13 @@
-"""Repose-angle calibration: slump a steep cone of particles, measure the settled flank angle.
+"""Repose-angle calibration: slump a steep cone of particles, measure the flank angle at rest.
 
-Protocol (docs/mpm.md): a cone of ``height_m`` with a 50 degree flank, steeper than the repose
-angles of the presets, stands on the rough ground plane; it slumps and settles (no bucket). The top surface
-is the highest particle top (z + s/2) in each ``spacing`` cell; the flank angle is the least-squares
-slope of top height against distance from the pile axis over the cells between 20 % and 80 % of the
-settled peak height (the rounded crest and the toe are left out).
+Protocol (docs/mpm.md): a cone of ``height_m`` with a ``flank_deg`` flank (45 degrees by default,
+steeper than the repose angles of the presets) stands on the rough ground plane; it slumps (no
+bucket) until it is at rest: every active particle slower than ``rest_speed_m_s`` (0.03 m/s),
+checked every 0.25 s of simulated time after the first 1.5 s, within ``settle_s``. A pile that is
+still moving then is reported as not at rest (:attr:`ReposeMeasurement.at_rest`), its angle a
+snapshot. The top surface is the highest particle top (z + s/2) in each ``spacing`` cell; the flank
+angle is the least-squares slope of top height against distance from the pile axis over the cells
+between 20 % and 80 % of the settled peak height (the rounded crest and the toe are left out).
 """
 
 from __future__ import annotations
@@ -17,37 +20,50 @@ from .materials import MpmMaterial
 from .scene import MpmScene
 from .settings import COARSE, SolverSettings
 
-__all__ = ["ReposeMeasurement", "measure_repose_angle"]
+__all__ = ["REST_SPEED_M_S", "ReposeMeasurement", "measure_repose_angle"]
+
+
+REST_SPEED_M_S = 0.03  # a pile is at rest when every particle is slower than this [m/s]
 
 
 @dataclass(frozen=True)
 class ReposeMeasurement:
+    """One slumped cone: its flank angle and whether it came to rest.
+
+    Attributes:
+        friction: Newton ``friction`` of the material.
+        angle_deg: Flank angle of the top surface when the slump stopped (or at ``settle_s``) [deg].
+        settle_time_s: Simulated time until rest, or ``settle_s`` when not at rest [s].
+        particles: Particles in the cone.
+        peak_height_m: Highest particle centre at the end [m].
+        at_rest: Every particle slower than ``rest_speed_m_s`` at the end.
+        max_speed_m_s: Fastest particle at the end [m/s].
+        start_flank_deg: Flank angle the cone was built with [deg].
+    """
+
     friction: float
     angle_deg: float
     settle_time_s: float
     particles: int
     peak_height_m: float
+    at_rest: bool
+    max_speed_m_s: float
+    start_flank_deg: float
 
 
 def measure_repose_angle(material: MpmMaterial, *, settings: SolverSettings = COARSE, height_m: float = 3.0,
-                         flank_deg: float = 50.0, settle_s: float = 4.0, device: str = "cpu",
+                         flank_deg: float = 45.0, settle_s: float = 8.0,
+                         rest_speed_m_s: float = REST_SPEED_M_S, device: str = "cpu",
                          seed: int = 0) -> ReposeMeasurement:
-    """Slump a cone of ``material`` (initial flank ``flank_deg``) and return its settled flank angle."""
+    """Slump a cone of ``material`` (initial flank ``flank_deg``) and return its flank angle at rest."""
     terrain = cone_terrain(height_m=height_m, flank_deg=flank_deg, resolution_m=settings.spacing_m / 2)
     scene = MpmScene([terrain], material=material, settings=settings, bucket=None, device=device, seed=seed)
-    t = scene.settle(max_time_s=settle_s, min_time_s=1.5)
+    t = scene.settle(max_time_s=settle_s, speed_m_s=rest_speed_m_s, min_time_s=1.5)
     pts = scene.positions(0)
+    speed = scene.max_speed_m_s()
     angle = flank_angle_deg(pts, spacing_m=settings.spacing_m)
-    return ReposeMeasurement(material.friction, angle, t, len(pts), float(pts[:, 2].max()))
-
-
-def calibration_table(frictions, *, base: MpmMaterial, settings: SolverSettings = COARSE,
-                      height_m: float = 3.0, device: str = "cpu") -> list[ReposeMeasurement]:
-    """Measure :func:`measure_repose_angle` for each Newton ``friction`` (the docs' table)."""
-    from dataclasses import replace
-
-    return [measure_repose_angle(replace(base, friction=float(mu)), settings=settings, height_m=height_m,
-                                 device=device) for mu in frictions]
+    return ReposeMeasurement(material.friction, angle, t, len(pts), float(pts[:, 2].max()),
+                             speed < rest_speed_m_s, speed, flank_deg)
 
 
 def _main(argv=None) -> int:
@@ -63,6 +79,8 @@ def _main(argv=None) -> int:
                     help="preset whose density and cohesion the table uses")
     ap.add_argument("--presets", action="store_true", help="measure every preset as used instead")
     ap.add_argument("--spacing", type=float, default=COARSE.spacing_m, help="particle spacing [m]")
+    ap.add_argument("--flank", type=float, default=45.0, help="flank angle the cone is built with [deg]")
+    ap.add_argument("--settle-s", type=float, default=8.0, help="longest simulated slump [s]")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
@@ -73,11 +91,14 @@ def _main(argv=None) -> int:
         base = MPM_PRESETS[args.material]
         runs = [replace(base, friction=float(mu)) for mu in args.frictions]
     for mat in runs:
-        m = measure_repose_angle(mat, settings=settings, device=args.device, seed=args.seed)
+        m = measure_repose_angle(mat, settings=settings, flank_deg=args.flank, settle_s=args.settle_s,
+                                 device=args.device, seed=args.seed)
+        rest = f"at rest after {m.settle_time_s:.1f} s" if m.at_rest else \
+            f"NOT at rest after {m.settle_time_s:.1f} s (fastest {m.max_speed_m_s:.3f} m/s)"
         print(f"{mat.name}: friction {m.friction:.3f}  cohesion {mat.cohesion_pa:.0f} Pa  "
-              f"angle {m.angle_deg:5.1f} deg (preset {mat.repose_angle_deg:.0f})"
-              f"  peak {m.peak_height_m:.2f} m  "
-              f"settled in {m.settle_time_s:.1f} s  ({m.particles} particles)", flush=True)
+              f"built at {m.start_flank_deg:.0f} deg, angle {m.angle_deg:5.1f} deg "
+              f"(preset {mat.repose_angle_deg:.0f})  peak {m.peak_height_m:.2f} m  {rest}  "
+              f"({m.particles} particles)", flush=True)
     return 0
 
 

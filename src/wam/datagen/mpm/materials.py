@@ -154,6 +154,9 @@ class MpmMaterial:
         ground_friction: Coulomb friction of the ground plane on the material.
         numerical_cohesion_pa: A small cohesion added to every material [Pa]: without it the
             zero-pressure surface layer creeps for ever (measured: a 45-degree cone loses ~1 deg/s).
+        viscosity_pa_s: Newton ``mpm:viscosity`` [Pa s]: a shear stress proportional to the strain
+            rate on top of the yield stress (a Bingham term: rate-dependent strength, no effect at rest).
+        dilatancy: Newton ``mpm:dilatancy`` (0-1): share of the plastic shear rate that opens volume.
     """
 
     name: str
@@ -167,6 +170,8 @@ class MpmMaterial:
     bucket_friction: float = 0.4
     ground_friction: float = 0.8
     numerical_cohesion_pa: float = 100.0
+    viscosity_pa_s: float = 0.0
+    dilatancy: float = 0.0
 
     def __post_init__(self):
         if not (self.bulk_density_kg_m3 > 0 and 0 < self.packing_fraction <= 1 and self.friction >= 0):
@@ -194,6 +199,8 @@ class MpmMaterial:
             # No tensile strength beyond cohesion, no compressive cap: a granular material.
             "tensile_yield_ratio": 0.0,
             "yield_pressure": 1.0e12,
+            "viscosity": float(self.viscosity_pa_s),
+            "dilatancy": float(self.dilatancy),
         }
 
     def with_repose(self, repose_angle_deg: float) -> MpmMaterial:
