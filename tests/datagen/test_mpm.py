@@ -12,6 +12,7 @@ from wam.datagen.mpm.materials import (
     MPM_PRESETS,
     REPOSE_CALIBRATION,
     REPOSE_CALIBRATION_BY_COHESION,
+    REST_FLOOR_TOLERANCE_DEG,
     friction_for_repose,
     mpm_material,
     repose_for_friction,
@@ -47,12 +48,20 @@ def test_material_map_and_calibration_table():
         mu, angles = np.array(table).T
         assert np.all(np.diff(mu) > 0) and np.all(np.diff(angles) > 0)
     assert REPOSE_CALIBRATION_BY_COHESION[0.0] is REPOSE_CALIBRATION
-    # Every preset uses the table of its own cohesion: the table maps its friction back to its angle.
+    # Every preset uses the table of its own cohesion: the table maps its friction back to its angle,
+    # or, below the lowest angle at which a cohesionless pile comes to rest, to that angle (at most
+    # REST_FLOOR_TOLERANCE_DEG steeper than the material's).
     for name, mat in MPM_PRESETS.items():
         assert mat.cohesion_pa == MATERIALS[name].cohesion_pa
         assert mat.cohesion_pa in REPOSE_CALIBRATION_BY_COHESION
-        assert repose_for_friction(mat.friction, cohesion_pa=mat.cohesion_pa) == pytest.approx(
-            mat.repose_angle_deg, abs=1e-6)
+        back = repose_for_friction(mat.friction, cohesion_pa=mat.cohesion_pa)
+        floor = REPOSE_CALIBRATION_BY_COHESION[mat.cohesion_pa][0][1]
+        if mat.repose_angle_deg >= floor:
+            assert back == pytest.approx(mat.repose_angle_deg, abs=1e-6)
+        else:
+            assert back == floor and mat.repose_angle_deg >= floor - REST_FLOOR_TOLERANCE_DEG
+    with pytest.raises(InputError, match="calibrated range"):
+        friction_for_repose(REPOSE_CALIBRATION[0][1] - REST_FLOOR_TOLERANCE_DEG - 0.5)
     # Cohesion holds a pile steeper: the same angle needs less friction the more cohesive the material.
     assert friction_for_repose(38.0, cohesion_pa=3000.0) < friction_for_repose(38.0, cohesion_pa=500.0) \
         < friction_for_repose(38.0)
@@ -62,8 +71,8 @@ def test_material_map_and_calibration_table():
                                        + friction_for_repose(38.0, cohesion_pa=3000.0)))
     with pytest.raises(InputError, match="calibrated cohesions"):
         friction_for_repose(38.0, cohesion_pa=1.0e4)
-    # Newton's friction is not tan(phi): the calibrated value for 34 degrees differs from tan(34).
-    assert abs(friction_for_repose(34.0) - math.tan(math.radians(34.0))) > 0.05
+    # Newton's friction is not tan(phi): the calibrated value for 40 degrees differs from tan(40).
+    assert abs(friction_for_repose(40.0) - math.tan(math.radians(40.0))) > 0.05
     with pytest.raises(InputError, match="calibrated range"):
         friction_for_repose(70.0)
     sand = mpm_material(MATERIALS["dry_sand"])
@@ -95,7 +104,7 @@ def scooped():
                            cut.roll_rad, cut.phase)
     settings = COARSE.with_(spacing_m=SPACING)
     scene = MpmScene([terrain, terrain], material=MPM_PRESETS["dry_sand"], settings=settings, bucket=Bucket(),
-                     seed=3)
+                     seed=3, walls=True)
     scene.settle(max_time_s=0.5, min_time_s=0.5)
     count0 = [int(scene.active_mask(e).sum()) for e in range(2)]
     out = run_scoops(scene, [cut, air], [terrain, terrain], settle_s=0.5)
@@ -125,6 +134,10 @@ def test_loaded_volume_positive_for_a_cut_and_zero_through_air(scooped):
     drop_air = (np.nansum(air.pre.z) - np.nansum(air.post.z)) * air.pre.cell_area_m2
     print(f"loaded {cut.loaded_volume_m3:.2f} m^3, drop {drop_cut:.2f} (cut) {drop_air:.2f} (air) m^3")
     assert drop_cut > drop_air + 0.5 * cut.loaded_volume_m3
+    # The maps hold the particles' bank volume, the load's measure: with the bench walled where it
+    # meets the map's edge, the drop closes on the load, and the air pass leaves the volume alone.
+    assert drop_cut == pytest.approx(cut.loaded_volume_m3, rel=0.05)
+    assert abs(drop_air) < 0.01 * cut.loaded_volume_m3
 
 
 def test_fixed_seed_reproduces_on_cpu():
@@ -180,9 +193,10 @@ def test_checkpoint_round_trip(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", list(MATERIALS))
 def test_settled_pile_slope_within_3_degrees_of_its_material(name):
-    """Each preset as used (friction, cohesion + numerical cohesion, COARSE) slumps to its material's
-    MinSlope repose angle. The cones are jittered with other seeds than the calibration's (seed 0),
-    so this checks the preset on piles it was not fitted on, not the interpolation."""
+    """Each preset as used (friction, cohesion + numerical cohesion, COARSE) built at 45 degrees slumps
+    to rest within 3 degrees of its material's MinSlope repose angle. The cones are jittered with
+    other seeds than the calibration's (seed 0), so this checks the preset on piles it was not fitted
+    on, not the interpolation."""
     from wam.datagen.mpm.calibrate import measure_repose_angle
 
     mat = MPM_PRESETS[name]
@@ -190,8 +204,9 @@ def test_settled_pile_slope_within_3_degrees_of_its_material(name):
     for seed in (11, 12):
         m = measure_repose_angle(mat, seed=seed)
         print(f"{name} seed {seed}: friction {mat.friction:.3f}, cohesion {mat.cohesion_pa:.0f} Pa -> "
-              f"{m.angle_deg:.1f} deg (material {target:.0f})")
-        assert m.peak_height_m < 0.95 * 3.0  # it did slump from its 50-degree start
+              f"{m.angle_deg:.1f} deg (material {target:.0f}), at rest {m.at_rest} "
+              f"after {m.settle_time_s:.1f} s")
+        assert m.at_rest, m  # every particle slower than 0.03 m/s, not a snapshot of a moving pile
         assert abs(m.angle_deg - target) <= 3.0, m
 
 

@@ -39,6 +39,22 @@ def test_generate_mpm_writes_a_valid_store(tmp_path):
     assert main(["generate", "mpm", "--out", str(out), "--episodes", "2", "--scoops", "2", "--envs", "2",
                  "--section", "8", "--spacing", "0.4", "--seed", "5"]) == 0
     assert len(SampleStore.open(out)) == 4
+    # A store of another generator version (older maps and physics) is never resumed.
+    import json
+    import shutil
+
+    from wam.datagen.mpm.generate import GENERATOR_VERSION, generate_mpm
+    from wam.errors import InputError
+
+    assert prov["generator_version"] == GENERATOR_VERSION
+    old = tmp_path / "old.zarr"
+    shutil.copytree(out, old)
+    meta = json.loads((old / "zarr.json").read_text())
+    del meta["attributes"]["provenance"]["generator_version"]  # a store from before the version
+    (old / "zarr.json").write_text(json.dumps(meta))
+    with pytest.raises(InputError, match="generator version 1"):
+        generate_mpm(old, episodes=3, scoops=2, envs=2, section_m=8.0, seed=5, progress=False)
+    assert len(SampleStore.open(old)) == 4
 
 
 def test_particles_through_the_ground_end_the_episode(tmp_path, monkeypatch):

@@ -40,6 +40,38 @@ def test_mass_rasteriser_conserves_volume_exactly(rng):
     assert np.allclose(g2.z, g.z, rtol=1e-12, atol=0)
 
 
+def test_mass_footprint_conserves_volume_and_moves_smoothly(rng):
+    # Each particle's volume is shared by the overlap of its plan square with the cells: the total of
+    # the particles whose centres lie on the grid is kept exactly (a square over the edge is moved back
+    # inside), a lattice of cubes aligned with the cells reads its true height, and a particle sliding
+    # by a tenth of a cell moves a tenth of its volume (binning by the centre moves all of it, or none).
+    s = 0.2
+    inner = np.c_[rng.uniform(1.0, 5.0, 5000), rng.uniform(-2.0, 1.0, 5000), rng.uniform(0, 1, 5000)]
+    for side in (0.2, 0.3, 0.45):
+        g = rasterize_mass(inner, SPEC, particle_volume_m3=s**3, packing_fraction=1.0, footprint_m=side,
+                           empty_is_ground=True)
+        assert g.z.sum() * SPEC.resolution_m**2 == pytest.approx(len(inner) * s**3, rel=1e-12)
+    outside = np.vstack([inner, [[0.99, 0.0, 0.1], [3.0, 1.01, 0.1]]])  # centres off the grid: left out
+    g = rasterize_mass(outside, SPEC, particle_volume_m3=s**3, packing_fraction=1.0, footprint_m=s,
+                       empty_is_ground=True)
+    assert g.z.sum() * SPEC.resolution_m**2 == pytest.approx(len(inner) * s**3, rel=1e-12)
+    edge = rasterize_mass(np.array([[1.05, 0.1, 0.1]]), SPEC, particle_volume_m3=s**3, packing_fraction=1.0,
+                          footprint_m=s, empty_is_ground=True)
+    assert edge.z[0, 10] == pytest.approx(s)  # its square is moved to lie on the first column
+    cols = (np.arange(5) + 0.5) * s + 2.0
+    layers = (np.arange(3) + 0.5) * s
+    lattice = np.stack(np.meshgrid(cols, cols - 2.0, layers, indexing="ij"), -1).reshape(-1, 3)
+    g = rasterize_mass(lattice, SPEC, particle_volume_m3=s**3, packing_fraction=1.0, footprint_m=s,
+                       empty_is_ground=True)
+    assert np.allclose(g.z[5:10, 10:15], 3 * s) and g.z.sum() * 0.04 == pytest.approx(75 * s**3)
+    one = np.array([[2.1, 0.1, 0.1]])  # the centre of cell (5, 10)
+    moved = one + np.array([0.02, 0.0, 0.0])
+    h0, h1 = (rasterize_mass(p, SPEC, particle_volume_m3=s**3, packing_fraction=1.0, footprint_m=s,
+                             empty_is_ground=True).z for p in (one, moved))
+    assert h0[5, 10] == pytest.approx(s) and h1[5, 10] == pytest.approx(0.9 * s)
+    assert h1[6, 10] == pytest.approx(0.1 * s)
+
+
 def test_points_outside_are_dropped_and_sparse_cells_are_nan(rng):
     pts = np.array([[1.05, -1.95, 0.3], [1.1, -1.9, 0.5], [1.5, -1.5, 0.2], [100.0, 0.0, 1.0]])
     g = rasterize_mass(pts, SPEC, particle_volume_m3=0.004, packing_fraction=0.5, min_points=2)

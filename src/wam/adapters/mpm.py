@@ -1,8 +1,9 @@
 """MPM adapter: a simulated Newton-MPM scoop (:class:`wam.datagen.mpm.scoop.ScoopOutcome`) -> sample.
 
-The pre- and post-scoop maps are top-surface rasters of the settled particles; the loaded volume is
-the bulk volume of the particles in the bucket at the end of the lift. Everything else is the
-shared geometry of :func:`wam.adapters.core.make_sample`.
+The pre- and post-scoop maps are bank-volume heights of the settled particles
+(:func:`wam.datagen.mpm.scoop.surface`); the loaded volume is the bulk volume of the particles in the
+bucket at the end of the lift, in the same ``s^3`` a particle, so the map's drop closes on it.
+Everything else is the shared geometry of :func:`wam.adapters.core.make_sample`.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from wam.geometry.bucket import DEFAULT_BUCKET, Bucket
 __all__ = ["MPM_TAU_H_M", "outcome_sample"]
 
 # Changed-region threshold tau_H of the MPM domain [m]: half a coarse particle (0.2 m), below
-# which a top-surface raster only shows particle-scale jitter.
+# which a map of particles only shows particle-scale jitter.
 MPM_TAU_H_M = 0.1
 
 

@@ -5,7 +5,8 @@ After every scoop the batch's particle state, the per-episode anchors, random-ge
 finished samples are checkpointed next to the store (``<out>.ckpt/``), and an episode is appended to
 the store (atomically) once its ``scoops`` scoops are done: a killed run resumes at the last scoop.
 Splits are pile-geometry disjoint (train/val/test piles of :func:`wam.datagen.minslope.piles.geometries`,
-3:1:1 by episode index), hence episode-disjoint.
+3:1:1 by episode index), hence episode-disjoint. The provenance records :data:`GENERATOR_VERSION`; a
+store written by another version is never resumed.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from wam.datagen.particle_piles import (
     trim_approach,
 )
 from wam.datagen.warp_env import versions
-from wam.errors import StoreError
+from wam.errors import InputError, StoreError
 from wam.geometry.bucket import DEFAULT_BUCKET, Bucket
 from wam.geometry.grid import HeightGrid
 from wam.geometry.roi import roi_spec
@@ -46,13 +47,18 @@ from .scene import WALL_BELOW_GROUND_M, MpmScene
 from .scoop import below_ground_mask, run_scoops, surface
 from .settings import COARSE, SolverSettings
 
-__all__ = ["generate_mpm"]
+__all__ = ["GENERATOR_VERSION", "generate_mpm"]
+
+# Version of the MPM samples' physics and labels (2: bank-volume maps, whose drop closes on the loaded
+# volume, instead of top-surface maps; stores written before have none and count as 1).
+GENERATOR_VERSION = 2
 
 
 def _provenance(settings: SolverSettings, *, seed: int, scoops: int, envs: int, device: str,
                 section_m: float) -> dict[str, Any]:
     return {
         "generator": "wam.datagen.mpm",
+        "generator_version": GENERATOR_VERSION,
         "config": {"settings": settings.to_dict(), "scoops_per_episode": scoops, "section_m": section_m,
                    "approach_lead_s": APPROACH_LEAD_S, "wall_below_ground_m": WALL_BELOW_GROUND_M,
                    "repose_calibration": {str(c): [list(r) for r in t]
@@ -63,6 +69,25 @@ def _provenance(settings: SolverSettings, *, seed: int, scoops: int, envs: int, 
         "simulator": {"name": "newton.solvers.SolverImplicitMPM", **versions(), "device": device,
                       "envs": envs},
     }
+
+
+def _refuse_other_version(out: Path) -> None:
+    """An existing store at ``out`` must come from this generator version: samples of old and new
+    physics never share a store."""
+    from wam.schemas.store import SampleStore
+
+    if not out.exists():
+        return
+    try:
+        provenance = SampleStore.open(out).provenance
+    except StoreError:
+        return  # not a readable store: the writer says what is wrong with it
+    found = provenance.get("generator_version")
+    if provenance.get("generator") == "wam.datagen.mpm" and found != GENERATOR_VERSION:
+        raise InputError(
+            f"{out}: cannot resume: written by MPM generator version {found if found else 1}, "
+            f"this is version {GENERATOR_VERSION} (different maps and physics); write a new store"
+        )
 
 
 def _save_batch(path: Path, scene: MpmScene, meta: dict, samples: list[list[dict]]) -> None:
@@ -212,6 +237,7 @@ def generate_mpm(
     written, simulated and wall seconds, particles per pile.
     """
     out = Path(out)
+    _refuse_other_version(out)
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     show = progress is not False
     ckpt_root = out.with_name(out.name + ".ckpt")

@@ -3,8 +3,8 @@
 Newton's implicit MPM bounds the deviatoric stress by a Drucker-Prager cone,
 ``|dev sigma| <= yield_stress + friction * p`` in its own tensor-to-vector scaling, so its
 ``friction`` is *not* ``tan(phi)``. The map from a repose angle to ``friction`` is measured: a
-cone of particles steeper than any repose angle slumps on a rough ground and the settled flank
-angle is read off its top surface (:func:`wam.datagen.mpm.calibrate.measure_repose_angle`). The
+cone of particles steeper than any repose angle slumps on a rough ground until it is at rest and
+its flank angle is read off its top surface (:func:`wam.datagen.mpm.calibrate.measure_repose_angle`). The
 measured table is :data:`REPOSE_CALIBRATION` (cohesionless); cohesion holds a pile steeper, so the
 cohesive presets have their own tables, measured with their cohesion as simulated
 (:data:`REPOSE_CALIBRATION_BY_COHESION`); :func:`friction_for_repose` interpolates them.
@@ -27,46 +27,48 @@ __all__ = [
     "MPM_PRESETS",
     "REPOSE_CALIBRATION",
     "REPOSE_CALIBRATION_BY_COHESION",
+    "REST_FLOOR_TOLERANCE_DEG",
     "MpmMaterial",
     "friction_for_repose",
     "mpm_material",
     "repose_for_friction",
 ]
 
-# (Newton friction, settled flank angle [deg]) measured by ``python -m wam.datagen.mpm.calibrate``
-# on the CPU with the COARSE settings (0.2 m particles, 0.4 m voxels, dt 1/30 s, 24 iterations, PIC,
-# 100 Pa numerical cohesion): a 3 m cone with a 50-degree flank slumps for 4 s (docs/mpm.md). A
-# repeat at friction 0.95 gave 44.7 deg (the 50-degree start caps the range): left out, so the table
-# is monotone. The response is steep: +0.05 in friction is about +6 deg near 30 deg.
+# (Newton friction, flank angle at rest [deg]) measured by ``python -m wam.datagen.mpm.calibrate`` on
+# the CPU with the COARSE settings (0.2 m particles, 0.4 m voxels, dt 1/30 s, 24 iterations, PIC,
+# 100 Pa numerical cohesion): a 3 m cone built with a 45-degree flank slumps until every particle is
+# slower than 0.03 m/s (docs/mpm.md). Only piles at rest are in the table. Below friction 0.695 no
+# cone came to rest within 8 s (0.69: 33.1 deg and 0.031 m/s at 8 s; 0.68: 32.9 deg; 0.66: 30.1 deg,
+# 0.074 m/s; 0.62: 23.0 deg, 0.13 m/s): the response steps from creeping to locked there, so no
+# friction holds a pile at rest below 36.7 deg at this resolution (:data:`REST_FLOOR_TOLERANCE_DEG`).
 REPOSE_CALIBRATION: tuple[tuple[float, float], ...] = (
-    (0.700, 20.2),
-    (0.750, 26.2),
-    (0.800, 34.3),
-    (0.825, 38.2),
-    (0.850, 40.0),
-    (0.875, 41.9),
-    (0.900, 45.1),
-    (1.000, 48.9),
+    (0.695, 36.7),
+    (0.700, 37.8),
+    (0.720, 41.4),
+    (0.730, 41.7),
+    (0.750, 43.0),
 )
+# An angle up to this far below a table's lowest angle at rest takes that entry's friction: the pile
+# then stands at most this much steeper than asked (dry sand: 36.7 for 34 deg).
+REST_FLOOR_TOLERANCE_DEG = 3.0
 
 
-# The same protocol with the cohesive presets' cohesion (plus the 100 Pa numerical cohesion),
-# measured on the 2-core CPU (docs/mpm.md). Cohesion holds the 3 m cone far steeper: at the
-# cohesionless presets' friction both stood at 48 deg (iron-ore fines 0.817, moist sand 0.836), and
-# moist sand's 3000 Pa (c / rho g H = 0.06) holds 48 deg down to friction 0.3; its 39 degrees need a
-# friction of only 0.08, so its angle is held by cohesion and depends on the pile's height.
+# The same protocol at rest with iron-ore fines' 500 Pa (plus the 100 Pa numerical cohesion), built at
+# 45 degrees, 2-core CPU (docs/mpm.md). Friction 0.62 read 38.05 deg, below 0.60's 38.1 (noise of
+# the locking): left out, so the table is monotone. Lower frictions were not measured.
 IRON_ORE_FINES_CALIBRATION: tuple[tuple[float, float], ...] = (
-    (0.600, 20.7),
-    (0.650, 23.9),
-    (0.690, 32.7),
-    (0.700, 35.7),
-    (0.710, 38.9),
-    (0.720, 40.5),
-    (0.730, 40.9),
-    (0.750, 42.7),
-    (0.780, 45.1),
-    (0.817, 48.1),
+    (0.580, 37.4),
+    (0.600, 38.1),
+    (0.660, 42.6),
+    (0.680, 42.8),
 )
+# The earlier protocol (a 50-degree cone, the angle read after 4 s whether at rest or not) with moist
+# sand's 3000 Pa (plus the 100 Pa numerical cohesion), measured on the 2-core CPU (docs/mpm.md); not
+# re-measured at rest: the preset as used (friction 0.076) built at 45 degrees comes to rest at 37.2
+# deg. Cohesion holds the 3 m cone far steeper: at friction 0.836 (39 deg in the old cohesionless
+# table) it stood at 48 deg, and 3000 Pa (c / rho g H = 0.06) holds 48 deg down to friction 0.3; its
+# 39 degrees need a friction of only 0.08, so its angle is held by cohesion and depends on the pile's
+# height.
 MOIST_SAND_CALIBRATION: tuple[tuple[float, float], ...] = (
     (0.000, 31.0),
     (0.050, 35.8),
@@ -110,6 +112,8 @@ def _bracket(cohesion_pa: float) -> tuple[float, float, float]:
 
 def _friction_one(repose_angle_deg: float, cohesion_pa: float) -> float:
     mu, angle = _table(cohesion_pa)
+    if angle[0] - REST_FLOOR_TOLERANCE_DEG <= repose_angle_deg < angle[0]:
+        return float(mu[0])  # no measured friction holds the pile at rest lower (see the tables)
     if not angle[0] <= repose_angle_deg <= angle[-1]:
         raise InputError(
             f"repose angle {repose_angle_deg:.1f} deg is outside the calibrated range "

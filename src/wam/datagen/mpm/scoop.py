@@ -2,7 +2,8 @@
 
 For every environment at once (trajectories may differ in length):
 
-1. the pre-scoop height map is the top surface of the settled particles (``z + s/2`` per cell);
+1. the pre-scoop height map is the settled pile's bank-volume height (:func:`surface`: every
+   particle's ``s^3`` shared among the cells under its ``s x s`` plan square, over the cell area);
 2. the bucket follows its :class:`~wam.geometry.trajectory.BucketTrajectory` (approach, cut, curl,
    lift): each step writes the pose interpolated at the step's start and the velocity to the next
    step's pose, so the collider moves exactly along the path;
@@ -12,6 +13,13 @@ For every environment at once (trajectories may differ in length):
    parks above the scene;
 4. the pile settles (no bucket) and the post-scoop map is rasterised the same way; particles that
    fell through the ground plane are counted (``leaked_particles``) so the caller can drop the scoop.
+
+The map and the load share one volume: ``s^3`` a particle, the lattice's packing, at which the
+solver holds the material (it can loosen, never pack closer). So a map's volume is ``count * s^3``
+of the particles on it, and the drop of a scoop is the load's volume wherever the cut material goes
+on the map. The top surface (highest ``z + s/2`` a cell, what a scanner sees) is not used: the
+bucket leaves the surface loose and rough, and on a bench cut at 0.2 m its volume rose by 0.9 m^3
+while 2.0 m^3 were loaded (docs/physics.md).
 """
 
 from __future__ import annotations
@@ -25,7 +33,7 @@ from wam.datagen.particle_piles import pose_at
 from wam.geometry.bucket import BucketPose
 from wam.geometry.grid import GridSpec, HeightGrid
 from wam.geometry.particles import loaded_mask, loaded_volume_m3
-from wam.geometry.raster import rasterize_top_surface
+from wam.geometry.raster import rasterize_mass
 from wam.geometry.trajectory import BucketTrajectory
 
 from .scene import MpmScene
@@ -34,13 +42,15 @@ __all__ = ["ScoopOutcome", "below_ground_mask", "run_scoops", "surface"]
 
 
 def surface(scene: MpmScene, env: int, grid: GridSpec | HeightGrid) -> HeightGrid:
-    """Top-surface height map of one pile's active particles on ``grid`` (empty cells are ground)."""
-    pts = scene.positions(env)
-    spec = GridSpec.of(grid)
-    x1 = spec.x0_m + spec.nx * spec.resolution_m
-    y1 = spec.y0_m + spec.ny * spec.resolution_m
-    inside = (pts[:, 0] >= spec.x0_m) & (pts[:, 0] < x1) & (pts[:, 1] >= spec.y0_m) & (pts[:, 1] < y1)
-    return rasterize_top_surface(pts[inside], 0.5 * scene.settings.spacing_m, spec, empty_is_ground=True)
+    """Bank-volume height map of one pile's active particles on ``grid`` (empty cells are ground) [m].
+
+    Each particle is a cube of the lattice spacing s at the lattice's packing: its ``s^3`` is shared
+    among the cells its ``s x s`` plan square overlaps, and a cell's height is its volume over its
+    area (the material standing in columns on the ground), so the map holds ``count * s^3``.
+    """
+    s = scene.settings.spacing_m
+    return rasterize_mass(scene.positions(env), GridSpec.of(grid), particle_volume_m3=s**3,
+                          packing_fraction=1.0, footprint_m=s, empty_is_ground=True)
 
 
 def _velocity(a: BucketPose, b: BucketPose, dt: float) -> tuple[np.ndarray, np.ndarray]:
