@@ -57,7 +57,11 @@ def test_bad_arguments_are_one_line_errors(capsys):
 @pytest.mark.slow
 def test_mpm_rows_run_on_the_cpu():
     pytest.importorskip("newton")
-    rows = {r.check: r for r in run_checks(domain="mpm", size="small")}
-    assert rows["particle conservation"].passed and rows["mass conservation per scoop"].passed
-    closure = rows["label closure: map drop / loaded volume"].value
-    assert closure is not None and closure > 0  # measured and stated (docs/physics.md), not tuned here
+    rows = {(r.check, r.case): r for r in run_checks(domain="mpm", size="small")}
+    by_check = {check: r for (check, _), r in rows.items()}
+    assert by_check["particle conservation"].passed and by_check["mass conservation per scoop"].passed
+    # The bank-volume map's drop closes on the load; the dry-sand cone built at 45 degrees comes to
+    # rest within 3 degrees of 34.
+    assert by_check["label closure: map drop / loaded volume"].passed
+    repose = by_check["repose angle at rest (cone slump)"]
+    assert repose.passed, repose  # passing needs every particle below 0.03 m/s

@@ -157,6 +157,26 @@ def scoop_bookkeeping(size: str) -> list[CheckRow]:
             closure,
         )
     )
+    # The samples: the adapter resamples the maps onto the sample's grid (Global-60: the workspace;
+    # ROI-10: a window ahead of the entry point).
+    from wam.adapters.mpm import outcome_sample
+    from wam.geometry.roi import roi_spec
+
+    for roi in ("global60", "roi10"):
+        sample = outcome_sample(oc, action=None, episode=0, step=0, spec=roi)
+        sample_drop = -float(np.nansum(sample["delta_h"])) * roi_spec(roi).resolution_m ** 2
+        ratio = sample_drop / loaded if loaded > 0 else float("nan")
+        rows.append(
+            CheckRow(
+                "label closure: sample delta_h / loaded volume",
+                DOMAIN,
+                f"{case}, {roi} sample",
+                f"{ratio:.3f} (drop {sample_drop:.2f} m^3)",
+                "1 +- 0.05",
+                bool(abs(ratio - 1.0) <= 0.05),
+                ratio,
+            )
+        )
     net = (drop - settle) / loaded if loaded > 0 else float("nan")
     rows.append(
         CheckRow(
