@@ -14,12 +14,13 @@ For every environment at once (trajectories may differ in length):
 4. the pile settles (no bucket) and the post-scoop map is rasterised the same way; particles that
    fell through the ground plane are counted (``leaked_particles``) so the caller can drop the scoop.
 
-The map and the load share one volume: ``s^3`` a particle, the lattice's packing, at which the
-solver holds the material (it can loosen, never pack closer). So a map's volume is ``count * s^3``
-of the particles on it, and the drop of a scoop is the load's volume wherever the cut material goes
-on the map. The top surface (highest ``z + s/2`` a cell, what a scanner sees) is not used: the
-bucket leaves the surface loose and rough, and on a bench cut at 0.2 m its volume rose by 0.9 m^3
-while 2.0 m^3 were loaded (docs/physics.md).
+The map and the load share one volume: ``s^3`` a particle, the packing of the lattice the pile
+starts from. So a map's volume is ``count * s^3`` of the particles on it, and the drop of a scoop is
+the load's volume wherever the cut material goes on the map; where the material stands looser than
+the lattice (a spill, a loosened cut) the map reads the column it would make at the lattice's
+packing, lower than its surface. The top surface (highest ``z + s/2`` a cell, what a scanner
+sees) is not used: the bucket leaves the surface loose and rough, and on the bench cut of
+``wam check physics`` at 0.2 m it drops by 0.59 of the 2.04 m^3 loaded (docs/physics.md).
 """
 
 from __future__ import annotations
