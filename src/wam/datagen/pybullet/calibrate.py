@@ -1,9 +1,10 @@
 """Repose-angle calibration of the sphere materials: slump a steep cone of spheres, fit the settled flank.
 
-The protocol of the MPM domain (:mod:`wam.datagen.mpm.calibrate`): a cone of ``height_m`` with a 50
-degree flank, filled with spheres, slumps on the ground and settles (no bucket, no walls); the flank
-angle is the least-squares slope of the top surface over the cells between 20 % and 80 % of the settled
-peak height. Measured at rest: the cone settles until no sphere moves faster than 0.02 m/s.
+The protocol of the MPM domain (:mod:`wam.datagen.mpm.calibrate`, whose cone starts at 45 degrees): a
+cone of ``height_m`` with a 50 degree flank, filled with spheres, slumps on the ground and settles
+(no bucket, no walls); the flank angle is the least-squares slope of the top surface over the cells
+between 20 % and 80 % of the settled peak height. Measured at rest: the cone settles until no
+sphere moves faster than 0.02 m/s.
 
     python -m wam.datagen.pybullet.calibrate 0 0.1 0.2 0.4      # the table of REPOSE_CALIBRATION
     python -m wam.datagen.pybullet.calibrate --presets           # every preset as used
