@@ -26,7 +26,7 @@ COMMANDS = leaves(build_parser())
 RANDOM = {("demo",), ("train",), ("generate", "minslope"), ("generate", "mpm"), ("generate", "field-logs"),
           ("plan", "train-proposal"), ("plan", "train-sac"), ("bench", "train"), ("bench", "minslope"),
           ("bench", "mpm"), ("bench", "field"), ("generate", "dem"), ("bench", "dem"),
-          ("generate", "chrono-style")}
+          ("generate", "chrono-style"), ("bench", "chrono-style")}
 # Long jobs take -q/--quiet and --no-progress.
 LONG = {("train",), ("generate", "minslope"), ("generate", "mpm"), ("generate", "field-logs"),
         ("convert", "field-logs"), ("plan", "evaluate"), ("plan", "train-proposal"), ("plan", "train-sac"),

@@ -62,11 +62,13 @@ def test_converted_labels_match_the_simulation_and_close_with_the_maps(episode, 
     assert a["volume"][0] > 0.0
     np.testing.assert_allclose(a["action"][0], meta["actions"][0])
     assert a["split"][0] == {"train": 0, "val": 1, "test": 2}[meta["split"]]
-    # The cut lowers the mapped surface. How closely the drop matches the load depends on the bed's
-    # loosening and on spheres pushed out of the ROI; docs/chrono.md gives the closure measured at
-    # the default 0.18 m spheres (this test's 0.3 m spheres are too coarse for a figure).
-    drop = -float(np.nansum(a["delta_h"][0])) * 0.04
-    assert drop > 0.0
+    # The cut lowers the mapped surface where the bucket dug. How closely the drop matches the load
+    # depends on the bed's loosening and on spheres pushed aside (cells beside the cut may rise);
+    # docs/chrono.md gives the closure measured at the default 0.18 m spheres (this test's 0.3 m
+    # spheres are too coarse for a figure).
+    dug = a["dig_depth"][0] > 0
+    assert dug.any()
+    assert float(np.nansum(a["delta_h"][0][dug])) < 0.0
 
 
 def test_resume_skips_complete_folders_and_committed_episodes(episode, tmp_path):

@@ -28,10 +28,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     options.add_seed(parser)
     parser.add_argument("--workers", type=options.count(1), default=1,
                         help="simulation processes (one per episode)")
-    parser.add_argument("--radius", type=float, default=None, help="mean sphere radius [m] (default 0.18)")
-    parser.add_argument("--spread", type=float, default=None,
-                        help="radii uniform in radius x (1 +- spread) (deme-csv only; default 0.1 there)")
-    parser.add_argument("--section", type=float, default=None,
+    parser.add_argument("--radius", type=options.positive, default=None,
+                        help="mean sphere radius [m] (default 0.18)")
+    parser.add_argument("--spread", type=options.fraction, default=None,
+                        help="radii uniform in radius x (1 +- spread), in [0, 1) (deme-csv only; default 0.1 "
+                             "there)")
+    parser.add_argument("--section", type=options.positive, default=None,
                         help="side of the simulated section [m] (default 10)")
     options.add_quiet(parser, help="print nothing but errors (no per-episode log, no summary)")
 
@@ -41,16 +43,10 @@ def run(args: argparse.Namespace) -> int:
 
     from wam.datagen.pybullet.episode import SimConfig
     from wam.datagen.pybullet.generate import generate_chrono_style
-    from wam.errors import InputError
 
     config = SimConfig(spread=0.1 if args.format == "deme-csv" else 0.0)
     given = (("radius_m", args.radius), ("spread", args.spread), ("section_m", args.section))
-    changes = {k: v for k, v in given if v is not None}
-    for k, v in changes.items():
-        if not (v >= 0 if k == "spread" else v > 0):
-            need = ">= 0" if k == "spread" else "positive"
-            raise InputError(f"--{k.split('_')[0]} must be {need}, got {v}")
-    config = replace(config, **changes)
+    config = replace(config, **{k: v for k, v in given if v is not None})
     summary = generate_chrono_style(args.out, formats=args.format, episodes=args.episodes, scoops=args.scoops,
                                     store=args.store, seed=args.seed, workers=args.workers, config=config,
                                     log=(lambda _m: None) if args.quiet else None)

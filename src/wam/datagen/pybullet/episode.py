@@ -27,7 +27,7 @@ import numpy as np
 
 from wam.adapters.chrono.formats import write_particle_frame, write_pose_log, write_vtk_mesh
 from wam.datagen.episodes import EpisodeSpec
-from wam.datagen.particle_piles import choose_action, pile_section, pose_at
+from wam.datagen.particle_piles import choose_action, pile_section, pose_at, trim_approach
 from wam.geometry.bucket import Bucket, BucketPose
 from wam.geometry.grid import HeightGrid
 from wam.geometry.particles import loaded_mask
@@ -36,7 +36,7 @@ from wam.geometry.raster import rasterize_top_surface
 from .materials import PACKING_FRACTION, sphere_material
 from .scene import SphereScene, quaternion_wxyz
 
-__all__ = ["SUFFIX", "SimConfig", "simulate_episode"]
+__all__ = ["SUFFIX", "SimConfig", "active_region", "simulate_episode"]
 
 SUFFIX = {"gpu-csv": ".csv", "gpu-hdf5": ".h5", "deme-csv": ".csv"}
 
@@ -55,6 +55,11 @@ class SimConfig:
     settle_speed_m_s: float = 0.1
     dwell_s: float = 0.6  # standing spell written before every scoop (the profile's dwell_s is 0.5)
     approach_lead_s: float = 1.0  # simulated time kept before the lip reaches the face
+    # A scoop simulates the spheres within this distance of the ground the bucket's body passes over
+    # and above this depth under its lowest point; the rest of the bed holds still (see active_region).
+    # None simulates every sphere.
+    active_margin_m: float | None = 1.5
+    active_depth_m: float = 1.0
 
     @property
     def substeps(self) -> int:
@@ -96,6 +101,25 @@ def _hold(scene: SphereScene, rec: _Recorder, seconds: float, substeps: int) -> 
         rec()
 
 
+def active_region(centres: np.ndarray, poses: BucketPose, bucket: Bucket, *, margin_m: float,
+                  depth_m: float, spacing_m: float = 0.25) -> np.ndarray:
+    """Which spheres (centres ``(N, 3)``) a scoop along ``poses`` can move: a mask ``(N,)``.
+
+    A sphere is in when its centre lies within ``margin_m`` (horizontally) of the ground the bucket's
+    body passes over and no deeper than ``depth_m`` under the lowest point the bucket reaches. The
+    body is the box of the bucket's outer hull, filled with points ``spacing_m`` apart.
+    """
+    from scipy.spatial import cKDTree
+
+    hull = bucket.hull_vertices_bucket
+    axes = [np.arange(lo, hi + spacing_m, spacing_m) for lo, hi in zip(hull.min(0), hull.max(0), strict=True)]
+    box = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    body = poses.to_world(box).reshape(-1, 3)
+    c = np.asarray(centres, float)
+    near = cKDTree(body[:, :2]).query(c[:, :2], distance_upper_bound=margin_m + spacing_m)[0] < np.inf
+    return near & (c[:, 2] >= body[:, 2].min() - depth_m)
+
+
 def _velocity(a: BucketPose, b: BucketPose, dt: float) -> tuple[np.ndarray, np.ndarray]:
     from scipy.spatial.transform import Rotation
 
@@ -121,22 +145,27 @@ def simulate_episode(spec: EpisodeSpec, *, scoops: int, config: SimConfig, folde
     rec = _Recorder(scene, folders, cfg.frame_dt_s)
     n = cfg.substeps
     dt = cfg.dt_s
-    actions, loads, removed = [], [], []
+    actions, loads, removed, simulated = [], [], [], []
     try:
         scene.step(round(0.5 / dt))
         scene.settle(max_time_s=cfg.settle_max_s, speed_m_s=cfg.settle_speed_m_s)
         start_spheres = len(scene.ids)
         for _ in range(scoops):
-            _hold(scene, rec, cfg.dwell_s, n)
             action, path = choose_action(_surface(scene, terrain), anchor, rng, bucket=bucket)
-            traj = path.trajectory
-            approach = np.flatnonzero(traj.phase == 0)
-            t_cut = traj.t_s[approach[-1]] if approach.size else traj.t_s[0]
             # The bucket is put on its path in the air, approach_lead_s before the cut; the approach
             # before that is free air and is not simulated (nor written: the first moving frame, and
             # the converter's ROI frame with it, is at that pose).
+            traj = path.trajectory
+            approach = np.flatnonzero(traj.phase == 0)
+            t_cut = traj.t_s[approach[-1]] if approach.size else traj.t_s[0]
             t1 = traj.t_s[-1]
             t = max(traj.t_s[0], t_cut - cfg.approach_lead_s)
+            if cfg.active_margin_m is not None:
+                moved = trim_approach(traj, lead_s=cfg.approach_lead_s).resampled().poses()
+                scene.set_active(active_region(scene.positions(), moved, bucket,
+                                               margin_m=cfg.active_margin_m, depth_m=cfg.active_depth_m))
+            simulated.append(int(scene.active.sum()))
+            _hold(scene, rec, cfg.dwell_s, n)
             frames = max(1, math.ceil((t1 - t) / (n * dt) - 1e-9))
             scene.set_bucket(pose_at(traj, t))
             rec()
@@ -167,7 +196,8 @@ def simulate_episode(spec: EpisodeSpec, *, scoops: int, config: SimConfig, folde
         "episode": int(spec.episode), "split": spec.split, "context": spec.context(), "actions": actions,
         "simulator": {"name": "pybullet", "material": mat.to_dict(), "config": asdict(cfg),
                       "spheres": int(start_spheres), "frames": rec.frame, "loaded_m3": loads,
-                      "removed_spheres": removed},
+                      "removed_spheres": removed, "simulated_spheres": simulated,
+                      "simulated_time_s": scene.time_s},
     }
     for f in folders.values():
         (f / "episode.json").write_text(json.dumps(meta, indent=1) + "\n")

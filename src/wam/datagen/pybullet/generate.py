@@ -86,6 +86,8 @@ def generate_chrono_style(out: str | Path | Sequence[str | Path], *, formats: st
         if f not in SUFFIX:
             raise InputError(f"generate chrono-style: unknown format {f!r} (one of {', '.join(SUFFIX)})")
     config = config or SimConfig(spread=0.1 if formats == ["deme-csv"] else 0.0)
+    if not 0.0 <= config.spread < 1.0:
+        raise InputError(f"generate chrono-style: the radius spread must lie in [0, 1), got {config.spread}")
     if config.spread and any(f.startswith("gpu") for f in formats):
         raise InputError("generate chrono-style: Chrono::GPU output has one sphere radius; the gpu formats "
                          "need spread 0")

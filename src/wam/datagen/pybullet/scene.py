@@ -15,14 +15,14 @@ from collections.abc import Callable
 
 import numpy as np
 
+from wam.datagen.particle_piles import PARK_HEIGHT_M
 from wam.geometry.bucket import Bucket, BucketPose
 from wam.geometry.grid import HeightGrid
 
 from .materials import SphereMaterial
 
-__all__ = ["PARK_HEIGHT_M", "SphereScene", "close_packed_centres", "quaternion_wxyz"]
+__all__ = ["SphereScene", "close_packed_centres", "quaternion_wxyz"]
 
-PARK_HEIGHT_M = 30.0  # an idle bucket waits this high above the section, clear of every sphere
 WALL_THICKNESS_M = 0.5
 _RADIUS_BIN_M = 0.005  # radii are rounded to this so that spheres share collision shapes
 
@@ -107,12 +107,12 @@ class SphereScene:
         self._ground(terrain, walls=walls)
         shapes: dict[float, int] = {}
         self.ids = np.empty(len(centres), dtype=np.int64)
+        self.masses = material.solid_density_kg_m3 * 4.0 / 3.0 * np.pi * radii.astype(np.float64) ** 3
         for k, (c, r) in enumerate(zip(centres, radii, strict=True)):
             key = float(r)
             if key not in shapes:
                 shapes[key] = p.createCollisionShape(p.GEOM_SPHERE, radius=key, physicsClientId=cid)
-            mass = material.solid_density_kg_m3 * 4.0 / 3.0 * np.pi * key**3
-            self.ids[k] = p.createMultiBody(mass, shapes[key], basePosition=c.tolist(),
+            self.ids[k] = p.createMultiBody(float(self.masses[k]), shapes[key], basePosition=c.tolist(),
                                             useMaximalCoordinates=True, physicsClientId=cid)
             # Bullet multiplies the two bodies' coefficients of a contact: each sphere carries the
             # square root, so two spheres meet with the material's values.
@@ -121,6 +121,7 @@ class SphereScene:
                              spinningFriction=np.sqrt(material.rolling_friction * key), restitution=0.0,
                              linearDamping=0.04, angularDamping=0.04, physicsClientId=cid)
         self.radii = radii.astype(np.float64)
+        self.active = np.ones(len(self.ids), bool)
         mesh = bucket.mesh()
         shape = p.createCollisionShape(p.GEOM_MESH, vertices=mesh.vertices.tolist(),
                                        indices=mesh.faces.ravel().tolist(),
@@ -168,10 +169,11 @@ class SphereScene:
         return np.array([p.getBasePositionAndOrientation(int(b), physicsClientId=cid)[0] for b in self.ids],
                         dtype=np.float64).reshape(-1, 3)
 
-    def velocities(self) -> np.ndarray:
-        """Sphere velocities ``(N, 3)`` [m/s]."""
+    def velocities(self, mask: np.ndarray | None = None) -> np.ndarray:
+        """Sphere velocities ``(N, 3)`` [m/s] (of the spheres of ``mask`` only, when given)."""
         p, cid = self.p, self.client
-        return np.array([p.getBaseVelocity(int(b), physicsClientId=cid)[0] for b in self.ids],
+        ids = self.ids if mask is None else self.ids[mask]
+        return np.array([p.getBaseVelocity(int(b), physicsClientId=cid)[0] for b in ids],
                         dtype=np.float64).reshape(-1, 3)
 
     def remove(self, index: np.ndarray) -> int:
@@ -181,8 +183,24 @@ class SphereScene:
             self.p.removeBody(int(b), physicsClientId=self.client)
         keep = np.ones(len(self.ids), bool)
         keep[index] = False
-        self.ids, self.radii = self.ids[keep], self.radii[keep]
+        self.ids, self.radii, self.masses = self.ids[keep], self.radii[keep], self.masses[keep]
+        self.active = self.active[keep]
         return len(index)
+
+    def set_active(self, active: np.ndarray) -> None:
+        """Simulate only the spheres of the mask ``active``; the others hold still where they are.
+
+        A held sphere is a static body (mass 0): it still supports and stops the moving spheres, but
+        it enters neither the contact solver nor the contacts among held spheres, which is where a
+        resting bed spends its steps. A sphere let go again starts at rest.
+        """
+        p, cid = self.p, self.client
+        active = np.asarray(active, bool)
+        for k in np.flatnonzero(active != self.active):
+            b = int(self.ids[k])
+            p.resetBaseVelocity(b, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=cid)
+            p.changeDynamics(b, -1, mass=float(self.masses[k]) if active[k] else 0.0, physicsClientId=cid)
+        self.active = active.copy()
 
     # ---- the bucket --------------------------------------------------------------------------------
     def set_bucket(self, pose: BucketPose, *, velocity_m_s=(0.0, 0.0, 0.0),
@@ -207,7 +225,7 @@ class SphereScene:
 
     def settle(self, *, max_time_s: float, speed_m_s: float = 0.05, check_every: int = 6,
                on_check: Callable[[], None] | None = None) -> float:
-        """Step until no sphere is faster than ``speed_m_s`` or ``max_time_s`` passed; returns the time [s].
+        """Step until no simulated sphere is faster than ``speed_m_s`` or ``max_time_s`` passed; returns [s].
 
         ``on_check`` runs after every ``check_every`` steps (the frame recorder).
         """
@@ -216,7 +234,7 @@ class SphereScene:
             self.step(check_every)
             if on_check is not None:
                 on_check()
-            v = self.velocities()
+            v = self.velocities(self.active)
             if not len(v) or float(np.linalg.norm(v, axis=1).max()) < speed_m_s:
                 break
         return self.time_s - t0
