@@ -119,3 +119,32 @@ def test_rolling_friction_raises_the_repose_angle():
     held = measure_repose_angle(replace(base, rolling_friction=0.3))
     assert held.angle_deg > 33.0
     assert held.peak_height_m > 1.5 * free.peak_height_m
+
+
+def test_a_scoop_simulates_the_spheres_near_the_bucket_and_holds_the_rest():
+    from wam.datagen.pybullet.episode import active_region
+    from wam.datagen.pybullet.materials import PYBULLET_PRESETS
+    from wam.datagen.pybullet.scene import SphereScene
+    from wam.geometry.bucket import DEFAULT_BUCKET, BucketPose
+    from wam.geometry.grid import HeightGrid
+
+    bed = HeightGrid(np.full((30, 30), 1.5), 0.0, 0.0, 0.3)  # a 9 m x 9 m slab, 1.5 m deep
+    scene = SphereScene(bed, material=PYBULLET_PRESETS["gravel"], radius_m=0.3, spread=0.0, dt_s=1 / 60,
+                        bucket=DEFAULT_BUCKET, seed=0)
+    try:
+        # The bucket drags along y = 2 m, its lip 0.5 m into the bed.
+        poses = BucketPose(np.array([[x, 2.0, 1.0] for x in np.linspace(1.0, 4.0, 7)]),
+                           np.zeros(7), np.zeros(7), np.zeros(7))
+        c = scene.positions()
+        active = active_region(c, poses, DEFAULT_BUCKET, margin_m=1.0, depth_m=0.2)
+        far = (c[:, 0] > 6.0) | (c[:, 1] > 5.0)  # more than 1 m beyond the body's ground, every way
+        deep = c[:, 2] < 1.0 - 0.2  # the lip (the lowest point of the level bucket) is at 1 m
+        assert active.any() and not active[far | deep].any()
+        assert active[(np.abs(c[:, 1] - 2.0) < 1.0) & (np.abs(c[:, 0] - 2.5) < 1.0) & ~deep].all()
+        scene.set_active(active)
+        scene.step(30)
+        moved = np.linalg.norm(scene.positions() - c, axis=1)
+        assert np.all(moved[~active] == 0.0)
+        assert moved[active].max() > 0.0  # the simulated ones settle
+    finally:
+        scene.close()

@@ -33,7 +33,7 @@ from wam.geometry.grid import HeightGrid
 from wam.geometry.particles import loaded_mask
 from wam.geometry.raster import rasterize_top_surface
 
-from .materials import PACKING_FRACTION, sphere_material
+from .materials import PACKING_FRACTION, SOLVER_ITERATIONS, sphere_material
 from .scene import SphereScene, quaternion_wxyz
 
 __all__ = ["SUFFIX", "SimConfig", "active_region", "simulate_episode"]
@@ -50,7 +50,7 @@ class SimConfig:
     section_m: float = 10.0
     dt_s: float = 1.0 / 60.0
     frame_dt_s: float = 0.1
-    solver_iterations: int = 30
+    solver_iterations: int = SOLVER_ITERATIONS  # the calibration's: its cones come to rest
     settle_max_s: float = 3.0
     settle_speed_m_s: float = 0.1
     dwell_s: float = 0.6  # standing spell written before every scoop (the profile's dwell_s is 0.5)

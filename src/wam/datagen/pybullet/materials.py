@@ -2,9 +2,10 @@
 
 Rigid spheres have no cohesion, so the angle at which a slumped pile comes to rest is set by the
 contact friction and, above all, by rolling friction (smooth spheres with sliding friction alone
-stand at ~20 degrees whatever the friction). :data:`REPOSE_CALIBRATION` is the measured settled
-flank angle of a slumped cone against the dimensionless rolling-friction coefficient at one sliding
-friction (``python -m wam.datagen.pybullet.calibrate``, docs/chrono.md); each preset takes the
+stand at ~20 degrees whatever the friction). :data:`REPOSE_CALIBRATION` is the measured flank angle
+at rest of a slumped cone against the dimensionless rolling-friction coefficient at one sliding
+friction and :data:`SOLVER_ITERATIONS` contact-solver iterations (``python -m
+wam.datagen.pybullet.calibrate``, docs/chrono.md); each preset takes the
 coefficient interpolated at its MinSlope repose angle.
 """
 
@@ -16,20 +17,26 @@ import numpy as np
 
 from wam.datagen.minslope.materials import MATERIALS, Material
 
-__all__ = ["PACKING_FRACTION", "PYBULLET_PRESETS", "REPOSE_CALIBRATION", "SphereMaterial", "sphere_material"]
+__all__ = ["PACKING_FRACTION", "PYBULLET_PRESETS", "REPOSE_CALIBRATION", "SOLVER_ITERATIONS",
+           "SphereMaterial", "sphere_material"]
 
 # Random packing of near-monodisperse spheres (physics.md: 0.55-0.64): the bulk density of a preset
 # over this gives the spheres' solid density, and the converter's loaded volume uses it back.
 PACKING_FRACTION = 0.6
 SLIDING_FRICTION = 0.6
-# (rolling-friction coefficient, settled flank angle [deg]) at SLIDING_FRICTION, radius 0.18 m +- 10 %,
-# 30 solver iterations, after 9 s of settling: ``python -m wam.datagen.pybullet.calibrate`` (docs/chrono.md).
+# (rolling-friction coefficient, flank angle [deg] at rest) at SLIDING_FRICTION, radius 0.18 m +- 10 %,
+# SOLVER_ITERATIONS: ``python -m wam.datagen.pybullet.calibrate`` (docs/chrono.md). Below 0.05 the cones
+# never come to rest (they keep flowing slowly; the angle is the one after 13 s).
+SOLVER_ITERATIONS = 100
 REPOSE_CALIBRATION: tuple[tuple[float, float], ...] = (
-    (0.01, 31.4),
-    (0.02, 34.4),
-    (0.1, 36.2),
-    (0.3, 37.1),
-    (1.0, 38.3),
+    (0.005, 27.7),
+    (0.01, 33.6),
+    (0.02, 35.7),
+    (0.05, 37.1),
+    (0.1, 37.6),
+    (0.3, 39.5),
+    (1.0, 39.9),
+    (3.0, 40.8),
 )
 
 

@@ -19,7 +19,7 @@ from wam.datagen.particle_piles import PARK_HEIGHT_M
 from wam.geometry.bucket import Bucket, BucketPose
 from wam.geometry.grid import HeightGrid
 
-from .materials import SphereMaterial
+from .materials import SOLVER_ITERATIONS, SphereMaterial
 
 __all__ = ["SphereScene", "close_packed_centres", "quaternion_wxyz"]
 
@@ -79,7 +79,8 @@ class SphereScene:
     """
 
     def __init__(self, terrain: HeightGrid, *, material: SphereMaterial, radius_m: float, spread: float,
-                 dt_s: float, bucket: Bucket, seed: int, walls: bool = True, solver_iterations: int = 30):
+                 dt_s: float, bucket: Bucket, seed: int, walls: bool = True,
+                 solver_iterations: int = SOLVER_ITERATIONS):
         import pybullet as p
 
         self.p = p
@@ -91,8 +92,9 @@ class SphereScene:
         cid = self.client
         p.setGravity(0.0, 0.0, -9.81, physicsClientId=cid)
         p.setTimeStep(self.dt_s, physicsClientId=cid)
-        # Resting spheres creep into a flow with Bullet's default 10 iterations (a 50 degree cone of
-        # 0.18 m spheres spreads to 15 degrees); 30 hold it (docs/chrono.md).
+        # Resting spheres creep with too few iterations: at Bullet's default 10 a 50 degree cone of
+        # 0.18 m spheres spreads to 15 degrees, at 30 it keeps flowing at ~1 cm/s and loses ~0.3
+        # degrees a second; at 100 it comes to rest (docs/chrono.md).
         iterations = int(solver_iterations)
         p.setPhysicsEngineParameter(numSolverIterations=iterations, deterministicOverlappingPairs=1,
                                     enableConeFriction=0, physicsClientId=cid)
@@ -224,10 +226,12 @@ class SphereScene:
             self.time_s += self.dt_s
 
     def settle(self, *, max_time_s: float, speed_m_s: float = 0.05, check_every: int = 6,
-               on_check: Callable[[], None] | None = None) -> float:
+               on_check: Callable[[], None] | None = None, quantile: float = 1.0) -> float:
         """Step until no simulated sphere is faster than ``speed_m_s`` or ``max_time_s`` passed; returns [s].
 
-        ``on_check`` runs after every ``check_every`` steps (the frame recorder).
+        With ``quantile`` below 1 the test is on that quantile of the speeds (a few spheres rattling
+        on the surface do not hold it up). ``on_check`` runs after every ``check_every`` steps (the
+        frame recorder).
         """
         t0 = self.time_s
         while self.time_s - t0 < max_time_s - 1e-9:
@@ -235,7 +239,7 @@ class SphereScene:
             if on_check is not None:
                 on_check()
             v = self.velocities(self.active)
-            if not len(v) or float(np.linalg.norm(v, axis=1).max()) < speed_m_s:
+            if not len(v) or float(np.quantile(np.linalg.norm(v, axis=1), quantile)) < speed_m_s:
                 break
         return self.time_s - t0
 
