@@ -148,3 +148,15 @@ def test_a_scoop_simulates_the_spheres_near_the_bucket_and_holds_the_rest():
         assert moved[active].max() > 0.0  # the simulated ones settle
     finally:
         scene.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", ["gravel", "moist_sand"])
+def test_the_steep_presets_come_to_rest_at_their_angle(preset):
+    from wam.datagen.pybullet.calibrate import measure_repose_angle
+    from wam.datagen.pybullet.materials import PYBULLET_PRESETS
+
+    mat = PYBULLET_PRESETS[preset]
+    m = measure_repose_angle(mat)
+    assert m.at_rest
+    assert m.angle_deg == pytest.approx(mat.repose_angle_deg, abs=1.5)  # cones scatter by ~0.6 degrees
