@@ -62,11 +62,13 @@ def test_converted_labels_match_the_simulation_and_close_with_the_maps(episode, 
     assert a["volume"][0] > 0.0
     np.testing.assert_allclose(a["action"][0], meta["actions"][0])
     assert a["split"][0] == {"train": 0, "val": 1, "test": 2}[meta["split"]]
-    # The cut lowers the mapped surface. How closely the drop matches the load depends on the bed's
-    # loosening and on spheres pushed out of the ROI; docs/chrono.md gives the closure measured at
-    # the default 0.18 m spheres (this test's 0.3 m spheres are too coarse for a figure).
-    drop = -float(np.nansum(a["delta_h"][0])) * 0.04
-    assert drop > 0.0
+    # The cut lowers the mapped surface where the bucket dug. How closely the drop matches the load
+    # depends on the bed's loosening and on spheres pushed aside (cells beside the cut may rise);
+    # docs/chrono.md gives the closure measured at the default 0.18 m spheres (this test's 0.3 m
+    # spheres are too coarse for a figure).
+    dug = a["dig_depth"][0] > 0
+    assert dug.any()
+    assert float(np.nansum(a["delta_h"][0][dug])) < 0.0
 
 
 def test_resume_skips_complete_folders_and_committed_episodes(episode, tmp_path):
@@ -117,3 +119,44 @@ def test_rolling_friction_raises_the_repose_angle():
     held = measure_repose_angle(replace(base, rolling_friction=0.3))
     assert held.angle_deg > 33.0
     assert held.peak_height_m > 1.5 * free.peak_height_m
+
+
+def test_a_scoop_simulates_the_spheres_near_the_bucket_and_holds_the_rest():
+    from wam.datagen.pybullet.episode import active_region
+    from wam.datagen.pybullet.materials import PYBULLET_PRESETS
+    from wam.datagen.pybullet.scene import SphereScene
+    from wam.geometry.bucket import DEFAULT_BUCKET, BucketPose
+    from wam.geometry.grid import HeightGrid
+
+    bed = HeightGrid(np.full((30, 30), 1.5), 0.0, 0.0, 0.3)  # a 9 m x 9 m slab, 1.5 m deep
+    scene = SphereScene(bed, material=PYBULLET_PRESETS["gravel"], radius_m=0.3, spread=0.0, dt_s=1 / 60,
+                        bucket=DEFAULT_BUCKET, seed=0)
+    try:
+        # The bucket drags along y = 2 m, its lip 0.5 m into the bed.
+        poses = BucketPose(np.array([[x, 2.0, 1.0] for x in np.linspace(1.0, 4.0, 7)]),
+                           np.zeros(7), np.zeros(7), np.zeros(7))
+        c = scene.positions()
+        active = active_region(c, poses, DEFAULT_BUCKET, margin_m=1.0, depth_m=0.2)
+        far = (c[:, 0] > 6.0) | (c[:, 1] > 5.0)  # more than 1 m beyond the body's ground, every way
+        deep = c[:, 2] < 1.0 - 0.2  # the lip (the lowest point of the level bucket) is at 1 m
+        assert active.any() and not active[far | deep].any()
+        assert active[(np.abs(c[:, 1] - 2.0) < 1.0) & (np.abs(c[:, 0] - 2.5) < 1.0) & ~deep].all()
+        scene.set_active(active)
+        scene.step(30)
+        moved = np.linalg.norm(scene.positions() - c, axis=1)
+        assert np.all(moved[~active] == 0.0)
+        assert moved[active].max() > 0.0  # the simulated ones settle
+    finally:
+        scene.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", ["gravel", "moist_sand"])
+def test_the_steep_presets_come_to_rest_at_their_angle(preset):
+    from wam.datagen.pybullet.calibrate import measure_repose_angle
+    from wam.datagen.pybullet.materials import PYBULLET_PRESETS
+
+    mat = PYBULLET_PRESETS[preset]
+    m = measure_repose_angle(mat)
+    assert m.at_rest
+    assert m.angle_deg == pytest.approx(mat.repose_angle_deg, abs=1.5)  # cones scatter by ~0.6 degrees
