@@ -1,11 +1,12 @@
 """Repose-angle calibration of the sphere materials: slump a steep cone of spheres, fit the settled flank.
 
 The protocol of the MPM domain (:mod:`wam.datagen.mpm.calibrate`, whose cone starts at 45 degrees): a
-cone of ``height_m`` with a 50 degree flank, filled with spheres, slumps on the ground and settles
-(no bucket, no walls); the flank angle is the least-squares slope of the top surface over the cells
-between 20 % and 80 % of the settled peak height. Measured at rest: after a second of slumping the cone is stepped until 99 % of its spheres
-are slower than ``rest_speed_m_s`` (5 mm/s; the rest are single spheres rattling on the flank) or
-``settle_s`` have passed; a cone that never meets the test is reported as not at rest.
+cone of ``height_m`` with a 50 degree flank, filled with spheres, slumps on the ground and settles (no
+bucket, no walls); the flank angle is the least-squares slope of the top surface over the cells between
+20 % and 80 % of the settled peak height. Measured at rest: after a second of slumping the cone is
+stepped until 99 % of its spheres are slower than ``rest_speed_m_s`` (5 mm/s; the rest are single
+spheres rattling on the flank) or ``settle_s`` have passed; a cone that never meets the test is reported
+as not at rest.
 
     python -m wam.datagen.pybullet.calibrate 0 0.1 0.2 0.4      # the table of REPOSE_CALIBRATION
     python -m wam.datagen.pybullet.calibrate --presets           # every preset as used
