@@ -152,7 +152,9 @@ def test_a_store_of_another_generator_version_is_not_resumed(serial_store, tmp_p
     old = tmp_path / "old"
     shutil.copytree(out, old)
     meta = json.loads((old / "zarr.json").read_text())
-    del meta["attributes"]["provenance"]["generator_version"]  # a store from before the version
+    provenance = json.loads(meta["attributes"]["provenance"])
+    del provenance["generator_version"]  # a store from before the version
+    meta["attributes"]["provenance"] = json.dumps(provenance)
     (old / "zarr.json").write_text(json.dumps(meta))
     assert "generator_version" not in SampleStore.open(old).provenance
     with pytest.raises(InputError, match="generator version 1"):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import subprocess
@@ -13,6 +12,7 @@ import pytest
 from tests.schemas.test_corruption import CHUNK, CORRUPTIONS, R, _attrs
 
 from wam.errors import StoreError
+from wam.schemas.store import SampleStore
 from wam.schemas.synthetic import write_synthetic_store
 from wam.schemas.validate import check_store
 
@@ -64,8 +64,10 @@ def test_refuses_in_one_line(store, kind):
 def test_refuses_a_norm_from_another_store(store, tmp_path):
     other = tmp_path / "other.zarr"
     write_synthetic_store(other, n_episodes=6, n=4, roi_cells=R, chunk_samples=CHUNK, seed=8)
-    attrs = json.loads((other / "zarr.json").read_text())["attributes"]
-    _attrs(store, lambda a: a.update(norm=attrs["norm"], norm_accumulator=attrs["norm_accumulator"]))
+    attrs = SampleStore.open(other).attrs
+    shutil.copy(other / "stats.json", store / "stats.json")
+    digest = attrs["norm_accumulator_digest"]
+    _attrs(store, lambda a: a.update(norm=attrs["norm"], norm_accumulator_digest=digest))
     with pytest.raises(StoreError, match="train split"):
         check_store(store)
 

@@ -16,7 +16,9 @@ import numpy as np
 import pytest
 import zarr
 
+from wam.schemas.sample import ARRAYS
 from wam.schemas.store import SampleStore, StoreWriter
+from wam.schemas.store.attributes import decode_attrs, encode_attrs, load_accumulator, write_accumulator
 from wam.schemas.synthetic import write_synthetic_store
 from wam.schemas.validate import KINDS, validate_store
 
@@ -44,7 +46,23 @@ def _root(p, edit):
 
 
 def _attrs(p, edit):
-    _root(p, lambda m: edit(m["attributes"]))
+    """Edit the root attributes as wam reads them (nested), stored back flat."""
+
+    def nested(m):
+        a = decode_attrs(m["attributes"])
+        edit(a)
+        m["attributes"] = encode_attrs(a)
+
+    _root(p, nested)
+
+
+def _stale_accumulator(p):
+    """A well-formed accumulator, named by the root, that is not the train split's."""
+    raw = json.loads((p / "zarr.json").read_text())["attributes"]
+    acc = load_accumulator(p, raw)
+    acc["mean"][0] += 0.05
+    digest = write_accumulator(p, acc, None, durable=False)
+    _attrs(p, lambda a: a.update(norm_accumulator_digest=digest))
 
 
 def _own_and_consolidated(p, name, edit):
@@ -121,7 +139,7 @@ def _copy_train_episode_into_test(p):
     t = s.episodes_table()
     e = int(np.flatnonzero(t["split"] == 0)[0])
     a, k = int(t["first_sample"][e]), int(t["n_samples"][e])
-    samples = {name: s.read(name, slice(a, a + k)) for name in s._group.array_keys()}
+    samples = {name: s.read(name, slice(a, a + k)) for name in ARRAYS}
     for name in ("split", "digest", "episode"):
         samples.pop(name)
     context = {"geometry_id": "copy", "material": {"friction_deg": 1.0}}
@@ -172,6 +190,7 @@ CORRUPTIONS = {
     ),
     "chunks_inconsistent": lambda p: _replace(p, "step", _read(p, "step"), (4,)),
     "unknown_array": _extra_array,
+    "coordinate_invalid": _set("x", 0, 5.0),
     "chunk_missing": lambda p: (p / "action" / "c" / "1" / "0").unlink(),
     "chunk_corrupt": _flip_byte,
     "committed_inconsistent": _bump_committed,
@@ -201,9 +220,7 @@ CORRUPTIONS = {
     "roi_pose_not_finite": _set("roi_pose", (6, 1), np.inf),
     "step_negative": _set("step", 6, -1),
     "norm_stale": lambda p: _attrs(p, lambda a: a["norm"]["mean"].__setitem__(0, a["norm"]["mean"][0] + 0.5)),
-    "norm_accumulator_stale": lambda p: _attrs(
-        p, lambda a: a["norm_accumulator"]["mean"].__setitem__(0, a["norm_accumulator"]["mean"][0] + 0.05)
-    ),
+    "norm_accumulator_stale": _stale_accumulator,
     "norm_invalid": lambda p: _attrs(p, lambda a: a["norm"]["std"].__setitem__(1, -1.0)),
 }
 

@@ -57,7 +57,7 @@ def _child(path: Path, kill: tuple[int, int] = (-1, 0), cfg: dict = CFG) -> subp
 
 def _committed(path: Path) -> int:
     try:
-        return int(json.loads((path / "zarr.json").read_text())["attributes"]["committed"]["n_episodes"])
+        return int(json.loads((path / "zarr.json").read_text())["attributes"]["committed_n_episodes"])
     except (FileNotFoundError, json.JSONDecodeError, KeyError):
         return 0
 

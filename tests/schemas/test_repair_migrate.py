@@ -1,4 +1,4 @@
-"""``wam validate --repair`` re-derives what it can and says so; ``wam migrate`` updates a 1.0 store."""
+"""``wam validate --repair`` re-derives what it can and says so; ``wam migrate`` updates older stores."""
 
 from __future__ import annotations
 
@@ -15,10 +15,11 @@ from wam.errors import StoreError
 from wam.schemas.repair import migrate_store, repair_store
 from wam.schemas.stats import norm_close
 from wam.schemas.store import SampleStore, StoreWriter, resplit
-from wam.schemas.synthetic import write_synthetic_store
+from wam.schemas.synthetic import synthetic_context, synthetic_episode, write_synthetic_store
 from wam.schemas.validate import check_store, validate_store
 
-V1 = Path(__file__).parent / "data" / "store-v1.0.tar.gz"  # written by wam with schema 1.0
+# Written by wam with schema 1.0 and 2.0: 5 episodes of 3 samples, R = 8, chunks of 4, then resplit(seed=3).
+OLD = {v: Path(__file__).parent / "data" / f"store-v{v}.tar.gz" for v in ("1.0", "2.0")}
 
 
 @pytest.fixture
@@ -72,33 +73,52 @@ def test_a_good_store_needs_no_repair(store):
     assert repair_store(store) == []
 
 
-def _v1(tmp_path) -> Path:
-    with tarfile.open(V1) as tar:
+def test_a_lost_stats_file_is_reported_refused_by_the_writer_and_repaired(store):
+    good = SampleStore.open(store).attrs["norm"]
+    (store / "stats.json").unlink()
+    [v] = validate_store(store)
+    assert v.kind == "norm_accumulator_stale" and "stats.json" in v.message
+    with pytest.raises(StoreError, match=r"stats\.json"):
+        check_store(store)
+    with pytest.raises(StoreError, match="--repair"), StoreWriter.resume(store) as w:
+        w.append_episode(50, _episode(), context=synthetic_context(50))
+    assert any("recomputed the norm" in line for line in repair_store(store))
+    assert validate_store(store) == [] and SampleStore.open(store).attrs["norm"] == good
+
+
+def _episode():
+    return synthetic_episode(np.random.default_rng(50), 2, R, episode_id=50)
+
+
+def _old(tmp_path, version) -> Path:
+    with tarfile.open(OLD[version]) as tar:
         tar.extractall(tmp_path, filter="data")
-    return tmp_path / "v1.zarr"
+    return tmp_path / f"v{version[0]}.zarr"
 
 
-def test_old_store_names_what_to_run(tmp_path):
-    path = _v1(tmp_path)
+@pytest.mark.parametrize("version", sorted(OLD))
+def test_old_store_names_what_to_run(tmp_path, version):
+    path = _old(tmp_path, version)
     [v] = validate_store(path)
-    assert v.kind == "schema_version_old" and "wam migrate STORE" in v.message
+    assert v.kind == "schema_version_old" and f"schema_version {version}" in v.message
+    assert "wam migrate STORE" in v.message
     with pytest.raises(StoreError, match="wam migrate"):
         SampleStore.open(path)
     with pytest.raises(StoreError, match="wam migrate"):
         check_store(path)
 
 
-def test_migrate_equals_a_store_written_by_the_current_writer(tmp_path):
-    path = _v1(tmp_path)
+@pytest.mark.parametrize("version", sorted(OLD))
+def test_migrate_equals_a_store_written_by_the_current_writer(tmp_path, version):
+    path = _old(tmp_path, version)
     old = json.loads((path / "zarr.json").read_text())["attributes"]
     message = migrate_store(path)
-    assert "1.0 -> 2.0" in message and validate_store(path) == []
-    # The 1.0 store was written as 5 episodes of 3 samples, R = 8, chunks of 4, then resplit(seed=3).
+    assert f"{version} -> 3.0" in message and validate_store(path) == []
     fresh = tmp_path / "fresh.zarr"
     write_synthetic_store(fresh, n_episodes=5, n=3, roi_cells=8, chunk_samples=4)
     resplit(fresh, seed=3)
     a, b = SampleStore.open(path), SampleStore.open(fresh)
-    stats = ("norm", "norm_accumulator")
+    stats = ("norm", "norm_accumulator_digest")
     assert {k: v for k, v in a.attrs.items() if k not in stats} == {
         k: v for k, v in b.attrs.items() if k not in stats
     }
@@ -111,7 +131,7 @@ def test_migrate_equals_a_store_written_by_the_current_writer(tmp_path):
 
 
 def test_migrated_store_resumes(tmp_path):
-    path = _v1(tmp_path)
+    path = _old(tmp_path, "2.0")
     migrate_store(path)
     with StoreWriter.resume(path) as w:
         assert w.n_episodes == 5
@@ -127,7 +147,7 @@ def test_cli_repair_says_what_it_did_and_migrate_names_the_versions(store, tmp_p
     assert main(["validate", "--repair", str(store)]) == 0
     out = capsys.readouterr().out
     assert "repair: recomputed the norm from the" in out and ": valid (" in out
-    old = _v1(tmp_path)
+    old = _old(tmp_path, "1.0")
     assert main(["migrate", str(old)]) == 0
-    assert "1.0 -> 2.0" in capsys.readouterr().out
+    assert "1.0 -> 3.0" in capsys.readouterr().out
     assert main(["validate", str(old)]) == 0

@@ -11,6 +11,7 @@ import zarr
 
 import wam.schemas.validate as validate_module
 from wam.schemas.store import SampleStore
+from wam.schemas.store.attributes import decode_attrs, encode_attrs
 from wam.schemas.synthetic import write_synthetic_store
 from wam.schemas.validate import validate_store
 
@@ -36,8 +37,11 @@ def _array(path, name):
 
 
 def _edit_root(path, edit):
+    """Edit the root attributes as wam reads them (nested), stored back flat."""
     meta = json.loads((path / "zarr.json").read_text())
-    edit(meta["attributes"])
+    attrs = decode_attrs(meta["attributes"])
+    edit(attrs)
+    meta["attributes"] = encode_attrs(attrs)
     (path / "zarr.json").write_text(json.dumps(meta))
 
 

@@ -80,6 +80,8 @@ def rebuild_store(
             split_seed=int(split.get("seed", 0)),
             split_fractions=split.get("fractions", (0.6, 0.2, 0.2)),
             chunk_samples=int(attrs["chunk_samples"]),
+            roi_x_min_m=attrs.get("roi_x_min_m"),  # None (an export of an older store): the ROI convention
+            roi_y_min_m=attrs.get("roi_y_min_m"),
         ) as writer:
             for e, eid in enumerate(np.asarray(table["id"]).tolist()):
                 first, n = int(table["first_sample"][e]), int(table["n_samples"][e])

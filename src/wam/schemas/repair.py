@@ -5,9 +5,11 @@
 own, and recomputes the norm and its accumulator from the train split. It changes no committed sample;
 what it cannot re-derive (a damaged committed chunk, a wrong dtype, a leaking split) stays reported.
 
-:func:`migrate_store` (``wam migrate``) rewrites a schema 1.0 store as the current version: the same
-episodes, splits, context and provenance, appended by the current writer (checksummed chunks, content
-digests), checked array by array against the original before it replaces it.
+:func:`migrate_store` (``wam migrate``) rewrites a store of an older schema version (1.0 or 2.0) as the
+current one: the same episodes, splits, context and provenance, appended by the current writer (what
+each version added: checksummed chunks and content digests in 2.0; flat attributes, ``stats.json``
+and the ``x``/``y`` coordinates in 3.0), checked array by array against the original before it
+replaces it.
 """
 
 from __future__ import annotations
@@ -39,6 +41,11 @@ _REDERIVED = {
     "consolidated_mismatch",
 }
 _MIGRATE_BATCH = 64  # episodes per commit while migrating
+# What each schema version added, as the migration message names it.
+_ADDED_BY = (
+    ("2.0", "checksummed chunks, content digests"),
+    ("3.0", "flat attributes, norm accumulator in stats.json, x/y coordinates in metres"),
+)
 
 
 def _drop_chunks_past(path: Path, n: int, n_episodes: int) -> int:
@@ -178,7 +185,8 @@ def migrate_store(path: str | os.PathLike) -> str:
     finally:
         with contextlib.suppress(OSError):
             shutil.rmtree(new)
+    added = [what for version, what in _ADDED_BY if old.schema_version < version]
     return (
         f"{path}: migrated schema_version {old.schema_version} -> {SCHEMA_VERSION} "
-        f"({old.n} samples, {old.n_episodes} episodes; checksummed chunks, content digests)"
+        f"({old.n} samples, {old.n_episodes} episodes; {'; '.join(added)})"
     )

@@ -13,6 +13,7 @@ import numpy as np
 __all__ = [
     "ARRAYS",
     "CONTENT_ARRAYS",
+    "COORDINATES",
     "SCHEMA_VERSION",
     "SPLIT_NAMES",
     "WRITER_ARRAYS",
@@ -22,7 +23,9 @@ __all__ = [
 
 # 2.0: every chunk carries a crc32c checksum, every committed chunk is written (none left to the fill
 # value) and each sample has a content ``digest``.
-SCHEMA_VERSION = "2.0"
+# 3.0: flat, netCDF-serialisable root attributes; the norm accumulator in ``stats.json``; ``x``/``y``
+# coordinate arrays in metres; UDUNITS unit strings.
+SCHEMA_VERSION = "3.0"
 
 
 @dataclass(frozen=True)
@@ -38,6 +41,9 @@ class ArraySpec:
         description: What the array holds.
         flags: ``(value, meaning)`` pairs of a coded array (stored as CF ``flag_values`` and
             ``flag_meanings`` attributes).
+        columns: ``(name, units)`` of each entry of the last axis, for an array whose columns have
+            different units (``roi_pose``): stored as ``column_names`` and ``column_units`` instead of
+            one ``units``, since no UDUNITS string covers metres and radians together.
     """
 
     name: str
@@ -47,10 +53,18 @@ class ArraySpec:
     description: str
     fixed: tuple[tuple[str, int], ...] = ()
     flags: tuple[tuple[int, str], ...] = ()
+    columns: tuple[tuple[str, str], ...] = ()
 
     def attributes(self) -> dict:
         """The array's own zarr attributes: units, description and, for a coded array, its flags."""
-        attrs: dict = {"units": self.units, "long_name": self.description}
+        if self.columns:
+            attrs: dict = {
+                "long_name": self.description,
+                "column_names": " ".join(n for n, _ in self.columns),
+                "column_units": " ".join(u for _, u in self.columns),
+            }
+        else:
+            attrs = {"units": self.units, "long_name": self.description}
         if self.flags:
             attrs["flag_values"] = [v for v, _ in self.flags]
             attrs["flag_meanings"] = " ".join(m for _, m in self.flags)
@@ -65,8 +79,13 @@ _FLAGS = {
 }
 
 
+_COLUMNS = {"roi_pose": (("x", "m"), ("y", "m"), ("heading", "rad"))}
+
+
 def _spec(name, dtype, dims, units, description, fixed=()):
-    return ArraySpec(name, np.dtype(dtype), dims, units, description, fixed, _FLAGS.get(name, ()))
+    return ArraySpec(
+        name, np.dtype(dtype), dims, units, description, fixed, _FLAGS.get(name, ()), _COLUMNS.get(name, ())
+    )
 
 
 ARRAYS: dict[str, ArraySpec] = {
@@ -101,6 +120,15 @@ ARRAYS: dict[str, ArraySpec] = {
               "content digest of the sample (blake2b, 8 bytes, of every array but episode, step, split and "
               "digest): equal digests are the same scoop"),
     )
+}
+
+# Coordinate arrays of the ROI axes: cell centres in the ROI frame (the world frame for Global-60),
+# written once at store creation so xarray labels ``x`` and ``y`` in metres.
+COORDINATES: dict[str, ArraySpec] = {
+    "x": ArraySpec("x", np.dtype("float64"), ("x",), "m",
+                   "x of the cell centre in the ROI frame (along the approach heading)"),
+    "y": ArraySpec("y", np.dtype("float64"), ("y",), "m",
+                   "y of the cell centre in the ROI frame (to the left of the approach heading)"),
 }
 
 # Arrays the store writer derives (an episode never gives them).

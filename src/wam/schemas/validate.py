@@ -7,15 +7,15 @@ One ``_check_*`` per section, in order; each adds what it learns to a :class:`_S
   name, ``committed`` a count, no interrupted resplit;
 - arrays: every array of the schema has its own readable ``zarr.json`` with the schema's dtype,
   dimension names, shape for R, chunk shape and checksummed codecs; the consolidated metadata (what
-  readers such as xarray use) agrees with it and gives the committed count; one chunk length; no
-  unknown arrays;
+  readers such as xarray use) agrees with it and gives the committed count; one chunk length; the
+  ``x``/``y`` coordinates give the ROI cell centres; no unknown arrays;
 - chunks: every committed chunk file exists (a deleted one would read back as fill values);
 - episode table: consistent with the committed marker;
 - values (the committed samples ``[0:n]``, block by block, so memory stays bounded): every chunk
   passes its checksum and decodes, the per-sample invariants of :mod:`wam.schemas.invariants`,
   ``split`` in {0, 1, 2} and group-disjoint, the samples agree with the episode table, each stored
   ``digest`` equals the sample's content, and no content appears in two splits;
-- norm: the stored ``norm`` and accumulator equal those computed from the train split, with
+- norm: the stored ``norm`` and accumulator (``stats.json``) equal those computed from the train split, with
   positive std and ``s_V`` from the store's ``bucket_capacity_m3``.
 
 Each violation names its kind (:data:`KINDS`), the first few sample indices and the total count.
@@ -38,8 +38,9 @@ from wam.errors import StoreError
 from wam.progress import progress_bar
 from wam.schemas.digest import sample_digests
 from wam.schemas.invariants import MAX_LISTED, SAMPLE_KINDS, Violation, check_samples, merge_violations
-from wam.schemas.sample import ARRAYS, array_shape
+from wam.schemas.sample import ARRAYS, COORDINATES, array_shape
 from wam.schemas.stats import NORM_INPUTS, NormAccumulator, norm_close
+from wam.schemas.store.attributes import STATS_FILE, decode_attrs, load_accumulator
 from wam.schemas.store.integrity import committed_problem, locate_read_error
 from wam.schemas.store.layout import (
     EPISODE_COLUMNS,
@@ -48,6 +49,7 @@ from wam.schemas.store.layout import (
     MIGRATABLE_SCHEMA_VERSIONS,
     chunk_count,
     chunk_file,
+    coordinate_values,
     schema_version_problem,
 )
 
@@ -59,10 +61,11 @@ REQUIRED_ATTRS = (
     "resolution_m",
     "roi_size_m",
     "roi_cells",
+    "roi_x_min_m",
+    "roi_y_min_m",
     "bucket_capacity_m3",
     "tau_h_m",
     "norm",
-    "norm_accumulator",
     "provenance",
     "committed",
 )
@@ -88,6 +91,7 @@ KINDS: dict[str, str] = {
     "consolidated_mismatch": "the consolidated metadata disagrees with the array's own (dtype, chunks, ...)",
     "chunks_inconsistent": "arrays use different chunk lengths along the sample axis",
     "unknown_array": "an array that is not in the schema",
+    "coordinate_invalid": "an x/y coordinate array is missing or does not give the ROI cell centres",
     "chunk_missing": "a committed chunk file is missing (it would read as fill values)",
     "chunk_corrupt": "a chunk fails its checksum or cannot be decoded",
     "committed_inconsistent": "the committed marker disagrees with the arrays or the episode table",
@@ -98,7 +102,7 @@ KINDS: dict[str, str] = {
     "digest_mismatch": "a sample's content differs from its stored digest",
     **SAMPLE_KINDS,
     "norm_stale": "the stored norm differs from the one computed from the train split",
-    "norm_accumulator_stale": "the stored norm accumulator differs from the train split",
+    "norm_accumulator_stale": "the norm accumulator (stats.json) is missing or differs from the train split",
     "norm_invalid": "the norm has a non-positive std or an s_V other than the bucket capacity",
 }
 _BLOCK_BYTES = 64 << 20  # bytes of all arrays read at once
@@ -154,24 +158,29 @@ def _check_root(s: _Store) -> list[Violation]:
         s.stop = True
         what = err if root is None else "not a zarr v3 group"
         return [Violation("zarr_json_invalid", f"{s.path / 'zarr.json'} is {what}")]
-    s.root, s.attrs = root, root.get("attributes") or {}
+    raw = root.get("attributes") or {}
+    s.root, s.attrs = root, decode_attrs(raw)
+    acc = load_accumulator(s.path, raw)
+    if acc is not None:
+        s.attrs["norm_accumulator"] = acc
     return []
 
 
 def _check_attrs(s: _Store, *, domain: str | None = None) -> list[Violation]:
     out: list[Violation] = []
     attrs = s.attrs
+    version = attrs.get("schema_version")
+    if "schema_version" in attrs and version not in KNOWN_SCHEMA_VERSIONS:
+        # An older store has another set of attributes: name only the version and what to run.
+        kind = "schema_version_old" if version in MIGRATABLE_SCHEMA_VERSIONS else "schema_version_unknown"
+        s.stop = True
+        return [Violation(kind, schema_version_problem(version))]
     missing = [k for k in REQUIRED_ATTRS if k not in attrs]
     if missing:
         out.append(Violation("attrs_missing", f"group attributes missing: {missing}"))
         if "committed" in missing or "roi_cells" in missing:
             s.stop = True
             return out
-    version = attrs.get("schema_version")
-    if "schema_version" in attrs and version not in KNOWN_SCHEMA_VERSIONS:
-        kind = "schema_version_old" if version in MIGRATABLE_SCHEMA_VERSIONS else "schema_version_unknown"
-        s.stop = True
-        return [*out, Violation(kind, schema_version_problem(version))]
     name = attrs.get("domain")
     if "domain" in attrs and not (isinstance(name, str) and _DOMAIN.match(name)):
         out.append(Violation("domain_invalid", f"domain {name!r} is not a lower-case name"))
@@ -272,9 +281,45 @@ def _check_arrays(s: _Store) -> list[Violation]:
             s.healthy[name] = arr
     if len(set(s.chunk_lengths.values())) > 1:
         out.append(Violation("chunks_inconsistent", f"sample-axis chunk lengths differ: {s.chunk_lengths}"))
+    out += _check_coordinates(s, consolidated)
     for entry in sorted(os.listdir(path)):
-        if (path / entry / "zarr.json").is_file() and entry not in ARRAYS and entry != EPISODE_GROUP:
+        known = entry in ARRAYS or entry in COORDINATES or entry == EPISODE_GROUP
+        if (path / entry / "zarr.json").is_file() and not known:
             out.append(Violation("unknown_array", f"{entry!r} is not an array of the schema"))
+    return out
+
+
+def _check_coordinates(s: _Store, consolidated: dict) -> list[Violation]:
+    """``x`` and ``y`` exist, in the consolidated metadata too, and give the cell centres of the ROI."""
+    try:
+        want = coordinate_values(s.attrs)
+    except (KeyError, TypeError, ValueError):
+        return []  # the attributes are reported as missing or invalid
+    out = []
+    for name, spec in COORDINATES.items():
+        try:
+            arr = _open(s.path, name)
+        except Exception as exc:  # missing or unreadable metadata: zarr raises many kinds
+            problem = f"coordinate {name!r} cannot be opened ({type(exc).__name__})"
+            out.append(Violation("coordinate_invalid", problem))
+            continue
+        try:
+            values = arr[:]
+        except Exception as exc:  # a chunk failing its checksum or decoding
+            problem = f"array {name!r}: chunk 0 cannot be read: {type(exc).__name__}: {exc}"
+            out.append(Violation("chunk_corrupt", problem))
+            continue
+        if values.shape != want[name].shape or not np.allclose(values, want[name], rtol=0, atol=1e-9):
+            out.append(
+                Violation(
+                    "coordinate_invalid",
+                    f"coordinate {name!r} does not give the {len(want[name])} cell centres from "
+                    f"roi_{name}_min_m = {s.attrs.get(f'roi_{name}_min_m')} m",
+                )
+            )
+        elif (consolidated.get(name) or {}).get("dimension_names") != list(spec.dims):
+            problem = f"coordinate {name!r} is not in the consolidated metadata"
+            out.append(Violation("coordinate_invalid", problem))
     return out
 
 
@@ -501,6 +546,14 @@ def _stale(kind: str, what: str, problems: list[str]) -> Violation:
     return Violation(kind, f"{what}: " + "; ".join(problems[:2]) + more, [], len(problems))
 
 
+def _no_accumulator() -> Violation:
+    return Violation(
+        "norm_accumulator_stale",
+        f"{STATS_FILE} does not hold the norm accumulator the store names (missing, unreadable or "
+        "changed; the next append would fail)",
+    )
+
+
 def _check_norm(s: _Store) -> list[Violation]:
     out = _norm_problems(s)
     if s.train_acc is None or not isinstance(s.attrs.get("norm"), dict):
@@ -509,7 +562,9 @@ def _check_norm(s: _Store) -> list[Violation]:
     problems = norm_close(s.attrs["norm"], fresh)
     if problems:
         out.append(_stale("norm_stale", "stored norm differs from the train split", problems))
-    if "norm_accumulator" in s.attrs:
+    if "norm_accumulator" not in s.attrs:
+        out.append(_no_accumulator())
+    else:
         try:
             from_acc = NormAccumulator.from_dict(s.attrs["norm_accumulator"]).norm(
                 bucket_capacity_m3=s.capacity, tau_h_m=s.attrs.get("tau_h_m")
@@ -536,6 +591,8 @@ def _check_norm_cheap(s: _Store) -> list[Violation]:
     norm = s.attrs.get("norm")
     if out or not isinstance(norm, dict):
         return out
+    if "norm_accumulator" not in s.attrs:
+        return [_no_accumulator()]
     try:
         from_acc = NormAccumulator.from_dict(s.attrs["norm_accumulator"]).norm(
             bucket_capacity_m3=s.capacity, tau_h_m=s.attrs.get("tau_h_m")

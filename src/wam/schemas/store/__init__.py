@@ -5,12 +5,16 @@ Layout of a store directory (a zarr v3 group on the local file system)::
     zarr.json             group attributes (below) + consolidated metadata of every array
     height/ normals/ ...  the arrays of :data:`wam.schemas.sample.ARRAYS`, sample axis 0, with
                           ``dimension_names``; one chunk length along the sample axis for all
+    x/ y/                 coordinates of the ROI axes: cell centres in the ROI frame [m]
     episodes/             per-episode table: id, first_sample, n_samples, split, context columns
+    stats.json            the norm's mergeable accumulator (histograms), named by the root
     .wam-writer.lock      flock of the (single) writer
 
-Group attributes: ``schema_version``, ``domain``, ``resolution_m``, ``roi_size_m``, ``roi_cells``,
-``bucket_capacity_m3`` (None when unknown), ``tau_h_m``, ``chunk_samples``, ``split`` (seed, fractions,
-method), ``norm`` (see :mod:`wam.schemas.stats`), ``norm_accumulator`` (its mergeable state),
+Group attributes (as :attr:`SampleStore.attrs` gives them; stored flat, see
+:mod:`wam.schemas.store.attributes`): ``schema_version``, ``domain``, ``resolution_m``, ``roi_size_m``,
+``roi_cells``, ``roi_x_min_m``, ``roi_y_min_m``, ``bucket_capacity_m3`` (None when unknown),
+``tau_h_m``, ``chunk_samples``, ``split`` (seed, fractions, method), ``norm`` (see
+:mod:`wam.schemas.stats`), ``norm_accumulator_digest`` (names the accumulator in ``stats.json``),
 ``provenance`` (generator, version, config, seed, source files), ``context_fields`` and ``committed``
 (``n_samples``, ``n_episodes``, ``last_episode``).
 
@@ -18,7 +22,8 @@ Crash safety. Every file is written atomically (:class:`~wam.schemas.atomic_stor
 A commit (of one episode, or of a batch of them: ``commit_every``) writes the episodes' samples and
 table rows, and only then rewrites the root ``zarr.json`` in one atomic replace carrying the new
 ``committed`` marker, the updated norm and the consolidated metadata (so ``xarray.open_zarr`` and any
-zarr reader also see exactly the committed samples). Readers and the validator look at
+zarr reader also see exactly the committed samples); ``stats.json`` is written just before it and
+keeps the accumulator the previous root names as well. Readers and the validator look at
 ``[0:committed]`` only, so a half-written episode is never visible; a resumed writer truncates the
 arrays back to the marker (resetting the tail of the last partial chunk, so the chunks match those of
 an uninterrupted run byte for byte). A store being created is built in a hidden sibling directory

@@ -15,9 +15,11 @@ import zarr
 from zarr.codecs import BloscCodec, Crc32cCodec
 
 from wam.errors import StoreError
+from wam.geometry.roi import RoiSpec, roi_spec
 from wam.schemas.atomic_store import AtomicLocalStore, atomic_write_bytes
-from wam.schemas.sample import ARRAYS, SCHEMA_VERSION, array_shape
+from wam.schemas.sample import ARRAYS, COORDINATES, SCHEMA_VERSION, array_shape
 from wam.schemas.stats import NormAccumulator
+from wam.schemas.store.attributes import DIGEST_KEY, encode_attrs, write_accumulator
 
 __all__ = [
     "EMPTY_GROUP_DOC",
@@ -30,6 +32,7 @@ __all__ = [
     "chunk_codecs",
     "chunk_count",
     "chunk_file",
+    "coordinate_values",
     "create_store",
     "default_fill_value",
     "empty_rows",
@@ -37,6 +40,7 @@ __all__ = [
     "member_doc",
     "open_group",
     "remove_dead_creations",
+    "roi_origin",
     "row_dtype",
     "sample_chunk_length",
     "schema_version_problem",
@@ -47,7 +51,7 @@ __all__ = [
 
 KNOWN_SCHEMA_VERSIONS = (SCHEMA_VERSION,)
 # Older versions ``wam migrate`` converts to the current one.
-MIGRATABLE_SCHEMA_VERSIONS = ("1.0",)
+MIGRATABLE_SCHEMA_VERSIONS = ("1.0", "2.0")
 EPISODE_GROUP = "episodes"
 EPISODE_COLUMNS: dict[str, str] = {
     "id": "int32",
@@ -110,22 +114,46 @@ def schema_version_problem(version) -> str | None:
     return f"unknown schema_version {version!r} (this wam reads {', '.join(KNOWN_SCHEMA_VERSIONS)})"
 
 
-def write_root(root: Path, attrs: Mapping, members: Mapping[str, dict], *, durable: bool) -> None:
+def roi_origin(roi_cells: int, resolution_m: float) -> tuple[float, float]:
+    """Lower x and y edges [m] of the ROI grid in its frame, by the convention of ``wam.geometry.roi``."""
+    spec = roi_spec(int(roi_cells))
+    spec = RoiSpec(int(roi_cells), float(resolution_m), world_fixed=spec.world_fixed)
+    return float(spec.x_min_m), float(spec.y_min_m)
+
+
+def coordinate_values(attrs: Mapping) -> dict[str, np.ndarray]:
+    """The ``x`` and ``y`` coordinate arrays (cell centres [m]) of a store with root ``attrs``."""
+    r, res = int(attrs["roi_cells"]), float(attrs["resolution_m"])
+    centres = (np.arange(r) + 0.5) * res
+    return {"x": float(attrs["roi_x_min_m"]) + centres, "y": float(attrs["roi_y_min_m"]) + centres}
+
+
+def write_root(root: Path, attrs: Mapping, members: Mapping[str, dict], *, durable: bool) -> dict:
     """Write the root ``zarr.json``: attributes and consolidated metadata, in one atomic replace.
+
+    ``attrs`` are the nested attributes; they are stored flat (:func:`encode_attrs`), their
+    ``norm_accumulator`` in ``stats.json``, written first. Returns ``attrs`` with the accumulator's
+    digest, as the root now names it.
 
     ``members`` maps each member's path (``height``, ``episodes/id`` ...) to its metadata document (the
     array's own ``zarr.json`` contents, with the committed shape). The document is dumped with the C
     JSON encoder (no indent): zarr's own serialisation goes through ``dataclasses.asdict`` and the
     pure-Python indenting encoder, ~30 ms per commit at R = 50, paid on every append.
     """
+    attrs = dict(attrs)
+    if "norm_accumulator" in attrs:
+        attrs[DIGEST_KEY] = write_accumulator(
+            root, attrs["norm_accumulator"], attrs.get(DIGEST_KEY), durable=durable
+        )
     doc = {
-        "attributes": dict(attrs),
+        "attributes": encode_attrs(attrs),
         "zarr_format": 3,
         "consolidated_metadata": {"kind": "inline", "must_understand": False, "metadata": dict(members)},
         "node_type": "group",
     }
     data = json.dumps(doc, allow_nan=True).encode()
     atomic_write_bytes(Path(root) / "zarr.json", data, durable=durable)
+    return attrs
 
 
 def member_doc(arr: zarr.Array, *, rows: int | None = None) -> dict:
@@ -188,6 +216,20 @@ def create_store(path: Path, params: dict, *, durable: bool) -> None:
                 compressors=chunk_codecs(spec.dtype),
                 attributes=spec.attributes(),
             )
+            members[name] = member_doc(arr)
+        for name, values in coordinate_values(params).items():
+            spec = COORDINATES[name]
+            arr = group.create_array(
+                name,
+                shape=values.shape,
+                chunks=values.shape,
+                dtype=spec.dtype,
+                dimension_names=spec.dims,
+                fill_value=default_fill_value(spec.dtype),
+                compressors=chunk_codecs(spec.dtype),
+                attributes={**spec.attributes(), "axis": name.upper()},
+            )
+            arr[:] = values
             members[name] = member_doc(arr)
         table = group.create_group(EPISODE_GROUP, attributes={"description": "one row per committed episode"})
         members[EPISODE_GROUP] = EMPTY_GROUP_DOC

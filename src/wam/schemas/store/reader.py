@@ -12,6 +12,7 @@ import zarr
 from wam.errors import StoreError
 from wam.schemas.sample import ARRAYS, SPLIT_NAMES, array_shape
 from wam.schemas.splits import split_code
+from wam.schemas.store.attributes import decode_attrs
 from wam.schemas.store.integrity import arrays_of_version, check_chunks, committed_problem, locate_read_error
 from wam.schemas.store.layout import (
     EPISODE_COLUMNS,
@@ -57,7 +58,7 @@ class SampleStore:
         if not (path / "zarr.json").is_file():
             raise StoreError(f"{path}: zarr.json is missing; not a zarr store")
         group = open_group(path, mode="r", consolidated=True)
-        attrs = dict(group.attrs)
+        attrs = decode_attrs(group.attrs)
         for key in ("schema_version", "domain", "roi_cells", "committed", "norm"):
             if key not in attrs:
                 raise StoreError(f"{path}: not a wam sample store (attribute {key!r} missing)")

@@ -16,9 +16,10 @@ from wam.errors import InputError, StoreError
 from wam.schemas.atomic_store import AtomicLocalStore, WriterLock, remove_stale_temp_files
 from wam.schemas.digest import sample_digests
 from wam.schemas.invariants import check_samples
-from wam.schemas.sample import ARRAYS, SCHEMA_VERSION
+from wam.schemas.sample import ARRAYS, COORDINATES, SCHEMA_VERSION
 from wam.schemas.splits import check_fractions, split_code, split_of_group
 from wam.schemas.stats import NORM_INPUTS, NormAccumulator
+from wam.schemas.store.attributes import decode_attrs, load_accumulator, write_accumulator
 from wam.schemas.store.coerce import coerce_samples, context_kind, flatten_context, jsonable
 from wam.schemas.store.integrity import locate_read_error
 from wam.schemas.store.layout import (
@@ -33,6 +34,7 @@ from wam.schemas.store.layout import (
     fill_rows,
     member_doc,
     open_group,
+    roi_origin,
     sample_chunk_length,
     schema_version_problem,
     store_exists,
@@ -65,6 +67,9 @@ class StoreWriter:
         split_seed: Seed of the per-episode split hash (used when ``append_episode`` gets no split).
         split_fractions: Train, val, test fractions of the hash split.
         chunk_samples: Samples per chunk; default :func:`sample_chunk_length` (~1 MB height chunks).
+        roi_x_min_m: Lower x edge of the ROI grid in its frame [m] (the ``x`` coordinates start half a
+            cell above it); default wam's ROI convention: -1 m for a local ROI, 0 for Global-60.
+        roi_y_min_m: Lower y edge of the ROI grid [m]; default -L/2 for a local ROI, 0 for Global-60.
         durable: fsync every file (power-loss safety; not needed against a killed process).
         commit_every: Commit once this many appended episodes are waiting (1: every append is
             committed before it returns). Larger values buffer small episodes (a field event is one
@@ -97,6 +102,8 @@ class StoreWriter:
         split_seed: int = 0,
         split_fractions: Sequence[float] = (0.6, 0.2, 0.2),
         chunk_samples: int | None = None,
+        roi_x_min_m: float | None = None,
+        roi_y_min_m: float | None = None,
         durable: bool = False,
         commit_every: int = 1,
         commit_interval_s: float | None = None,
@@ -116,6 +123,7 @@ class StoreWriter:
             provenance = jsonable(dict(provenance))
         except (TypeError, ValueError) as err:
             raise InputError(f"{path}: provenance is not JSON-serialisable ({err})") from None
+        x_min, y_min = roi_origin(roi_cells, resolution_m)
         params = {
             "schema_version": SCHEMA_VERSION,
             "domain": str(domain),
@@ -125,6 +133,8 @@ class StoreWriter:
             "bucket_capacity_m3": None if bucket_capacity_m3 is None else float(bucket_capacity_m3),
             "tau_h_m": float(tau_h_m),
             "chunk_samples": int(chunk_samples) if chunk_samples else sample_chunk_length(roi_cells),
+            "roi_x_min_m": float(x_min if roi_x_min_m is None else roi_x_min_m),
+            "roi_y_min_m": float(y_min if roi_y_min_m is None else roi_y_min_m),
             "split": {"seed": int(split_seed), "fractions": list(fractions), "method": "hash"},
             "provenance": provenance,
         }
@@ -193,7 +203,8 @@ class StoreWriter:
     def _open_existing(self, params: dict | None) -> None:
         path = self.path
         group = open_group(path, mode="r+", durable=self.durable)
-        attrs = dict(group.attrs)
+        raw = dict(group.attrs)
+        attrs = decode_attrs(raw)
         if "committed" not in attrs:
             raise StoreError(f"{path}: not a wam sample store (no 'committed' attribute)")
         problem = schema_version_problem(attrs.get("schema_version"))
@@ -208,6 +219,8 @@ class StoreWriter:
                 "bucket_capacity_m3",
                 "tau_h_m",
                 "chunk_samples",
+                "roi_x_min_m",
+                "roi_y_min_m",
             ):
                 if attrs.get(key) != params[key]:
                     raise StoreError(
@@ -239,7 +252,12 @@ class StoreWriter:
         committed = attrs["committed"]
         self._n = int(committed["n_samples"])
         self._n_episodes = int(committed["n_episodes"])
-        self._acc = NormAccumulator.from_dict(attrs["norm_accumulator"])
+        acc = load_accumulator(path, raw)
+        # None: stats.json lost or damaged; `wam validate --repair` recomputes it (through this writer),
+        # an append refuses until then.
+        self._acc = None if acc is None else NormAccumulator.from_dict(acc)
+        if acc is not None:
+            attrs["norm_accumulator"] = acc
         remove_stale_temp_files(path)
         self._truncate()
         ids = self._table["id"][: self._n_episodes] if self._n_episodes else np.zeros(0, np.int32)
@@ -416,6 +434,11 @@ class StoreWriter:
         """Commit the waiting episodes now (in append order); returns their number."""
         if not self._pending:
             return 0
+        if self._acc is None:
+            raise StoreError(
+                f"{self.path}: stats.json does not hold the norm accumulator the store names; "
+                "run `wam validate STORE --repair`"
+            )
         prepared = self._pending
         m = len(prepared)
         fields = self._fields
@@ -549,14 +572,20 @@ class StoreWriter:
                 self._docs[key] = member_doc(arr)
             rows = n_episodes if key.startswith(f"{EPISODE_GROUP}/") else n_samples
             members[key] = {**self._docs[key], "shape": [rows, *self._docs[key]["shape"][1:]]}
+        for key in COORDINATES:
+            if key not in self._docs:
+                try:
+                    self._docs[key] = member_doc(self._group[key])
+                except KeyError:  # reported by the validator (coordinate_invalid)
+                    continue
+            members[key] = self._docs[key]
         members[EPISODE_GROUP] = EMPTY_GROUP_DOC
         return dict(sorted(members.items(), key=lambda kv: ("/" in kv[0], kv[0])))
 
     def _commit(self, attrs: dict, *, n_samples: int | None = None, n_episodes: int | None = None) -> None:
         n_samples = self._n if n_samples is None else n_samples
         n_episodes = self._n_episodes if n_episodes is None else n_episodes
-        write_root(self.path, attrs, self._members(n_samples, n_episodes), durable=self.durable)
-        self._attrs = attrs
+        self._attrs = write_root(self.path, attrs, self._members(n_samples, n_episodes), durable=self.durable)
 
     # ------------------------------------------------------------------ lifetime
 
@@ -569,6 +598,8 @@ class StoreWriter:
             for _, arr, n in self._all_arrays():
                 if arr.shape[0] != n:
                     arr.resize((n, *arr.shape[1:]))
+            if "norm_accumulator" in self._attrs:  # drop the previous commit's accumulator
+                write_accumulator(self.path, self._attrs["norm_accumulator"], None, durable=self.durable)
         finally:
             self._lock.release()
 
