@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from wam.train.config import TrainConfig
@@ -31,3 +32,28 @@ def test_a_run_writes_tensorboard_events_per_epoch_and_appends_on_resume(tiny_st
     assert [s for s, _ in loss] == [1, 2, 3]
     for (_, value), row in zip(loss, result.history, strict=True):
         assert value == pytest.approx(row["val_loss"], rel=1e-6)
+
+
+def test_each_epoch_adds_a_prediction_image(tiny_store, tmp_path):
+    import io
+
+    from matplotlib import image as mpimg
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    cfg = TrainConfig(data=str(tiny_store.path), model="unet", device="cpu", epochs=2, batch_size=8,
+                      extra={"model_options": {"widths": [8, 16]}})
+    train(cfg, out=tmp_path / "run", log=None)
+    acc = EventAccumulator(str(tmp_path / "run" / EVENTS_DIR), size_guidance={"images": 0})
+    acc.Reload()
+    images = acc.Images("val/prediction")
+    assert [e.step for e in images] == [1, 2]
+    r, px = tiny_store.roi_cells, 4
+    for event in images:
+        assert (event.height, event.width) == (2 * r * px, 4 * r * px)  # two samples, four panels
+        rgb = mpimg.imread(io.BytesIO(event.encoded_image_string), format="png")
+        assert rgb.shape[:2] == (event.height, event.width) and rgb[..., :3].max() > 0
+    # The model changes between epochs, so does its predicted panel (the third quarter of the width).
+    first, second = (mpimg.imread(io.BytesIO(e.encoded_image_string), format="png") for e in images)
+    w = 4 * r * px // 4
+    assert not np.array_equal(first[:, 2 * w:3 * w], second[:, 2 * w:3 * w])
+    assert np.array_equal(first[:, w:2 * w], second[:, w:2 * w])  # the truth panel does not

@@ -60,6 +60,46 @@ def test_time_budget_stops_resumably(tiny_store, tmp_path):
     assert done.status == "done" and done.epochs_completed == 5 and done.epochs_this_call == 4
 
 
+def test_step_checkpoints_resume_mid_epoch_and_match_an_uninterrupted_run(store_factory, tmp_path):
+    # 9 train episodes of 6 samples at batch 1: 54 steps an epoch, so the budget check at step 50 cuts it.
+    store = store_factory("steps", episodes=10, splits=["train"] * 9 + ["val"])
+    settings = {"epochs": 2, "batch_size": 1, "checkpoint_every": 7}
+    whole = train(config(store, **settings), out=tmp_path / "a", log=None)
+    lines = []
+    cut = train(config(store, **settings, time_budget_s=0.0), out=tmp_path / "b", log=lines.append)
+    state = load_training_state(tmp_path / "b")
+    assert cut.status == "time-budget" and cut.epochs_completed == 0
+    assert state["epoch"] == 0 and state["step"] == 50
+    assert any("resuming will continue from this step" in line for line in lines)
+    lines = []
+    done = train(config(store, **settings), out=tmp_path / "b", log=lines.append)
+    assert any("resuming in epoch 1 after step 50" in line for line in lines)
+    assert done.status == "done" and done.epochs_completed == 2
+    for ra, rb in zip(whole.history, done.history, strict=True):
+        assert rb["train_loss"] == pytest.approx(ra["train_loss"], rel=1e-5, abs=1e-7)
+        assert rb["val_loss"] == pytest.approx(ra["val_loss"], rel=1e-5, abs=1e-7)
+    sa, sb = load_training_state(tmp_path / "a")["model"], load_training_state(tmp_path / "b")["model"]
+    for k in sa:
+        torch.testing.assert_close(sa[k], sb[k], rtol=1e-5, atol=1e-6)
+    assert "step" not in load_training_state(tmp_path / "b")  # a finished epoch's state
+
+
+def test_step_checkpoints_are_written_every_n_steps(store_factory, tmp_path, monkeypatch):
+    import wam.train.trainer as trainer
+
+    saved = []
+    real = trainer.save_training_state
+
+    def spy(state, run):  # records what reaches the disk, then writes it
+        saved.append((state["epoch"], state.get("step")))
+        real(state, run)
+
+    monkeypatch.setattr(trainer, "save_training_state", spy)
+    store = store_factory("every", episodes=5, splits=["train"] * 4 + ["val"])  # 24 steps at batch 1
+    train(config(store, epochs=1, batch_size=1, checkpoint_every=10), out=tmp_path / "r", log=None)
+    assert saved == [(0, 10), (0, 20), (1, None)]
+
+
 def test_early_stopping_on_validation_loss(tiny_store, tmp_path):
     # lr 0: nothing improves after the first epoch, so patience 2 stops at epoch 3.
     result = train(config(tiny_store, epochs=20, batch_size=8, lr=0.0, early_stop_patience=2),

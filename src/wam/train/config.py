@@ -56,6 +56,8 @@ class TrainConfig:
         data_mode: ``"auto"``, ``"resident"`` (the split held on the device) or ``"stream"`` (read by
             chunks).
         time_budget_s: Stop (resumably) before an epoch would end past this many seconds.
+        checkpoint_every: Also save the resume state every this many optimizer steps within an epoch
+            (0: at the end of each epoch only), so a killed run loses at most that many steps.
         roi_cells: ROI side in cells, filled from the store.
         domain: Store domain, filled from the store.
     """
@@ -82,6 +84,8 @@ class TrainConfig:
     balanced: bool = field(default=True, metadata={"flag": "--balance"})
     data_mode: str = field(default="auto", metadata={"choices": DATA_MODES})
     time_budget_s: float | None = None
+    checkpoint_every: int = field(default=0, metadata={
+        "help": "also save the resume state every N optimizer steps (0: per epoch only)", "metavar": "N"})
     roi_cells: int | None = field(default=None, metadata={"cli": False})
     domain: str | None = field(default=None, metadata={"cli": False})
     extra: dict[str, Any] = field(default_factory=dict)
@@ -89,7 +93,7 @@ class TrainConfig:
     # Fields that may change when a run is resumed without invalidating it.
     # Memory format and graph capture change the kernels, not the math.
     RESUMABLE_CHANGES = ("epochs", "time_budget_s", "device", "compile", "compile_mode", "data", "data_mode",
-                         "early_stop_patience", "channels_last", "cuda_graphs")
+                         "early_stop_patience", "channels_last", "cuda_graphs", "checkpoint_every")
 
     def __post_init__(self):
         check_range("epochs", self.epochs, low=1)
@@ -102,7 +106,9 @@ class TrainConfig:
         check_range("min_lr", self.min_lr, low=0)
         check_range("--patience", self.early_stop_patience, low=1)
         check_range("time_budget_s", self.time_budget_s, low=0, optional=True)
+        check_range("--checkpoint-every", self.checkpoint_every, low=0)
         for flag, value in (("--epochs", self.epochs), ("--batch-size", self.batch_size),
+                            ("--checkpoint-every", self.checkpoint_every),
                             ("--plateau-patience", self.plateau_patience),
                             ("--patience", self.early_stop_patience), ("--seed", self.seed)):
             if isinstance(value, bool) or not isinstance(value, int):

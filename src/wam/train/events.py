@@ -2,7 +2,9 @@
 
 Written when the ``tensorboard`` package is installed (``pip install 'wam[train]'``); without it the
 run is the same, with ``history.csv`` only. Tags: ``train/<loss>``, ``val/<loss or metric>``,
-``optim/lr``, ``throughput/samples_per_s`` and ``throughput/epoch_s``; the step is the epoch.
+``optim/lr``, ``throughput/samples_per_s`` and ``throughput/epoch_s``, and the image
+``val/prediction`` (height, true and predicted delta_h and their difference for two validation
+samples: :func:`wam.train.picture.prediction_tiles`); the step is the epoch.
 ``tensorboard --logdir RUN`` shows them.
 """
 
@@ -52,6 +54,13 @@ class EpochEvents:
             tag = _tag(key)
             if tag is not None and isinstance(value, int | float) and math.isfinite(value):
                 self._writer.add_scalar(tag, float(value), step)
+        self._writer.flush()
+
+    def image(self, tag: str, rgb: Any, epoch: int) -> None:
+        """Add an RGB image ``[height, width, 3]`` (uint8) at step ``epoch``."""
+        if self._writer is None:
+            return
+        self._writer.add_image(tag, rgb, int(epoch), dataformats="HWC")
         self._writer.flush()
 
     def close(self) -> None:

@@ -2,7 +2,8 @@
 
 One row per sample (evenly spaced over the split): pre-scoop height with the sweep's outline, the
 true delta_h, the predicted delta_h on the same colour scale, and their difference; the row's label
-gives the true and predicted loaded volume.
+gives the true and predicted loaded volume. :func:`prediction_tiles` gives the same panels without
+axes as one RGB array, cheap enough for the image each training epoch adds to TensorBoard.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["draw_predictions", "roi_axes", "roi_extent"]
+__all__ = ["draw_predictions", "prediction_tiles", "roi_axes", "roi_extent"]
 
 
 def roi_extent(roi_cells: int) -> tuple[float, float, float, float]:
@@ -93,3 +94,42 @@ def draw_predictions(run_dir: str | os.PathLike, store: Any, split: str, path: s
     fig.savefig(path, dpi=80)
     plt.close(fig)
     return pick.tolist()
+
+
+def prediction_tiles(model: Any, store: Any, split: str, *, samples: int = 2, cell_px: int = 4) -> np.ndarray:
+    """The panels of :func:`draw_predictions` for ``model`` (a :class:`~wam.train.checkpoint.WorldModel`,
+    possibly the one being trained) as an RGB image ``[rows * R * cell_px, 4 * R * cell_px, 3]`` (uint8).
+
+    One row per sample: height (viridis), true and predicted delta_h (RdBu, one scale), their
+    difference (PuOr, half that scale); x runs left to right and y upwards, invalid cells are black.
+    """
+    from matplotlib import colormaps
+
+    index = store.split_indices(split)
+    k = max(1, min(samples, len(index)))
+    pick = index[np.unique(np.linspace(0, len(index) - 1, k).round().astype(int))]
+    inputs = ("height", "normals", "sweep", "dig_depth", "valid")
+    data = {name: store.read(name, pick) for name in (*inputs, "delta_h")}
+    pred_dh, _ = model.predict({name: data[name] for name in inputs})
+    valid = data["valid"].astype(bool)
+    true_dh = np.where(valid, data["delta_h"], np.nan)
+    scale = float(np.nanmax(np.abs(true_dh))) if np.isfinite(true_dh).any() else 1.0
+    height = np.where(valid, data["height"], np.nan)
+    h_lo, h_hi = (float(np.nanmin(height)), float(np.nanmax(height))) if valid.any() else (0.0, 1.0)
+
+    def paint(values: np.ndarray, cmap: str, lo: float, hi: float) -> np.ndarray:
+        unit = np.clip((values - lo) / max(hi - lo, 1e-12), 0.0, 1.0)
+        rgb = colormaps[cmap](np.nan_to_num(unit))[..., :3]
+        rgb[~np.isfinite(values)] = 0.0
+        return rgb[::-1]  # rows of the image: y upwards
+
+    rows = []
+    for i in range(len(pick)):
+        panels = (paint(height[i].T, "viridis", h_lo, h_hi),
+                  paint(true_dh[i].T, "RdBu", -scale, scale),
+                  paint(pred_dh[i].T, "RdBu", -scale, scale),
+                  paint((pred_dh[i] - true_dh[i]).T, "PuOr", -scale / 2, scale / 2))
+        rows.append(np.concatenate(panels, axis=1))
+    image = np.concatenate(rows, axis=0)
+    image = np.repeat(np.repeat(image, cell_px, axis=0), cell_px, axis=1)
+    return (image * 255).round().astype(np.uint8)

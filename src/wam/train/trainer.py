@@ -34,6 +34,7 @@ from wam.train.checkpoint import (
     HISTORY,
     NORM,
     WEIGHTS,
+    WorldModel,
     build_run_model,
     load_training_state,
     read_history,
@@ -41,6 +42,7 @@ from wam.train.checkpoint import (
     save_json,
     save_training_state,
     save_weights,
+    unwrap_model,
 )
 from wam.train.config import TrainConfig
 from wam.train.cuda_graph import StaticGraph, on_side_stream
@@ -48,6 +50,7 @@ from wam.train.device import get_device
 from wam.train.events import EpochEvents
 from wam.train.loss import pixel_weights, world_model_loss
 from wam.train.metrics import MetricAccumulator
+from wam.train.picture import prediction_tiles
 
 __all__ = ["CapturedStep", "TrainResult", "evaluate_split", "train", "training_throughput"]
 
@@ -353,6 +356,9 @@ class _Progress:
     best_epoch: int = 0
     bad: int = 0
     history: list[dict[str, Any]] = field(default_factory=list)
+    # A step checkpoint inside epoch ``start_epoch``: the optimizer steps done and their loss sums.
+    start_step: int = 0
+    step_sums: torch.Tensor | None = None
 
     def record(self, val_loss: float, epoch: int) -> bool:
         """Count epoch ``epoch`` (1-based) for early stopping; whether it improved on the best."""
@@ -422,8 +428,12 @@ def _resume(run: Path, model, opt, sched, *, device: torch.device, modes: _Modes
         _set_rng_state(state["rng"])
         progress = _Progress(int(state["epoch"]), float(state["best_val_loss"]), int(state["best_epoch"]),
                              int(state["bad_epochs"]), read_history(run)[:int(state["epoch"])])
-        say(f"{run}: resuming after epoch {progress.start_epoch} "
-            f"(best {progress.best:.5f} at epoch {progress.best_epoch})")
+        where = f"after epoch {progress.start_epoch}"
+        if int(state.get("step", 0)):
+            progress.start_step = int(state["step"])
+            progress.step_sums = state["sums"].to(device)
+            where = f"in epoch {progress.start_epoch + 1} after step {progress.start_step}"
+        say(f"{run}: resuming {where} (best {progress.best:.5f} at epoch {progress.best_epoch})")
     if modes.cuda or state is not None:
         # A loaded state brings its own flags and learning-rate type (it may come from the other mode).
         _optimizer_mode(opt, device=device, capturable=modes.graphs)
@@ -457,8 +467,15 @@ class _EpochSums:
 
 def _train_epoch(net, train_split, step_fn, graphed: CapturedStep | None, *, epoch: int, config: TrainConfig,
                  device: torch.device, dist: _Dist, show: bool, t_start: float,
-                 say: Callable[[str], None]) -> _EpochSums:
-    """One pass over the epoch's balanced order (this rank's share)."""
+                 say: Callable[[str], None], progress: _Progress,
+                 checkpoint: Callable[[int, _EpochSums], None]) -> _EpochSums:
+    """One pass over the epoch's balanced order (this rank's share).
+
+    Resumed from a step checkpoint of this epoch (``progress.start_step``), the epoch's batches are
+    drawn again from its seeded order and the steps already done are skipped, so the remaining steps
+    see the same batches as an uninterrupted run. ``checkpoint(step, sums)`` saves the resume state
+    every ``config.checkpoint_every`` steps and when the time budget stops the epoch.
+    """
     from wam.progress import progress_bar
 
     budget = config.time_budget_s
@@ -469,10 +486,16 @@ def _train_epoch(net, train_split, step_fn, graphed: CapturedStep | None, *, epo
     steps = len(order) // config.batch_size if drop_last else math.ceil(len(order) / config.batch_size)
     net.train()
     out = _EpochSums(torch.zeros(4, device=device), steps, 0, False)
-    bar = progress_bar(total=steps, desc=f"epoch {epoch + 1}/{config.epochs}", disable=not show,
+    skip = progress.start_step if progress.start_epoch == epoch else 0
+    if skip:  # the loss sums of the steps done; ``seen`` (the throughput) counts this call's steps only
+        out.sums += progress.step_sums
+    every = config.checkpoint_every
+    bar = progress_bar(total=steps, initial=skip, desc=f"epoch {epoch + 1}/{config.epochs}", disable=not show,
                        leave=False, unit="step")
     for step, batch in enumerate(train_split.batches(order, batch_size=config.batch_size,
                                                      drop_last=drop_last, rng=rng)):
+        if step < skip:
+            continue
         tensors = (batch.x, batch.delta_h, batch.valid, batch.volume, batch.volume_valid)
         # A graph needs the same shapes every step: epochs without drop_last run eagerly.
         captured_before = graphed is not None and graphed.captured
@@ -487,7 +510,11 @@ def _train_epoch(net, train_split, step_fn, graphed: CapturedStep | None, *, epo
         if budget is not None and step % 50 == 49 and _any_rank(time.perf_counter() - t_start > budget,
                                                                 dist, device):
             out.aborted = True
+            if every:
+                checkpoint(step + 1, out)
             break
+        if every and (step + 1) % every == 0 and step + 1 < steps:  # the epoch's end saves anyway
+            checkpoint(step + 1, out)
     bar.close()
     return out
 
@@ -511,6 +538,16 @@ def _epoch_line(row: dict[str, Any], epochs: int, *, improved: bool) -> str:
             f"lr {row['lr']:.2e} {row['samples_per_s']:.0f} samples/s{' *' if improved else ''}")
 
 
+def _save_step(run: Path, model, opt, sched, progress: _Progress, *, epoch: int, step: int,
+               sums: _EpochSums) -> None:
+    """The resume state after ``step`` optimizer steps of epoch ``epoch`` (0-based); history is unchanged."""
+    save_training_state({"model": model.state_dict(), "optimizer": opt.state_dict(),
+                         "scheduler": sched.state_dict(), "rng": _rng_state(), "epoch": epoch,
+                         "step": step, "sums": sums.sums.detach().cpu(),
+                         "best_val_loss": progress.best, "best_epoch": progress.best_epoch,
+                         "bad_epochs": progress.bad}, run)
+
+
 def _save_epoch(run: Path, config: TrainConfig, model, opt, sched, progress: _Progress, *, epoch: int,
                 improved: bool, status: str, n_params: int) -> None:
     """The run folder after epoch ``epoch`` (0-based): weights if best, resume state, history, config."""
@@ -525,6 +562,14 @@ def _save_epoch(run: Path, config: TrainConfig, model, opt, sched, progress: _Pr
     config.save(run / CONFIG, extra={
         "status": status if finished else "running", "epoch": epoch + 1, "best_epoch": progress.best_epoch,
         "best_val_loss": progress.best, "parameters": n_params})
+
+
+def _picture_epoch(events: EpochEvents, model, config: TrainConfig, norm: Normalization, store: Any, *,
+                   device: torch.device, epoch: int) -> None:
+    """The model's predictions on two validation samples (train ones without a val split) as an image."""
+    split = "val" if len(store.split_indices("val")) else "train"
+    predictor = WorldModel(unwrap_model(model), config, norm, device=device, cuda_graphs=False)
+    events.image(f"{split}/prediction", prediction_tiles(predictor, store, split, samples=2), epoch)
 
 
 def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, progress: bool = True,
@@ -588,11 +633,18 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
             status = "time-budget"
             break
         t_epoch = time.perf_counter()
+
+        def checkpoint(step: int, sums: _EpochSums, epoch: int = epoch) -> None:
+            if dist.main:
+                _save_step(run, model, opt, sched, state, epoch=epoch, step=step, sums=sums)
+
         sums = _train_epoch(net, train_split, step_fn, graphed, epoch=epoch, config=config, device=device,
-                            dist=dist, show=show, t_start=t_start, say=say)
+                            dist=dist, show=show, t_start=t_start, say=say, progress=state,
+                            checkpoint=checkpoint)
         if sums.aborted:
             status = "time-budget"
-            say(f"epoch {epoch + 1}: time budget reached mid-epoch; resuming will redo this epoch")
+            again = "continue from this step" if config.checkpoint_every else "redo this epoch"
+            say(f"epoch {epoch + 1}: time budget reached mid-epoch; resuming will {again}")
             break
         if modes.cuda:
             torch.cuda.synchronize(device)
@@ -621,6 +673,8 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
             _save_epoch(run, config, model, opt, sched, state, epoch=epoch, improved=improved, status=status,
                         n_params=n_params)
             events.write(row)
+            if events.enabled:
+                _picture_epoch(events, model, config, norm, store, device=device, epoch=epoch + 1)
         say(_epoch_line(row, config.epochs, improved=improved))
         if stop:
             break
