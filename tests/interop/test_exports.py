@@ -46,6 +46,8 @@ def test_hdf5_round_trip_is_identical_and_plain_h5py_reads_it(source, tmp_path):
         assert f.attrs["domain"] == "synthetic"
         assert json.loads(f.attrs["provenance"])["seed"] == 3
         assert f["split"].attrs["flag_meanings"] == "train val test"
+        assert f["valid"].attrs["flag_values"].dtype == np.uint8 and f["sweep"].attrs["long_name"]
+        assert f["roi_pose"].attrs["column_units"] == "m m rad"
         np.testing.assert_array_equal(f["volume"][()], source.read("volume"))
         assert [v.decode() for v in f["episodes/geometry_id"][()]] == list(
             map(str, source.episodes_table()["geometry_id"]))

@@ -37,7 +37,7 @@ def test_xarray_store_exports_to_netcdf_and_reads_back_identical(store_path, tmp
     pytest.importorskip("h5netcdf")
     ds = xr.open_zarr(store_path).load()
     out = tmp_path / "s.nc"
-    ds.to_netcdf(out, engine="h5netcdf")
+    ds.to_netcdf(out)  # the default engine: h5netcdf here
     with xr.open_dataset(out, engine="h5netcdf") as back:
         xr.testing.assert_identical(back.load(), ds)
     assert ds.attrs["domain"] == "synthetic" and ds.attrs["committed_n_samples"] == 24

@@ -23,7 +23,7 @@ import numpy as np
 
 from wam.errors import InputError
 from wam.interop.rebuild import rebuild_store
-from wam.schemas.sample import ARRAYS, SPLIT_NAMES
+from wam.schemas.sample import ARRAYS
 from wam.schemas.store import EPISODE_COLUMNS, EPISODE_GROUP, SampleStore
 
 __all__ = ["export_hdf5", "import_hdf5"]
@@ -70,12 +70,11 @@ def export_hdf5(store: SampleStore, path: str | os.PathLike, *, overwrite: bool 
                                       compression="gzip" if n else None, track_times=False)
                 for a in range(0, n, _BLOCK):
                     ds[a : min(n, a + _BLOCK)] = store.read(name, slice(a, min(n, a + _BLOCK)))
-                ds.attrs["units"] = spec.units
+                # The store's own per-array attributes (units, long_name, CF flags, per-column units).
+                for key, value in spec.attributes().items():
+                    ds.attrs[key] = np.asarray(value, dtype=spec.dtype) if key == "flag_values" else value
                 ds.attrs["description"] = spec.description
                 ds.attrs["dimension_names"] = list(spec.dims)
-                if name == "split":
-                    ds.attrs["flag_values"] = np.arange(len(SPLIT_NAMES), dtype=np.uint8)
-                    ds.attrs["flag_meanings"] = " ".join(SPLIT_NAMES)
             group = f.create_group(EPISODE_GROUP, track_order=True)
             for name, column in store.episodes_table().items():
                 if column.dtype.kind in "TUO":
