@@ -57,3 +57,15 @@ def test_each_epoch_adds_a_prediction_image(tiny_store, tmp_path):
     w = 4 * r * px // 4
     assert not np.array_equal(first[:, 2 * w:3 * w], second[:, 2 * w:3 * w])
     assert np.array_equal(first[:, w:2 * w], second[:, w:2 * w])  # the truth panel does not
+
+
+def test_wandb_offline_logs_each_epoch_into_the_run_folder(tiny_store, tmp_path):
+    pytest.importorskip("wandb")
+    cfg = TrainConfig(data=str(tiny_store.path), model="unet", device="cpu", epochs=2, batch_size=8,
+                      wandb="offline", extra={"model_options": {"widths": [8, 16]}})
+    result = train(cfg, out=tmp_path / "run", log=None)
+    [log] = (tmp_path / "run" / "wandb").glob("offline-run-*/run-*.wandb")
+    data = log.read_bytes()  # the run's records (protobuf): the metric names and the images
+    for tag in (b"train/loss", b"val/loss", b"optim/lr", b"val/prediction"):
+        assert tag in data, tag
+    assert result.status == "done"

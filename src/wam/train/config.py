@@ -18,10 +18,11 @@ from wam.datasets.channels import INPUT_SETS
 from wam.errors import InputError, check_choice, check_device, check_range
 from wam.schemas.atomic_store import atomic_write_text
 
-__all__ = ["COMPILE_MODES", "DATA_MODES", "TrainConfig"]
+__all__ = ["COMPILE_MODES", "DATA_MODES", "WANDB_MODES", "TrainConfig"]
 
 DATA_MODES = ("auto", "resident", "stream")
 COMPILE_MODES = ("default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
+WANDB_MODES = ("off", "offline", "online")
 
 
 @dataclass
@@ -58,6 +59,8 @@ class TrainConfig:
         time_budget_s: Stop (resumably) before an epoch would end past this many seconds.
         checkpoint_every: Also save the resume state every this many optimizer steps within an epoch
             (0: at the end of each epoch only), so a killed run loses at most that many steps.
+        wandb: Also log each epoch to Weights & Biases: ``"offline"`` (files under ``RUN/wandb``,
+            ``wandb sync`` uploads them later), ``"online"`` or ``"off"``; needs the ``wandb`` extra.
         roi_cells: ROI side in cells, filled from the store.
         domain: Store domain, filled from the store.
     """
@@ -86,6 +89,8 @@ class TrainConfig:
     time_budget_s: float | None = None
     checkpoint_every: int = field(default=0, metadata={
         "help": "also save the resume state every N optimizer steps (0: per epoch only)", "metavar": "N"})
+    wandb: str = field(default="off", metadata={
+        "choices": WANDB_MODES, "help": "also log each epoch to Weights & Biases (offline: in RUN/wandb)"})
     roi_cells: int | None = field(default=None, metadata={"cli": False})
     domain: str | None = field(default=None, metadata={"cli": False})
     extra: dict[str, Any] = field(default_factory=dict)
@@ -93,7 +98,7 @@ class TrainConfig:
     # Fields that may change when a run is resumed without invalidating it.
     # Memory format and graph capture change the kernels, not the math.
     RESUMABLE_CHANGES = ("epochs", "time_budget_s", "device", "compile", "compile_mode", "data", "data_mode",
-                         "early_stop_patience", "channels_last", "cuda_graphs", "checkpoint_every")
+                         "early_stop_patience", "channels_last", "cuda_graphs", "checkpoint_every", "wandb")
 
     def __post_init__(self):
         check_range("epochs", self.epochs, low=1)
@@ -116,6 +121,7 @@ class TrainConfig:
         check_choice("inputs", self.inputs, INPUT_SETS)
         check_choice("data_mode", self.data_mode, DATA_MODES)
         check_choice("compile_mode", self.compile_mode, COMPILE_MODES)
+        check_choice("wandb", self.wandb, WANDB_MODES)
         check_device("device", self.device)
         if not self.model:
             raise InputError("--model must name an architecture (see `wam models`)")

@@ -47,7 +47,7 @@ from wam.train.checkpoint import (
 from wam.train.config import TrainConfig
 from wam.train.cuda_graph import StaticGraph, on_side_stream
 from wam.train.device import get_device
-from wam.train.events import EpochEvents
+from wam.train.events import EpochEvents, start_wandb
 from wam.train.loss import pixel_weights, world_model_loss
 from wam.train.metrics import MetricAccumulator
 from wam.train.picture import prediction_tiles
@@ -602,6 +602,10 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
         say(f"{run}: already finished ({prior['status']}, {len(history)} epochs)")
         return TrainResult(run, "already-finished", len(history), 0, int(prior.get("best_epoch", 0)),
                            float(prior.get("best_val_loss", math.nan)), history)
+    # Started first: a missing wandb package is one line before anything is trained.
+    wandb_run = None
+    if dist.main and config.wandb != "off":
+        wandb_run = start_wandb(run, config.wandb, config.to_dict())
     if dist.main:
         run.mkdir(parents=True, exist_ok=True)
 
@@ -625,7 +629,7 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
     epoch_estimate = float(history[-1]["epoch_s"]) if history and "epoch_s" in history[-1] else None
     budget = config.time_budget_s
     epochs_this_call = 0
-    events = EpochEvents(run) if dist.main else None
+    events = EpochEvents(run, wandb_run=wandb_run) if dist.main else None
     for epoch in range(state.start_epoch, config.epochs):
         elapsed = time.perf_counter() - t_start
         if budget is not None and _any_rank(epoch_estimate is not None and elapsed + epoch_estimate > budget,
