@@ -210,13 +210,44 @@ def _float(v):
     return typestore().types["std_msgs/msg/Float64"](data=float(v))
 
 
-def test_truncated_bag(sim_log, tmp_path):
-    bag = tmp_path / "b"
+def _cut_at(sim_log, tmp_path, t_s: float):
+    """The log cut (as a killed recorder leaves it) in the middle of the first chunk after ``t_s``."""
+    from rosbags.rosbag2.storage_mcap import McapReader
+
+    (data,) = sim_log.glob("*.mcap")
+    index = McapReader(data)
+    index.open()
+    chunk = next(c for c in index.chunks if c.message_start_time * 1e-9 > t_s)
+    index.close()
+    bag = tmp_path / "cut"
     shutil.copytree(sim_log, bag)
-    (data,) = bag.glob("*.mcap")
-    raw = data.read_bytes()
-    data.write_bytes(raw[: int(len(raw) * 0.6)])
-    _fails([bag], tmp_path, f"bag {bag}")
+    (bag / data.name).write_bytes(data.read_bytes()[: chunk.chunk_start_offset + chunk.chunk_length // 2])
+    return bag, bag / data.name
+
+
+def test_truncated_bag_is_refused_and_names_salvage(sim_log, tmp_path):
+    bag, mcap = _cut_at(sim_log, tmp_path, truth(sim_log)["t_post1"][0])
+    msg = _fails([bag], tmp_path, f"bag {bag}")
+    assert str(mcap) in msg and "--salvage" in msg and "\n" not in msg
+
+
+def test_truncated_bag_salvaged_converts_the_complete_events(sim_log, converted, tmp_path):
+    """Cut in the last event's retreat: the events before it convert exactly as from the whole bag."""
+    bag, mcap = _cut_at(sim_log, tmp_path, truth(sim_log)["t_post1"][-1] - 3.0)
+    store = tmp_path / "s.zarr"
+    report = convert_field_logs([bag], out=store, progress=False, salvage=True,
+                                report_path=tmp_path / "r.json")
+    assert validate_store(store) == []
+    assert [e.index for e in report.converted] == list(range(EVENTS - 1))
+    ref, st = SampleStore.open(converted[0]), SampleStore.open(store)
+    for name in ARRAYS:
+        np.testing.assert_array_equal(st.read(name), ref.read(name)[: EVENTS - 1])
+    # The event the cut runs through is never converted from part of its scans; the report says so.
+    (line,) = report.salvaged
+    assert str(mcap) in line and "dropped the last" in line and "chunk record" in line
+    assert any("the bag is cut at t=" in e.reason for e in report.skipped)
+    assert json.loads((tmp_path / "r.json").read_text())["salvaged"] == [line]
+    assert f"salvaged {line}" in report.summary()
 
 
 def test_joint_angles_in_degrees_are_refused(sim_log, tmp_path):

@@ -28,6 +28,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--report", default=None, metavar="FILE", help="write the JSON report of every event (mkdir -p)"
     )
+    parser.add_argument(
+        "--salvage",
+        action="store_true",
+        help="read a bag whose MCAP file was cut off (a recorder killed mid-write) up to its last complete "
+        "chunk, convert the events that end before the cut and report what was dropped",
+    )
     options.add_progress(parser, quiet_help="print nothing but errors (no progress, no event summary)")
 
 
@@ -40,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
         profile=args.profile,
         report_path=args.report,
         progress=options.progress(args),
+        salvage=args.salvage,
     )
     if not args.quiet:
         print(report.summary())

@@ -12,6 +12,10 @@ with ``volume_valid = 0``. A fatal error (bad bag, bad calibration) removes the 
 created: there is never a half-written store. A run that was killed leaves a valid store of the
 events committed so far; the same command resumes it (those events are kept, the others converted
 as an uninterrupted run would have).
+
+A bag whose MCAP file was cut off (a recorder killed mid-write) is refused, or with ``salvage`` read
+up to its last complete chunk: the events that end before the cut are converted as from the whole
+bag, the ones the cut runs through are skipped ("cut off"), and the report says what was dropped.
 """
 
 from __future__ import annotations
@@ -102,6 +106,8 @@ class ConversionReport:
     bags: list[str]
     events: list[EventRecord] = field(default_factory=list)
     seconds: float = 0.0
+    #: One line per cut-off MCAP file that was salvaged: what was kept and what was dropped.
+    salvaged: list[str] = field(default_factory=list)
 
     @property
     def converted(self) -> list[EventRecord]:
@@ -119,6 +125,7 @@ class ConversionReport:
             "converted": len(self.converted),
             "skipped": len(self.skipped),
             "without_label": sum(1 for e in self.converted if not e.volume_valid),
+            "salvaged": self.salvaged,
             "events": [asdict(e) for e in self.events],
         }
 
@@ -134,6 +141,8 @@ class ConversionReport:
             f"{len(self.converted)} converted ({sum(1 for e in self.converted if not e.volume_valid)} "
             f"without a volume label), {len(self.skipped)} skipped, in {self.seconds:.1f} s"
         ]
+        for line in self.salvaged:
+            lines.append(f"  salvaged {line}")
         for e in self.skipped:
             lines.append(
                 f"  skipped {Path(e.bag).name} event {e.index} "
@@ -154,6 +163,9 @@ class _Pending:
     pre_by_lidar: dict[str, list[np.ndarray]] = field(default_factory=dict)
     empty: list[str] = field(default_factory=list)
     gap: str = ""
+    # Where the bag's salvaged part ends inside the event's keyframes, or inside its label window.
+    cut: str = ""
+    cut_label: str = ""
     spec: GridSpec | None = None
 
 
@@ -325,8 +337,17 @@ def _tip_frame(traj: BucketTrajectory):
 
 
 class _Converter:
-    def __init__(self, out: Path, profile: LogProfile, progress: bool | None, *, bags: Sequence[Path] = ()):
+    def __init__(
+        self,
+        out: Path,
+        profile: LogProfile,
+        progress: bool | None,
+        *,
+        bags: Sequence[Path] = (),
+        salvage: bool = False,
+    ):
         self.out = out
+        self.salvage = salvage
         self.profile = profile
         self.bucket = profile.make_bucket()
         self.spec = roi_spec(profile.roi)
@@ -421,7 +442,9 @@ class _Converter:
 
     def convert_bag(self, path: Path, report: ConversionReport) -> None:
         p = self.profile
-        with BagReader(path) as bag:
+        with BagReader(path, salvage=self.salvage) as bag:
+            cuts = _dropped_spans(bag)
+            report.salvaged.extend(r.describe() for r in bag.salvaged)
             streams = read_streams(bag, p, joint_ranges_rad=self.joint_ranges_rad)
             self.extrinsics = streams.extrinsics
             if self.world_origin_m is None:
@@ -452,9 +475,19 @@ class _Converter:
                             f"(more than {p.segmentation.max_pose_gap_s:.2f} s)"
                         )
                         break
+                item.cut = _cut_through(cuts, ev.pre_dwell[0], ev.post_dwell[1] + CLOUD_LATENCY_S)
+                label_end = ev.post_dwell[1] + p.segmentation.label_window_s
+                if not item.cut and label is None and _cut_through(cuts, ev.post_dwell[1], label_end):
+                    item.cut_label = _cut_through(cuts, ev.post_dwell[1], label_end)
                 pending.append(item)
+            last_end = max((ev.post_dwell[1] for ev in events), default=-np.inf)
             for s in skipped:
-                report.events.append(EventRecord(str(path), -1, s.t0_s, s.t1_s, "skipped", s.reason))
+                reason = s.reason
+                # A stretch after the last event may lack its stages because the log ends in it.
+                cut = _cut_through(cuts, s.t0_s, np.inf) if s.t0_s > last_end else ""
+                if cut:
+                    reason += f" ({cut})"
+                report.events.append(EventRecord(str(path), -1, s.t0_s, s.t1_s, "skipped", reason))
             self._scan_clouds(bag, path, clock, pending, report)
 
     def _scan_clouds(
@@ -496,7 +529,8 @@ class _Converter:
                 near = []
                 w = bisect.bisect_right(starts, t) - 1
                 while w >= 0 and windows[w][0] >= t - longest - CLOUD_LATENCY_S:
-                    if windows[w][1] >= t - CLOUD_LATENCY_S and not pending[windows[w][2]].gap:
+                    item = pending[windows[w][2]]
+                    if windows[w][1] >= t - CLOUD_LATENCY_S and not (item.gap or item.cut):
                         near.append(windows[w])
                     w -= 1
                 # Finish every event whose post-scoop dwell the stream has passed.
@@ -569,6 +603,9 @@ class _Converter:
             return
         rec.pre_points = int(sum(len(x) for x in item.pre))
         rec.post_points = int(sum(len(x) for x in item.post))
+        if item.cut:
+            rec.status, rec.reason = "skipped", f"cut off: {item.cut}"
+            return
         if item.gap:
             rec.status, rec.reason = "skipped", f"pose gap: {item.gap}"
             return
@@ -610,6 +647,8 @@ class _Converter:
             valid = False
         elif not valid:
             rec.reason = "no volume label: kept with volume_valid = 0"
+            if item.cut_label:
+                rec.reason += f" ({item.cut_label}, inside its label window)"
         eid = self.next_episode
         sample = make_sample(
             pre,
@@ -648,8 +687,13 @@ def convert_field_logs(
     profile: LogProfile | str | Path | None = None,
     report_path: str | Path | None = None,
     progress: bool | None = None,
+    salvage: bool = False,
 ) -> ConversionReport:
     """Convert loader bags into the sample store ``out``; return (and optionally write) the report.
+
+    ``salvage``: read a bag whose MCAP file was cut off (a recorder killed mid-write) up to its last
+    complete chunk and convert the events that end before the cut (see the module docstring);
+    without it such a bag is refused.
 
     Raises:
         InputError: A bag or the profile is bad (missing topic, wrong type, corrupt file, time going
@@ -670,7 +714,7 @@ def convert_field_logs(
     if report_path is not None:
         _prepare_report(Path(report_path))
     report = ConversionReport(str(out), [str(b) for b in paths])
-    conv = _Converter(out, profile, progress, bags=paths)
+    conv = _Converter(out, profile, progress, bags=paths, salvage=salvage)
     try:
         if resuming:
             conv.resume()
@@ -699,6 +743,26 @@ def convert_field_logs(
     if report_path is not None:
         report.write(report_path)
     return report
+
+
+def _dropped_spans(bag: BagReader) -> list[tuple[float, float, str]]:
+    """Time spans [s] (receive time) a salvaged bag lost: from a cut file's last message to the next
+    file's first (or forever), each with the line that names where the bag is cut."""
+    spans = []
+    for r in bag.salvaged:
+        t = (r.end_ns or 0) * 1e-9
+        resumes = float("inf") if r.resumes_ns is None else r.resumes_ns * 1e-9
+        line = f"the bag is cut at t={t:.3f} s, the last message salvaged from {r.path.name}"
+        spans.append((t, resumes, line))
+    return spans
+
+
+def _cut_through(spans: list[tuple[float, float, str]], t0_s: float, t1_s: float) -> str:
+    """The line of the first dropped span that ``[t0_s, t1_s]`` reaches into ("" if none)."""
+    for a, b, line in spans:
+        if t1_s > a and t0_s < b:
+            return line
+    return ""
 
 
 def _prepare_report(path: Path) -> None:

@@ -2,7 +2,9 @@
 
 Every failure the user can cause (a missing topic, a wrong message type, a truncated or corrupt
 file) is raised as one :class:`wam.errors.InputError` naming the bag, the topic and, where one is
-known, the time of the message.
+known, the time of the message. A bag whose MCAP file was cut off (a recorder killed mid-write) is
+refused unless it is opened with ``salvage=True``: then its complete records are read
+(:mod:`wam.io.ros.mcap_salvage`) and what was dropped is in :attr:`BagReader.salvaged`.
 """
 
 from __future__ import annotations
@@ -15,8 +17,12 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from wam.errors import InputError
+from wam.io.ros.mcap_salvage import SalvageError, SalvageReader, SalvageReport, is_unfinished_mcap, mcap_files
 
 __all__ = ["STORAGES", "BagReader", "BagWriter", "stamp_ns", "time_msg", "typestore"]
+
+# What the refusal of a cut-off MCAP file suggests (the converter's option of that name).
+SALVAGE_HINT = "--salvage converts the complete messages before the cut"
 
 # The storage plugins of rosbag2 that wam reads and writes.
 STORAGES: dict[str, StoragePlugin] = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
@@ -50,13 +56,20 @@ def _fmt_t(t_ns: int | None) -> str:
 class BagReader:
     """A ROS2 bag opened for reading (a context manager).
 
+    Args:
+        path: The bag.
+        salvage: Read what a cut-off MCAP file still holds (every complete chunk and message before
+            the cut) instead of refusing it; a bag that opens normally is read normally.
+
     Attributes:
         path: The bag (a rosbag2 directory, or a single ``.mcap``/``.db3`` file).
         topics: Topic name -> message type of every topic the bag has.
+        salvaged: One report per MCAP file that was cut off and salvaged (empty: read whole).
     """
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, *, salvage: bool = False):
         self.path = Path(path)
+        self.salvaged: list[SalvageReport] = []
         if not self.path.exists():
             raise InputError(f"bag {self.path}: does not exist")
         try:
@@ -65,9 +78,40 @@ class BagReader:
         except InputError:
             raise
         except Exception as err:  # rosbags raises many kinds on a corrupt file; all are the user's input
-            raise InputError(f"bag {self.path}: cannot open it, truncated or corrupt ({err})") from None
+            self._open_unfinished(salvage, err)
         self.topics: dict[str, str] = {c.topic: c.msgtype for c in self._reader.connections}
         self._ts = typestore()
+
+    def _open_unfinished(self, salvage: bool, err: Exception) -> None:
+        """A bag rosbags refuses: salvage its cut-off MCAP files, or refuse it in one line."""
+        files = mcap_files(self.path) if self.path.suffix != ".db3" else []
+        cut = [f for f in files if is_unfinished_mcap(f)]
+        if not salvage:
+            if cut:
+                raise InputError(
+                    f"bag {self.path}: {cut[0]} is cut off (no MCAP footer: a recorder killed "
+                    f"mid-write?); {SALVAGE_HINT}"
+                ) from None
+            raise InputError(f"bag {self.path}: cannot open it, truncated or corrupt ({err})") from None
+        if not files:
+            raise InputError(
+                f"bag {self.path}: cannot open it, truncated or corrupt ({err}); salvage reads MCAP "
+                "files only"
+            ) from None
+        reader = SalvageReader(files)
+        try:
+            reader.open()
+        except (SalvageError, OSError) as serr:
+            reader.close()
+            raise InputError(f"bag {self.path}: cannot salvage it ({serr})") from None
+        if not any(r.messages for r in reader.reports):
+            reader.close()
+            raise InputError(
+                f"bag {self.path}: nothing to salvage: "
+                + "; ".join(r.describe() for r in reader.reports)
+            ) from None
+        self._reader = reader
+        self.salvaged = [r for r in reader.reports if not r.complete]
 
     def __enter__(self) -> BagReader:
         return self
