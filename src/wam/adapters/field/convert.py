@@ -38,6 +38,7 @@ from wam.adapters.field.heightmap import (
     apply_transform,
     grid_points,
     inside_boxes,
+    points_to_world,
     window_spec,
 )
 from wam.adapters.field.profile import LogProfile, load_profile
@@ -56,7 +57,7 @@ from wam.progress import progress_bar
 from wam.schemas.invariants import VOLUME_CAPACITY_FACTOR
 from wam.schemas.store import SampleStore, StoreWriter, sample_chunk_length
 
-__all__ = ["ConversionReport", "EventRecord", "convert_field_logs", "event_heightmaps"]
+__all__ = ["ConversionReport", "EventRecord", "LogClock", "convert_field_logs", "event_heightmaps"]
 
 # Distance ahead of the first lip position to the centre of the gridded window [m]: the scoop
 # happens ahead of the lip, and the local ROI spans x in [-1, L - 1] from it.
@@ -169,7 +170,7 @@ class _Pending:
     spec: GridSpec | None = None
 
 
-class _Clock:
+class LogClock:
     """Poses and angles interpolated at any time, with the pose gap that time falls in."""
 
     def __init__(self, streams: LogStreams, origin_m: np.ndarray):
@@ -198,6 +199,11 @@ class _Clock:
         rpy = np.stack([np.interp(t, tt, rpy_w[:, k]) for k in range(3)], axis=1)
         return xyz, rotation_matrices(rpy[:, 2], rpy[:, 1], rpy[:, 0]), rpy
 
+    def pose_xyz_rot(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and rotations at ``t_s`` (the ``pose_at`` of :func:`points_to_world`)."""
+        xyz, rot, _ = self.pose(t_s)
+        return xyz, rot
+
     def angles(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t = np.atleast_1d(t_s)
         w = self._span(self.j.t_s, t)
@@ -217,7 +223,7 @@ class _Clock:
         return float(d[k]), float(series[i0 + k])
 
 
-def _bucket_boxes(kin: LoaderKinematics, clock: _Clock, t_s: float, margin_m: float):
+def _bucket_boxes(kin: LoaderKinematics, clock: LogClock, t_s: float, margin_m: float):
     boom, bucket = clock.angles(np.array([t_s]))
     fk = kin.forward(boom, bucket)
     xyz, rot, _ = clock.pose(np.array([t_s]))
@@ -226,7 +232,7 @@ def _bucket_boxes(kin: LoaderKinematics, clock: _Clock, t_s: float, margin_m: fl
     return [(centre, rot[0] @ fk["bucket_rot"][0], 0.5 * (hi - lo) + margin_m)]
 
 
-def _trajectory(ev: LoadingEvent, clock: _Clock, kin: LoaderKinematics, source: str) -> BucketTrajectory:
+def _trajectory(ev: LoadingEvent, clock: LogClock, kin: LoaderKinematics, source: str) -> BucketTrajectory:
     """The lip's path from the angle sensors and the RTK pose, frames at the joint-state times."""
     jt = clock.j.t_s
     k0 = int(np.searchsorted(jt, ev.start_s, side="left"))
@@ -410,7 +416,7 @@ class _Converter:
             self.done[(str(bag), int(event))] = int(eid)
         self.next_episode = max(writer.committed_episodes, default=-1) + 1
 
-    def _window(self, ev: LoadingEvent, clock: _Clock) -> GridSpec:
+    def _window(self, ev: LoadingEvent, clock: LogClock) -> GridSpec:
         """The world-aligned grid of an event: ahead of the lip at the scoop's first frame."""
         boom, bucket = clock.angles(np.array([ev.start_s]))
         xyz, rot, rpy = clock.pose(np.array([ev.start_s]))
@@ -456,7 +462,7 @@ class _Converter:
                 step = WORLD_ORIGIN_STEP_M
                 self.world_origin_m = [float(np.round(v / step) * step) if far else 0.0 for v in first]
                 self.world_origin_m.append(0.0)
-            clock = _Clock(streams, np.asarray(self.world_origin_m, dtype=np.float64))
+            clock = LogClock(streams, np.asarray(self.world_origin_m, dtype=np.float64))
             t = clock.t
             boom, bucket = clock.angles(t)
             speed = signed_speed(t, clock.xyz[:, :2], clock.rpy[:, 2], window_s=p.segmentation.speed_window_s)
@@ -491,10 +497,11 @@ class _Converter:
             self._scan_clouds(bag, path, clock, pending, report)
 
     def _scan_clouds(
-        self, bag: BagReader, path: Path, clock: _Clock, pending: list[_Pending], report: ConversionReport
+        self, bag: BagReader, path: Path, clock: LogClock, pending: list[_Pending], report: ConversionReport
     ) -> None:
         p = self.profile
         frames = {lidar.topic: lidar.frame for lidar in p.lidars}
+        lidars = {lidar.topic: lidar for lidar in p.lidars}
         windows: list[tuple[float, float, int, str]] = []
         prev_retreat = -np.inf
         for k, item in enumerate(pending):
@@ -556,8 +563,10 @@ class _Converter:
                         f"{where}cloud is in frame {msg.header.frame_id!r}, the profile says "
                         f"{frames[topic]!r}; the calibration does not fit this log"
                     )
-                pts = read_points(msg, ("x", "y", "z"), source=where)
-                rng = np.linalg.norm(pts, axis=1)
+                lidar = lidars[topic]
+                fields = ("x", "y", "z") + ((lidar.time_field,) if lidar.time_field else ())
+                pts = read_points(msg, fields, source=where)
+                rng = np.linalg.norm(pts[:, :3], axis=1)
                 pts = pts[(rng >= MIN_RANGE_M) & (rng <= p.heightmap.max_range_m)]
                 if not len(pts):
                     for _, _, k, _ in hits:
@@ -565,10 +574,11 @@ class _Converter:
                     continue
                 ts = stamp * 1e-9
                 e = ext[frames[topic]]
-                xyz, rot, _ = clock.pose(np.array([ts]))
-                # One rotation and offset sensor -> world (contiguous: matmul's fast path).
-                r_sw = np.ascontiguousarray((rot[0] @ e.rot).T)
-                world_all = pts @ r_sw + (rot[0] @ e.xyz + xyz[0])
+                # A sweep with per-point time is de-skewed: each point with the pose at its own time.
+                t_pts = ts + pts[:, 3] * lidar.time_scale_s if lidar.time_field else ts
+                world_all = points_to_world(
+                    pts[:, :3], t_pts, clock.pose_xyz_rot, extrinsic_rot=e.rot, extrinsic_xyz=e.xyz
+                )
                 boxes = _bucket_boxes(self.kin, clock, ts, p.heightmap.self_filter_margin_m)
                 for _, _, k, which in hits:
                     item = pending[k]
@@ -593,7 +603,7 @@ class _Converter:
         finally:
             bar.close()
 
-    def _finish(self, item: _Pending, clock: _Clock, report: ConversionReport) -> None:
+    def _finish(self, item: _Pending, clock: LogClock, report: ConversionReport) -> None:
         rec = item.record
         report.events.append(rec)
         earlier = self.done.get((Path(rec.bag).name, rec.index))

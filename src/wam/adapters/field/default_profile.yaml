@@ -6,7 +6,10 @@
 base_frame: base_link
 
 topics:
-  # sensor_msgs/msg/PointCloud2, one per LiDAR; `frame` is the cloud's header.frame_id.
+  # sensor_msgs/msg/PointCloud2, one per LiDAR; `frame` is the cloud's header.frame_id. A spinning
+  # LiDAR whose clouds carry per-point time is de-skewed with `time_field` (its name, e.g. Ouster `t`,
+  # Velodyne `time`: time since the header stamp) and `time_unit` (s, ms, us or ns; default s):
+  #   - {topic: /os/points, frame: os_sensor, time_field: t, time_unit: ns}
   lidars:
     - {topic: /lidar/front/points, frame: lidar_front}
     - {topic: /lidar/left/points, frame: lidar_left}

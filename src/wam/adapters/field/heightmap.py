@@ -1,6 +1,8 @@
 """Keyframe clouds to height maps: world transform, self-filter, ICP alignment, gridding.
 
-Clouds go to the world through the LiDAR extrinsic and the RTK pose at the scan's stamp. Points on
+Clouds go to the world through the LiDAR extrinsic and the RTK pose at the scan's stamp, or, for a
+spinning LiDAR whose cloud carries per-point time, the pose at each point's time (de-skew: the
+loader moves during a sweep, 0.3 m in a 0.1 s sweep at 3 m/s). Points on
 the loader's own bucket (its box from the kinematic model at that instant, grown by a margin) are
 removed. The post-scoop cloud is aligned to the pre-scoop cloud by point-to-plane ICP (open3d) in
 the scoop's tip-origin frame (origin at the lip at the first frame, x along the heading), using
@@ -11,6 +13,7 @@ world-aligned 0.2 m grid; a cell with fewer than ``min_points`` points is NaN, n
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,7 +21,43 @@ import numpy as np
 from wam.geometry.grid import GridSpec, HeightGrid
 from wam.geometry.raster import rasterize_points_mean
 
-__all__ = ["IcpResult", "align_post_to_pre", "grid_points", "inside_boxes", "window_spec"]
+__all__ = ["IcpResult", "align_post_to_pre", "grid_points", "inside_boxes", "points_to_world", "window_spec"]
+
+# Per-point times of a sweep are grouped to this step so the pose is interpolated once per group
+# (500 poses for a 0.1 s sweep) [s]: at 3 m/s and 20 deg/s the grouping moves a point 12 m away at
+# most 0.7 mm.
+SWEEP_TIME_STEP_S = 2e-4
+
+
+def points_to_world(
+    points: np.ndarray,
+    t_s: float | np.ndarray,
+    pose_at: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    *,
+    extrinsic_rot: np.ndarray,
+    extrinsic_xyz: np.ndarray,
+) -> np.ndarray:
+    """Sensor points ``(N, 3)`` to the world: ``p_w = R(t) (R_e p + x_e) + x(t)``.
+
+    Args:
+        t_s: The cloud's time (its stamp) [s], or one time per point (a spinning LiDAR's sweep,
+            de-skewed with the pose at each point's time, grouped to :data:`SWEEP_TIME_STEP_S`).
+        pose_at: Times ``(M,)`` [s] -> base positions ``(M, 3)`` [m] and rotations ``(M, 3, 3)``
+            (base to world).
+        extrinsic_rot, extrinsic_xyz: The sensor's pose in the base frame.
+    """
+    t = np.asarray(t_s, dtype=np.float64)
+    if t.ndim == 0 or not t.size or np.ptp(t) < SWEEP_TIME_STEP_S:
+        xyz, rot = pose_at(np.array([float(t) if t.ndim == 0 else float(t.mean()) if t.size else 0.0]))
+        # One rotation and offset sensor -> world (contiguous: matmul's fast path).
+        r_sw = np.ascontiguousarray((rot[0] @ extrinsic_rot).T)
+        return points @ r_sw + (rot[0] @ extrinsic_xyz + xyz[0])
+    base = points @ np.ascontiguousarray(extrinsic_rot.T) + extrinsic_xyz
+    t0 = float(t.min())
+    groups, inv = np.unique(np.round((t - t0) / SWEEP_TIME_STEP_S).astype(np.int64), return_inverse=True)
+    xyz, rot = pose_at(t0 + groups * SWEEP_TIME_STEP_S)
+    inv = inv.reshape(-1)
+    return np.einsum("nij,nj->ni", rot[inv], base) + xyz[inv]
 
 
 def inside_boxes(points: np.ndarray, boxes: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> np.ndarray:

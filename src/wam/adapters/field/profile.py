@@ -20,6 +20,7 @@ from wam.errors import InputError
 
 __all__ = [
     "RANGES",
+    "TIME_UNITS",
     "HeightmapOptions",
     "LidarTopic",
     "LogProfile",
@@ -34,12 +35,24 @@ def default_profile_path() -> Path:
     return Path(str(resources.files("wam.adapters.field").joinpath("default_profile.yaml")))
 
 
+# Units a per-point time field may be written in, as seconds per unit.
+TIME_UNITS: dict[str, float] = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
+
+
 @dataclass(frozen=True)
 class LidarTopic:
-    """One LiDAR: its PointCloud2 topic and the frame its points are in."""
+    """One LiDAR: its PointCloud2 topic and the frame its points are in.
+
+    Attributes:
+        time_field: The cloud's per-point time field (a spinning LiDAR's sweep: Ouster ``t``,
+            Velodyne ``time``), relative to the header stamp; None: the cloud is taken at its stamp.
+        time_scale_s: Seconds per unit of ``time_field`` (from the profile's ``time_unit``).
+    """
 
     topic: str
     frame: str
+    time_field: str | None = None
+    time_scale_s: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -209,7 +222,18 @@ def _parse(data: dict[str, Any], source: str) -> LogProfile:
             or not isinstance(item.get("frame"), str)
         ):
             raise InputError(f"log profile {source}: topics.lidars[{k}] must have string 'topic' and 'frame'")
-        lidars.append(LidarTopic(item["topic"], item["frame"]))
+        unknown = sorted(set(item) - {"topic", "frame", "time_field", "time_unit"})
+        if unknown:
+            raise InputError(f"log profile {source}: topics.lidars[{k}]: unknown key {unknown[0]!r} "
+                             f"(known: topic, frame, time_field, time_unit)")
+        time_field = item.get("time_field")
+        if time_field is not None and not isinstance(time_field, str):
+            raise InputError(f"log profile {source}: topics.lidars[{k}].time_field must be a field name")
+        unit = item.get("time_unit", "s")
+        if unit not in TIME_UNITS:
+            raise InputError(f"log profile {source}: topics.lidars[{k}].time_unit must be one of "
+                             f"{', '.join(TIME_UNITS)}, got {unit!r}")
+        lidars.append(LidarTopic(item["topic"], item["frame"], time_field, TIME_UNITS[unit]))
     for key in ("pose", "joints", "boom_joint", "bucket_joint", "tf_static"):
         if not isinstance(topics.get(key), str):
             raise InputError(f"log profile {source}: topics.{key} must be a string, got {topics.get(key)!r}")
