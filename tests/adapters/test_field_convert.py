@@ -99,6 +99,15 @@ def _same_store(a, b):
     np.testing.assert_array_equal(sa.episodes_table()["id"], sb.episodes_table()["id"])
 
 
+def test_events_built_on_two_threads_give_the_same_store(converted, sim_log, tmp_path):
+    store = tmp_path / "w2.zarr"
+    report = convert_field_logs([sim_log], out=store, progress=False, workers=2)
+    assert [e.index for e in report.converted] == [e.index for e in converted[1].converted]
+    _same_store(store, converted[0])
+    with pytest.raises(InputError, match="workers must be an integer >= 1"):
+        convert_field_logs([sim_log], out=tmp_path / "w0.zarr", progress=False, workers=0)
+
+
 def test_rerun_of_a_complete_conversion_keeps_it(converted, sim_log, tmp_path):
     store = tmp_path / "field.zarr"
     shutil.copytree(converted[0], store)

@@ -62,11 +62,11 @@ def written(request, tmp_path_factory):
     assert len(chunks) >= 4, "the bag should span several chunks"
     with BagReader(bag) as reader:
         messages = [(topic, t, bytes(data)) for topic, t, data in reader.raw(reader.topics)]
-    return bag, mcap.name, messages, chunks
+    return bag, mcap.name, messages, chunks, "" if request.param == "none" else request.param
 
 
 def _cut(written, tmp_path, offset: int, *, metadata: bool = True) -> Path:
-    bag, name, _, _ = written
+    bag, name = written[:2]
     out = tmp_path / f"cut-{offset}"
     shutil.copytree(bag, out)
     data = (out / name).read_bytes()
@@ -90,7 +90,7 @@ def _offsets(chunks, size):
 
 
 def test_cut_bag_is_refused_in_one_line_naming_the_file(written, tmp_path):
-    _, name, _, chunks = written
+    _, name, _, chunks, _ = written
     cut = _cut(written, tmp_path, chunks[1][0] + 1000)
     with pytest.raises(InputError) as err:
         BagReader(cut)
@@ -99,7 +99,7 @@ def test_cut_bag_is_refused_in_one_line_naming_the_file(written, tmp_path):
 
 
 def test_salvage_reads_every_complete_chunk_and_nothing_after(written, tmp_path):
-    bag, name, messages, chunks = written
+    bag, name, messages, chunks, _ = written
     size = (bag / name).stat().st_size
     for offset in _offsets(chunks, size):
         cut = _cut(written, tmp_path, offset)
@@ -118,7 +118,7 @@ def test_salvage_reads_every_complete_chunk_and_nothing_after(written, tmp_path)
 
 
 def test_salvage_without_metadata_yaml_and_of_a_lone_file(written, tmp_path):
-    _, name, messages, chunks = written
+    _, name, messages, chunks, _ = written
     offset = chunks[3][0] + 10
     n = sum(c[2] for c in chunks[:3])
     lone = _cut(written, tmp_path / "f", offset) / name
@@ -131,7 +131,7 @@ def test_salvage_without_metadata_yaml_and_of_a_lone_file(written, tmp_path):
 
 
 def test_salvage_of_an_intact_bag_reads_it_whole(written):
-    bag, _, messages, _ = written
+    bag, _, messages, _, _ = written
     with BagReader(bag, salvage=True) as reader:
         assert reader.salvaged == []
         assert len(list(reader.raw(reader.topics))) == len(messages)
@@ -145,3 +145,29 @@ def test_nothing_to_salvage(written, tmp_path):
     junk.write_bytes(b"not an mcap file")
     with pytest.raises(InputError, match=r"junk\.mcap"):
         BagReader(junk, salvage=True)
+
+
+def test_a_time_span_reads_only_the_chunks_it_overlaps(written, tmp_path):
+    """Messages of [start, stop) only, and a chunk outside the span is never read (here: damaged)."""
+    bag, name, messages, chunks, _ = written
+    times = sorted({t for _, t, _ in messages})
+    start, stop = times[len(times) // 2], times[-10]
+
+    def span(path, **kw):
+        with BagReader(path, **kw) as reader:
+            return [(tp, t, bytes(d)) for tp, t, d in reader.raw(reader.topics, start_ns=start, stop_ns=stop)]
+
+    damaged = tmp_path / "damaged"
+    shutil.copytree(bag, damaged)
+    data = bytearray((damaged / name).read_bytes())
+    # The first chunk's data from its start (a zstd frame's magic, or the first record's opcode).
+    first = chunks[0][0] + 9 + 28 + 4 + len(written[4]) + 8
+    data[first : first + 4000] = b"\xff" * 4000
+    (damaged / name).write_bytes(bytes(data))
+    with pytest.raises(InputError, match="truncated or corrupt"), BagReader(damaged) as reader:
+        list(reader.raw(reader.topics))
+    assert span(damaged) == [m for m in messages if start <= m[1] < stop]
+    # The same on a salvaged (cut) bag: the span within what the cut kept.
+    offset = chunks[-2][0] + 10
+    kept = messages[: sum(c[2] for c in chunks[:-2])]
+    assert span(_cut(written, tmp_path, offset), salvage=True) == [m for m in kept if start <= m[1] < stop]

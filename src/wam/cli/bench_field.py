@@ -24,9 +24,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     options.add_seed(parser, help="seed of the generated log")
     parser.add_argument("--bag", default=None, help="convert this simulated bag instead of generating one")
     parser.add_argument(
+        "--cloud-rate-hz",
+        type=options.positive,
+        default=None,
+        help="generate a continuous log: every LiDAR also scans at this rate all the time (default: "
+        "keyframe scans only)",
+    )
+    parser.add_argument(
         "--workdir", default=None, help="where to put the log and store (default: a temp dir)"
     )
     parser.add_argument("--keep", action="store_true", help="keep the generated log and store")
+    parser.add_argument(
+        "--workers", type=options.count(1), default=1, help="threads of `convert field-logs --workers`"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,26 +47,30 @@ def run(args: argparse.Namespace) -> int:
     work.mkdir(parents=True, exist_ok=True)
     try:
         if args.bag is None:
-            from wam.datagen.field_sim.log import simulate_field_log
+            from wam.datagen.field_sim.log import FieldSimOptions, simulate_field_log
             from wam.datagen.field_sim.minslope_source import MinSlopeScoops
 
-            bag = work / f"field-{args.events}-s{args.seed}"
+            rate = f"-c{args.cloud_rate_hz:g}hz" if args.cloud_rate_hz else ""
+            bag = work / f"field-{args.events}-s{args.seed}{rate}"
             t0 = time.perf_counter()
-            simulate_field_log(bag, MinSlopeScoops(seed=args.seed), events=args.events, seed=args.seed)
+            simulate_field_log(bag, MinSlopeScoops(seed=args.seed), events=args.events, seed=args.seed,
+                               options=FieldSimOptions(cloud_rate_hz=args.cloud_rate_hz))
             print(f"generated {args.events} events in {time.perf_counter() - t0:.1f} s: {bag}")
         else:
             bag = Path(args.bag)
         store = work / (bag.name + ".store")
         shutil.rmtree(store, ignore_errors=True)
         t0 = time.perf_counter()
-        report = convert_field_logs([bag], out=store)
+        report = convert_field_logs([bag], out=store, workers=args.workers)
         seconds = time.perf_counter() - t0
         # The rate counts converted events only: skipped stretches (no scoop) cost little.
         n = len(report.converted)
         print(report.summary())
         rate = n / seconds if seconds > 0 else float("inf")
+        size = sum(f.stat().st_size for f in ([bag] if bag.is_file() else bag.iterdir()))
         print(
-            f"convert field-logs: {n} events converted in {seconds:.1f} s ({rate:.2f} events/s); "
+            f"convert field-logs: {n} events converted in {seconds:.1f} s ({rate:.2f} events/s, "
+            f"{size / 1e9:.2f} GB of bag, {size / 1e6 / seconds:.0f} MB/s); "
             f"1,000 events: {1000 / rate:.0f} s (target <= 300 s)"
         )
         try:

@@ -34,6 +34,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="read a bag whose MCAP file was cut off (a recorder killed mid-write) up to its last complete "
         "chunk, convert the events that end before the cut and report what was dropped",
     )
+    parser.add_argument(
+        "--workers",
+        type=options.count(1),
+        default=1,
+        help="threads that build events (ICP, gridding, samples) while the bag is read; the store is the "
+        "same for any number",
+    )
     options.add_progress(parser, quiet_help="print nothing but errors (no progress, no event summary)")
 
 
@@ -47,6 +54,7 @@ def run(args: argparse.Namespace) -> int:
         report_path=args.report,
         progress=options.progress(args),
         salvage=args.salvage,
+        workers=args.workers,
     )
     if not args.quiet:
         print(report.summary())

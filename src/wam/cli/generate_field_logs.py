@@ -23,6 +23,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     options.add_seed(parser, help="seed of piles, policy and sensor errors")
     parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="rosbag2 storage")
     parser.add_argument("--material", default="iron_ore_fines", help="MinSlope material of the pile")
+    parser.add_argument(
+        "--cloud-rate-hz",
+        type=options.positive,
+        default=None,
+        help="every LiDAR also scans at this rate all the time (a continuous log; default: keyframes only)",
+    )
     options.add_progress(parser)
 
 
@@ -36,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
         source,
         events=args.events,
         seed=args.seed,
-        options=FieldSimOptions(storage=args.storage),
+        options=FieldSimOptions(storage=args.storage, cloud_rate_hz=args.cloud_rate_hz),
         progress=options.progress(args),
     )
     if not args.quiet:

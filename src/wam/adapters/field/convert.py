@@ -24,6 +24,7 @@ import bisect
 import json
 import shutil
 import time
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -168,6 +169,45 @@ class _Pending:
     cut: str = ""
     cut_label: str = ""
     spec: GridSpec | None = None
+
+
+class _InFlight:
+    """Events being built, on ``workers`` threads, and committed in event order.
+
+    Building an event (ICP, gridding, the sample) runs while the stream goes on decoding the next
+    events' clouds; numpy, scipy and open3d release the GIL in their inner loops. Commits stay in
+    event order, so episode ids and bytes are those of a run on one thread. At most
+    ``2 * workers`` events wait, bounding the clouds held.
+    """
+
+    def __init__(self, workers: int, commit):
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.commit = commit
+        self.workers = workers
+        self.pool = ThreadPoolExecutor(max_workers=workers) if workers > 1 else None
+        self.queue: deque = deque()
+
+    def submit(self, item, build) -> None:
+        if self.pool is None:
+            self.commit(item, build())
+            return
+        self.queue.append((item, self.pool.submit(build)))
+        while self.queue and (self.queue[0][1].done() or len(self.queue) > 2 * self.workers):
+            item0, future = self.queue.popleft()
+            self.commit(item0, future.result())
+
+    def close(self, *, drain: bool) -> None:
+        """Commit what is left (``drain``) or drop it (after an error), and stop the threads."""
+        try:
+            while drain and self.queue:
+                item0, future = self.queue.popleft()
+                self.commit(item0, future.result())
+        finally:
+            if self.pool is not None:
+                for _, future in self.queue:
+                    future.cancel()
+                self.pool.shutdown(wait=True)
 
 
 class LogClock:
@@ -351,9 +391,11 @@ class _Converter:
         *,
         bags: Sequence[Path] = (),
         salvage: bool = False,
+        workers: int = 1,
     ):
         self.out = out
         self.salvage = salvage
+        self.workers = workers
         self.profile = profile
         self.bucket = profile.make_bucket()
         self.spec = roi_spec(profile.roi)
@@ -526,8 +568,10 @@ class _Converter:
             unit="event",
             disable=(not self.progress) if self.progress is not None else None,
         )
+        flight = _InFlight(self.workers, self._commit)
+        streamed = False
         try:
-            for topic, t_ns, data in bag.raw(frames):
+            for topic, t_ns, data in self._window_clouds(bag, frames, windows, pending):
                 t = t_ns * 1e-9
                 # Windows are on the header-stamp clock, like the poses; the receive time t only says
                 # which windows the scan may fall in (its stamp is at most CLOUD_LATENCY_S earlier),
@@ -542,7 +586,7 @@ class _Converter:
                     w -= 1
                 # Finish every event whose post-scoop dwell the stream has passed.
                 while done < len(pending) and pending[done].event.post_dwell[1] + CLOUD_LATENCY_S + 0.5 < t:
-                    self._finish(pending[done], clock, report)
+                    self._finish(pending[done], clock, report, flight)
                     done += 1
                     bar.update(1)
                 if not near:
@@ -597,13 +641,38 @@ class _Converter:
                     else:
                         item.post.append(world)
             while done < len(pending):
-                self._finish(pending[done], clock, report)
+                self._finish(pending[done], clock, report, flight)
                 done += 1
                 bar.update(1)
+            streamed = True
         finally:
-            bar.close()
+            try:
+                flight.close(drain=streamed)
+            finally:
+                bar.close()
 
-    def _finish(self, item: _Pending, clock: LogClock, report: ConversionReport) -> None:
+    @staticmethod
+    def _window_clouds(bag: BagReader, frames, windows, pending: list[_Pending]):
+        """The undecoded clouds received while a keyframe window is open, in time order.
+
+        Only the bag's chunks that overlap a window are read: in a continuous log (clouds all the
+        time, not only at keyframes) most clouds lie between events and are never read from disk.
+        A cloud's stamp is at most CLOUD_LATENCY_S before its receive time, so a window
+        ``[w0, w1]`` on the stamp clock is read as ``[w0, w1 + CLOUD_LATENCY_S]`` on receive time.
+        """
+        spans: list[list[float]] = []
+        for w0, w1, k, _ in windows:  # sorted by start
+            if pending[k].gap or pending[k].cut:
+                continue
+            if spans and w0 <= spans[-1][1]:
+                spans[-1][1] = max(spans[-1][1], w1 + CLOUD_LATENCY_S)
+            else:
+                spans.append([w0, w1 + CLOUD_LATENCY_S])
+        for a, b in spans:
+            yield from bag.raw(frames, start_ns=int(np.floor(a * 1e9)), stop_ns=int(np.ceil(b * 1e9)) + 1)
+
+    def _finish(self, item: _Pending, clock: LogClock, report: ConversionReport, flight: _InFlight) -> None:
+        """An event the cloud stream has passed: check it, then build and commit its sample."""
         rec = item.record
         report.events.append(rec)
         earlier = self.done.get((Path(rec.bag).name, rec.index))
@@ -625,10 +694,21 @@ class _Converter:
                 rec.status, rec.reason = "skipped", f"no LiDAR points in the {name} keyframes{detail}"
                 return
         where = f"bag {rec.bag}: event {rec.index} at t={item.event.start_s:.3f} s"
+        # The kinematic model (one MuJoCo data) is used here, in the stream's thread, only.
         traj = _trajectory(item.event, clock, self.kin, where)
         if len(traj) < 2:
             rec.status, rec.reason = "skipped", "fewer than two angle samples in the scoop"
             return
+        flight.submit(item, lambda: self._build(item, traj, clock, where))
+
+    def _build(
+        self, item: _Pending, traj: BucketTrajectory, clock: LogClock, where: str
+    ) -> dict[str, np.ndarray] | None:
+        """An event's sample (its episode id set on commit), or None with the reason in its record.
+
+        Touches only the event's own record and data, so events build in parallel threads.
+        """
+        rec = item.record
         pre, post, icp = event_heightmaps(item, traj, self.profile, self.bucket, where)
         rec.icp = f"fitness {icp.fitness:.2f}, rmse {icp.rmse_m:.3f} m" if icp.used else icp.reason
         rec.icp_used = icp.used
@@ -645,7 +725,7 @@ class _Converter:
                 f"no penetration: the lip never goes {CUT_DEPTH_M:.2f} m below the pre-scoop surface "
                 f"({deepest})"
             )
-            return
+            return None
         boom, bucket = clock.angles(traj.t_s)
         traj.phase = _label_phases(traj, pre, boom, bucket, self.profile)
         label, valid = item.label, item.label is not None
@@ -659,7 +739,6 @@ class _Converter:
             rec.reason = "no volume label: kept with volume_valid = 0"
             if item.cut_label:
                 rec.reason += f" ({item.cut_label}, inside its label window)"
-        eid = self.next_episode
         sample = make_sample(
             pre,
             post,
@@ -668,13 +747,25 @@ class _Converter:
             spec=self.spec,
             volume_m3=label if valid else None,
             volume_valid=valid,
-            episode=eid,
+            episode=0,
             step=0,
         )
         rec.valid_cells = int(sample["valid"].sum())
         if rec.valid_cells == 0:
             rec.status, rec.reason = "skipped", "no ROI cell is observed both before and after the scoop"
+            return None
+        rec.volume_m3, rec.volume_valid = (float(label) if valid else None), bool(valid)
+        # The clouds are no longer needed (a pool of events in flight holds only their samples).
+        item.pre, item.post, item.pre_by_lidar = [], [], {}
+        return sample
+
+    def _commit(self, item: _Pending, sample: dict[str, np.ndarray] | None) -> None:
+        """Write a built event to the store, in event order (episode ids follow it)."""
+        rec = item.record
+        if sample is None:
             return
+        eid = self.next_episode
+        sample["episode"] = np.asarray(eid, dtype=sample["episode"].dtype)[()]
         self._store().append_episode(
             eid,
             stack_samples([sample]),
@@ -687,7 +778,6 @@ class _Converter:
         )
         self.next_episode += 1
         rec.status, rec.episode = "converted", eid
-        rec.volume_m3, rec.volume_valid = (float(label) if valid else None), bool(valid)
 
 
 def convert_field_logs(
@@ -698,12 +788,16 @@ def convert_field_logs(
     report_path: str | Path | None = None,
     progress: bool | None = None,
     salvage: bool = False,
+    workers: int = 1,
 ) -> ConversionReport:
     """Convert loader bags into the sample store ``out``; return (and optionally write) the report.
 
     ``salvage``: read a bag whose MCAP file was cut off (a recorder killed mid-write) up to its last
     complete chunk and convert the events that end before the cut (see the module docstring);
     without it such a bag is refused.
+
+    ``workers``: threads that build events (ICP, gridding, samples) while the bag is streamed; the
+    store is the same for any number.
 
     Raises:
         InputError: A bag or the profile is bad (missing topic, wrong type, corrupt file, time going
@@ -724,7 +818,9 @@ def convert_field_logs(
     if report_path is not None:
         _prepare_report(Path(report_path))
     report = ConversionReport(str(out), [str(b) for b in paths])
-    conv = _Converter(out, profile, progress, bags=paths, salvage=salvage)
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise InputError(f"convert field-logs: workers must be an integer >= 1, got {workers!r}")
+    conv = _Converter(out, profile, progress, bags=paths, salvage=salvage, workers=workers)
     try:
         if resuming:
             conv.resume()

@@ -342,6 +342,8 @@ def read_streams(
     ``joint_ranges_rad`` as in :func:`read_joints`."""
     for lidar in profile.lidars:
         bag.require(lidar.topic, ("sensor_msgs/msg/PointCloud2",))
+    # One pass over the bag for all the small streams (each alone would read every chunk again).
+    bag.prefetch([profile.pose_topic, profile.joints_topic, profile.volume_topic or ""])
     poses = read_poses(bag, profile.pose_topic, base_frame=profile.base_frame, lever_arms=profile.pose_frames)
     joints = read_joints(
         bag, profile.joints_topic, profile.boom_joint, profile.bucket_joint, ranges_rad=joint_ranges_rad

@@ -6,9 +6,10 @@ What is recorded, per loading event (message types as on the real loader):
 - ``/loader/joint_states`` sensor_msgs/msg/JointState ``boom``, ``bucket`` [rad], 20 Hz, noise and
   quantisation;
 - three sensor_msgs/msg/PointCloud2 LiDAR topics, organized clouds (rings x columns, NaN where no
-  return) with x, y, z, intensity (float32) and ring (uint16), padded to 32-byte points. Only keyframe
+  return) with x, y, z, intensity (float32) and ring (uint16), padded to 32-byte points. Keyframe
   scans are logged, taken while the loader stands at the approach start and at the retreat position,
-  as the onboard keyframe extractor publishes them;
+  as the onboard keyframe extractor publishes them; with ``cloud_rate_hz`` every LiDAR also scans at
+  that rate all the time (a continuous log, as a plain recorder writes it);
 - ``/loader/scoop_volume`` std_msgs/msg/Float64 [m^3], the camera's noisy estimate after each scoop
   (missing for some scoops, as a failed estimate is);
 - ``/tf_static`` tf2_msgs/msg/TFMessage, base_link to each LiDAR.
@@ -74,6 +75,8 @@ class FieldSimOptions:
     motion: MotionOptions = field(default_factory=MotionOptions)
     pose_rate_hz: float = 20.0
     joint_rate_hz: float = 20.0
+    # Scans per second of every LiDAR all the time, besides the keyframe scans (None: keyframes only).
+    cloud_rate_hz: float | None = None
     storage: str = "mcap"
     pose_topic: str = "/rtk/odom"
     joints_topic: str = "/loader/joint_states"
@@ -355,6 +358,12 @@ def simulate_field_log(
                 # while reversing and standing.
                 scans = [(t_pre0 + off, scoop.pre) for off in mo.pre_scans_s]
                 scans += [(t_scoop1 + off, scoop.post) for off in mo.post_scans_s]
+                if options.cloud_rate_hz:
+                    # A continuous log: the terrain is the pre-scoop one until the scoop ends.
+                    rate = options.cloud_rate_hz
+                    tc = np.arange(np.ceil(t * rate), np.ceil(t_end * rate)) / rate
+                    scans += [(float(x), scoop.pre if x < t_scoop1 else scoop.post) for x in tc]
+                    scans.sort(key=lambda item: item[0])
                 for ts, terrain in scans:
                     state = keys.at(np.array([ts]))
                     for lidar in options.lidars:

@@ -81,6 +81,8 @@ class BagReader:
             self._open_unfinished(salvage, err)
         self.topics: dict[str, str] = {c.topic: c.msgtype for c in self._reader.connections}
         self._ts = typestore()
+        # Undecoded messages of topics read ahead together (see :meth:`prefetch`).
+        self._prefetched: dict[str, list[tuple[int, bytes]]] = {}
 
     def _open_unfinished(self, salvage: bool, err: Exception) -> None:
         """A bag rosbags refuses: salvage its cut-off MCAP files, or refuse it in one line."""
@@ -153,14 +155,20 @@ class BagReader:
             )
         return self.topics[topic]
 
-    def raw(self, topics: Iterable[str]) -> Iterator[tuple[str, int, bytes]]:
-        """Undecoded messages ``(topic, receive time [ns], CDR bytes)`` of ``topics`` in time order."""
+    def raw(
+        self, topics: Iterable[str], *, start_ns: int | None = None, stop_ns: int | None = None
+    ) -> Iterator[tuple[str, int, bytes]]:
+        """Undecoded messages ``(topic, receive time [ns], CDR bytes)`` of ``topics`` in time order.
+
+        ``start_ns``/``stop_ns``: only messages received in ``[start_ns, stop_ns)``; chunks of the
+        bag outside that span are not read at all (the index says which hold what).
+        """
         wanted = set(topics)
         conns = [c for c in self._reader.connections if c.topic in wanted]
         if not conns:
             return
         last_t: int | None = None
-        it = self._reader.messages(connections=conns)
+        it = self._reader.messages(connections=conns, start=start_ns, stop=stop_ns)
         while True:
             try:
                 conn, t_ns, data = next(it)
@@ -172,6 +180,18 @@ class BagReader:
                 ) from None
             last_t = t_ns
             yield conn.topic, int(t_ns), data
+
+    def prefetch(self, topics: Iterable[str]) -> None:
+        """Read the messages of ``topics`` in one pass and keep them (undecoded) for :meth:`messages`.
+
+        A bag's chunks mix every topic, so reading each small topic on its own reads every chunk once
+        per topic; reading them together reads the bag once.
+        """
+        wanted = [t for t in dict.fromkeys(topics) if t in self.topics and t not in self._prefetched]
+        got: dict[str, list[tuple[int, bytes]]] = {t: [] for t in wanted}
+        for topic, t_ns, data in self.raw(wanted):
+            got[topic].append((t_ns, data))
+        self._prefetched.update(got)
 
     def decode(self, topic: str, t_ns: int, data: bytes) -> Any:
         """Deserialize one message of ``topic``; a message that does not parse is corrupt input."""
@@ -186,6 +206,10 @@ class BagReader:
     def messages(self, topic: str, msgtypes: Iterable[str]) -> Iterator[tuple[int, Any]]:
         """Decoded messages ``(receive time [ns], message)`` of one topic, checked with :meth:`require`."""
         self.require(topic, msgtypes)
+        if topic in self._prefetched:
+            for t_ns, data in self._prefetched[topic]:
+                yield t_ns, self.decode(topic, t_ns, data)
+            return
         for _, t_ns, data in self.raw([topic]):
             yield t_ns, self.decode(topic, t_ns, data)
 

@@ -121,6 +121,8 @@ class SalvageReport:
 
 @dataclass
 class _Chunk:
+    start_ns: int
+    end_ns: int
     data_offset: int
     size: int
     compression: str
@@ -325,14 +327,14 @@ class SalvageReader:
 
     def _scan_chunk(self, fh, pos, length, file_index, schemas, channels, times) -> None:
         head = fh.read(_CHUNK_HEAD.size)
-        _, _, usize, crc = _CHUNK_HEAD.unpack(head)
+        start_ns, end_ns, usize, crc = _CHUNK_HEAD.unpack(head)
         rest = fh.read(min(length - _CHUNK_HEAD.size, 4096))
         compression, off = _string(rest, 0)
         (csize,) = _U64.unpack_from(rest, off)
         data_offset = pos + 9 + _CHUNK_HEAD.size + off + 8
         if data_offset + csize > pos + 9 + length:
             raise ValueError("its compressed data runs past the record")
-        chunk = _Chunk(data_offset, csize, compression, usize, crc, file_index)
+        chunk = _Chunk(start_ns, end_ns, data_offset, csize, compression, usize, crc, file_index)
         raw = self._chunk_data(fh, chunk)
         pending: list[tuple[int, int]] = []
 
@@ -363,14 +365,18 @@ class SalvageReader:
 
     # -- reading ---------------------------------------------------------------------------------
 
-    def _chunk_messages(self, chunk: _Chunk, wanted: dict[int, Connection]) -> Iterator[tuple]:
+    def _chunk_messages(self, chunk: _Chunk, wanted: dict[int, Connection], start: int, stop: int
+                        ) -> Iterator[tuple]:
+        # First a marker at the chunk's start time, so that merging many chunks reads each one only
+        # when the merge reaches it (not all of them up front).
+        yield chunk.start_ns, None, None
         raw = memoryview(self._chunk_data(self._handles[chunk.file], chunk))
         schemas, channels = self._defs[chunk.file]
         out: list[tuple[int, int, int, int, int]] = []
 
         def on_message(cid, log_time, off, n):
             conn = channels.get(cid)
-            if conn in wanted:
+            if conn in wanted and start <= log_time < stop:
                 out.append((log_time, len(out), off, n, conn))
 
         self._records(raw, schemas, channels, on_message)
@@ -378,17 +384,25 @@ class SalvageReader:
         for log_time, _, off, n, conn in out:
             yield log_time, wanted[conn], bytes(raw[off : off + n])
 
-    def messages(self, connections: Iterable[Connection] = ()) -> Iterator[tuple[Connection, int, bytes]]:
-        """``(connection, log time [ns], CDR bytes)`` of the given connections, in log-time order."""
+    def messages(
+        self, connections: Iterable[Connection] = (), start: int | None = None, stop: int | None = None
+    ) -> Iterator[tuple[Connection, int, bytes]]:
+        """``(connection, log time [ns], CDR bytes)`` of the given connections, in log-time order,
+        received in ``[start, stop)`` (chunks outside it are not read)."""
         wanted = {c.id: c for c in connections}
+        lo = -(2**63) if start is None else start
+        hi = 2**63 if stop is None else stop
         sources = [
-            self._chunk_messages(c, wanted) for c in self._chunks if c.channels & wanted.keys()
+            self._chunk_messages(c, wanted, lo, hi)
+            for c in self._chunks
+            if c.channels & wanted.keys() and c.end_ns >= lo and c.start_ns < hi
         ]
-        loose = sorted(x for x in self._loose if x[4] in wanted)
+        loose = sorted(x for x in self._loose if x[4] in wanted and lo <= x[0] < hi)
         if loose:
             sources.append(self._loose_messages(loose, wanted))
         for log_time, conn, data in heapq.merge(*sources, key=lambda m: m[0]):
-            yield conn, log_time, data
+            if conn is not None:
+                yield conn, log_time, data
 
     def _loose_messages(self, loose, wanted) -> Iterator[tuple]:
         for log_time, file_index, off, n, conn in loose:
