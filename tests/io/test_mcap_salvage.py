@@ -171,3 +171,18 @@ def test_a_time_span_reads_only_the_chunks_it_overlaps(written, tmp_path):
     offset = chunks[-2][0] + 10
     kept = messages[: sum(c[2] for c in chunks[:-2])]
     assert span(_cut(written, tmp_path, offset), salvage=True) == [m for m in kept if start <= m[1] < stop]
+
+
+def test_salvage_stops_at_a_damaged_chunk(written, tmp_path):
+    """A chunk that does not decompress or parse ends what is kept, as a cut would."""
+    _, name, messages, chunks, compression = written
+    cut = _cut(written, tmp_path, chunks[-1][0] + 10)
+    data = bytearray((cut / name).read_bytes())
+    start = chunks[2][0] + 9 + 28 + 4 + len(compression) + 8
+    data[start : start + 64] = b"\xff" * 64
+    (cut / name).write_bytes(bytes(data))
+    with BagReader(cut, salvage=True) as reader:
+        got = [(topic, t, bytes(d)) for topic, t, d in reader.raw(reader.topics)]
+        (report,) = reader.salvaged
+    assert got == messages[: chunks[0][2] + chunks[1][2]]
+    assert report.kept_bytes == chunks[2][0] and "damaged" in report.stop

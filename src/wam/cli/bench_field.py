@@ -60,9 +60,9 @@ def run(args: argparse.Namespace) -> int:
             bag = Path(args.bag)
         store = work / (bag.name + ".store")
         shutil.rmtree(store, ignore_errors=True)
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         report = convert_field_logs([bag], out=store, workers=args.workers)
-        seconds = time.perf_counter() - t0
+        seconds, cpu = time.perf_counter() - t0, time.process_time() - cpu0
         # The rate counts converted events only: skipped stretches (no scoop) cost little.
         n = len(report.converted)
         print(report.summary())
@@ -73,6 +73,8 @@ def run(args: argparse.Namespace) -> int:
             f"{size / 1e9:.2f} GB of bag, {size / 1e6 / seconds:.0f} MB/s); "
             f"1,000 events: {1000 / rate:.0f} s (target <= 300 s)"
         )
+        # CPU time of this process (all its threads): the figure that a busy machine disturbs least.
+        print(f"cpu time: {cpu:.1f} s ({cpu / max(n, 1):.2f} s/event, {args.workers} worker(s))")
         try:
             m = recovery_metrics(bag, store)
             print(

@@ -111,8 +111,9 @@ def voxel_means(points: np.ndarray, voxel_m: float) -> np.ndarray:
     span = ijk.max(axis=0) + 1
     key = (ijk[:, 0] * span[1] + ijk[:, 1]) * span[2] + ijk[:, 2]
     _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
-    out = np.zeros((counts.size, 3))
-    np.add.at(out, inv.reshape(-1), points)
+    inv = inv.reshape(-1)
+    # bincount sums in point order like np.add.at (the same floats), several times faster.
+    out = np.stack([np.bincount(inv, weights=points[:, k], minlength=counts.size) for k in range(3)], axis=1)
     return out / counts[:, None]
 
 

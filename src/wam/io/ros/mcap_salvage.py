@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO, NamedTuple
 
-__all__ = ["MCAP_MAGIC", "SalvageReader", "SalvageReport", "is_unfinished_mcap", "mcap_files"]
+__all__ = ["MCAP_MAGIC", "SalvageError", "SalvageReader", "SalvageReport", "is_unfinished_mcap", "mcap_files"]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -318,9 +318,7 @@ class SalvageReader:
                             times.append(log_time)
 
                     self._record(op, buf, 0, length, schemas, channels, loose)
-            except (ValueError, KeyError, struct.error, OSError, RuntimeError) as err:
-                return stop(f"the {name} record at byte {pos:,} is damaged ({err})")
-            except Exception as err:  # a decompressor's own error type: the chunk is damaged
+            except Exception as err:  # struct, decoding, a decompressor's own error type: all damage
                 return stop(f"the {name} record at byte {pos:,} is damaged ({type(err).__name__}: {err})")
             pos += 9 + length
         return counted()
