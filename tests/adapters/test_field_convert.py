@@ -506,3 +506,20 @@ def test_shared_dwell_between_scoops_gives_both_events_their_keyframes(tmp_path)
     m = recovery_metrics(bag, tmp_path / "s.zarr")
     assert m["matched"] == 2
     assert m["pre_mae_m"] <= 0.05
+
+
+@pytest.mark.slow
+def test_continuous_log_converts_like_a_keyframe_log(tmp_path):
+    """Clouds at 2 Hz all the time: only the windows' chunks are read, the truth is still recovered."""
+    from wam.datagen.field_sim.log import FieldSimOptions
+
+    bag = simulate_field_log(tmp_path / "cont", MinSlopeScoops(seed=5), events=EVENTS, seed=11,
+                             progress=False, options=FieldSimOptions(cloud_rate_hz=2.0))
+    with BagReader(bag) as reader:
+        clouds = sum(1 for _ in reader.raw(["/lidar/front/points"]))
+    assert clouds > 4 * EVENTS * 8, "the log should hold clouds between the keyframes (8 per event)"
+    store = tmp_path / "s.zarr"
+    report = convert_field_logs([bag], out=store, progress=False, workers=2)
+    assert len(report.converted) == EVENTS and validate_store(store) == []
+    m = recovery_metrics(bag, store)
+    assert m["pre_mae_m"] <= 0.05 and m["post_mae_m"] <= 0.05
