@@ -109,7 +109,13 @@ def scoop_states(
         ik = kin.inverse(np.zeros(len(traj)), lip[:, 2] - base_z, traj.pitch_rad)
         base_xy = lip[:, :2] - ik["reach_m"][:, None] * fwd
     base = np.column_stack([base_xy, base_z])
-    return StateKeys(t0_s + traj.t_s - traj.t_s[0], base, heading, ik["boom"], ik["bucket"])
+    # A loader's joints stop at their range: a lift the scoop source draws higher than the boom
+    # reaches ends at the stop (the angle sensors never read past it, as on the machine).
+    boom_lo, boom_hi = kin.model.joint("boom").range
+    bucket_lo, bucket_hi = kin.model.joint("bucket").range
+    boom = np.clip(ik["boom"], boom_lo, boom_hi)
+    bucket = np.clip(ik["bucket"], bucket_lo, bucket_hi)
+    return StateKeys(t0_s + traj.t_s - traj.t_s[0], base, heading, boom, bucket)
 
 
 def retreat_states(last: StateKeys, t0_s: float, *, options: MotionOptions, terrain: HeightGrid) -> StateKeys:
