@@ -100,6 +100,15 @@ def _same_store(a, b):
     np.testing.assert_array_equal(sa.episodes_table()["id"], sb.episodes_table()["id"])
 
 
+def test_events_built_on_two_threads_give_the_same_store(converted, sim_log, tmp_path):
+    store = tmp_path / "w2.zarr"
+    report = convert_field_logs([sim_log], out=store, progress=False, workers=2)
+    assert [e.index for e in report.converted] == [e.index for e in converted[1].converted]
+    _same_store(store, converted[0])
+    with pytest.raises(InputError, match="workers must be an integer >= 1"):
+        convert_field_logs([sim_log], out=tmp_path / "w0.zarr", progress=False, workers=0)
+
+
 def test_rerun_of_a_complete_conversion_keeps_it(converted, sim_log, tmp_path):
     store = tmp_path / "field.zarr"
     shutil.copytree(converted[0], store)
@@ -234,13 +243,44 @@ def _float(v):
     return typestore().types["std_msgs/msg/Float64"](data=float(v))
 
 
-def test_truncated_bag(sim_log, tmp_path):
-    bag = tmp_path / "b"
+def _cut_at(sim_log, tmp_path, t_s: float):
+    """The log cut (as a killed recorder leaves it) in the middle of the first chunk after ``t_s``."""
+    from rosbags.rosbag2.storage_mcap import McapReader
+
+    (data,) = sim_log.glob("*.mcap")
+    index = McapReader(data)
+    index.open()
+    chunk = next(c for c in index.chunks if c.message_start_time * 1e-9 > t_s)
+    index.close()
+    bag = tmp_path / "cut"
     shutil.copytree(sim_log, bag)
-    (data,) = bag.glob("*.mcap")
-    raw = data.read_bytes()
-    data.write_bytes(raw[: int(len(raw) * 0.6)])
-    _fails([bag], tmp_path, f"bag {bag}")
+    (bag / data.name).write_bytes(data.read_bytes()[: chunk.chunk_start_offset + chunk.chunk_length // 2])
+    return bag, bag / data.name
+
+
+def test_truncated_bag_is_refused_and_names_salvage(sim_log, tmp_path):
+    bag, mcap = _cut_at(sim_log, tmp_path, truth(sim_log)["t_post1"][0])
+    msg = _fails([bag], tmp_path, f"bag {bag}")
+    assert str(mcap) in msg and "--salvage" in msg and "\n" not in msg
+
+
+def test_truncated_bag_salvaged_converts_the_complete_events(sim_log, converted, tmp_path):
+    """Cut in the last event's retreat: the events before it convert exactly as from the whole bag."""
+    bag, mcap = _cut_at(sim_log, tmp_path, truth(sim_log)["t_post1"][-1] - 3.0)
+    store = tmp_path / "s.zarr"
+    report = convert_field_logs([bag], out=store, progress=False, salvage=True,
+                                report_path=tmp_path / "r.json")
+    assert validate_store(store) == []
+    assert [e.index for e in report.converted] == list(range(EVENTS - 1))
+    ref, st = SampleStore.open(converted[0]), SampleStore.open(store)
+    for name in ARRAYS:
+        np.testing.assert_array_equal(st.read(name), ref.read(name)[: EVENTS - 1])
+    # The event the cut runs through is never converted from part of its scans; the report says so.
+    (line,) = report.salvaged
+    assert str(mcap) in line and "dropped the last" in line and "chunk record" in line
+    assert any("the bag is cut at t=" in e.reason for e in report.skipped)
+    assert json.loads((tmp_path / "r.json").read_text())["salvaged"] == [line]
+    assert f"salvaged {line}" in report.summary()
 
 
 def test_joint_angles_in_degrees_are_refused(sim_log, tmp_path):
@@ -510,3 +550,20 @@ def test_shared_dwell_between_scoops_gives_both_events_their_keyframes(tmp_path)
     m = recovery_metrics(bag, tmp_path / "s.zarr")
     assert m["matched"] == 2
     assert m["pre_mae_m"] <= 0.05
+
+
+@pytest.mark.slow
+def test_continuous_log_converts_like_a_keyframe_log(tmp_path):
+    """Clouds at 2 Hz all the time: only the windows' chunks are read, the truth is still recovered."""
+    from wam.datagen.field_sim.log import FieldSimOptions
+
+    bag = simulate_field_log(tmp_path / "cont", MinSlopeScoops(seed=5), events=EVENTS, seed=11,
+                             progress=False, options=FieldSimOptions(cloud_rate_hz=2.0))
+    with BagReader(bag) as reader:
+        clouds = sum(1 for _ in reader.raw(["/lidar/front/points"]))
+    assert clouds > 4 * EVENTS * 8, "the log should hold clouds between the keyframes (8 per event)"
+    store = tmp_path / "s.zarr"
+    report = convert_field_logs([bag], out=store, progress=False, workers=2)
+    assert len(report.converted) == EVENTS and validate_store(store) == []
+    m = recovery_metrics(bag, store)
+    assert m["pre_mae_m"] <= 0.05 and m["post_mae_m"] <= 0.05

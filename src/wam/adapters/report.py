@@ -39,6 +39,9 @@ class ReportTerms:
     # Whether a converted record may lack its volume label (``volume_valid`` false): the report then
     # counts those (JSON ``without_label``, and in the summary).
     optional_label: bool = False
+    # Whether an input may be read only in part (a cut-off bag salvaged up to its last whole chunk): the
+    # report then lists one line per such input (JSON ``salvaged``, and in the summary).
+    partial_sources: bool = False
 
 
 @dataclass
@@ -49,6 +52,8 @@ class ConversionReport:
     sources: list[str]
     records: list[Any] = field(default_factory=list)
     seconds: float = 0.0
+    #: One line per input read only in part: what was kept and what was dropped.
+    salvaged: list[str] = field(default_factory=list)
     terms: ReportTerms = field(kw_only=True)
 
     @property
@@ -72,6 +77,8 @@ class ConversionReport:
                                "converted": len(self.converted), "skipped": len(self.skipped)}
         if t.optional_label:
             doc["without_label"] = self.without_label
+        if t.partial_sources:
+            doc["salvaged"] = self.salvaged
         doc[t.records_key] = [asdict(r) for r in self.records]
         return doc
 
@@ -92,5 +99,6 @@ class ConversionReport:
         lines = [f"{len(self.records)} {t.record}(s) found in {len(self.sources)} {t.source}(s): "
                  f"{len(self.converted)} converted{unlabelled}, {len(self.skipped)} skipped, "
                  f"in {self.seconds:.1f} s"]
+        lines += [f"  salvaged {line}" for line in self.salvaged]
         lines += [f"  skipped {r.where()}: {r.reason}" for r in self.skipped]
         return "\n".join(lines)

@@ -12,6 +12,10 @@ with ``volume_valid = 0``. A fatal error (bad bag, bad calibration) removes the 
 created: there is never a half-written store. A run that was killed leaves a valid store of the
 events committed so far; the same command resumes it (those events are kept, the others converted
 as an uninterrupted run would have).
+
+A bag whose MCAP file was cut off (a recorder killed mid-write) is refused, or with ``salvage`` read
+up to its last complete chunk: the events that end before the cut are converted as from the whole
+bag, the ones the cut runs through are skipped ("cut off"), and the report says what was dropped.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from __future__ import annotations
 import bisect
 import shutil
 import time
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +37,7 @@ from wam.adapters.field.heightmap import (
     apply_transform,
     grid_points,
     inside_boxes,
+    points_to_world,
     window_spec,
 )
 from wam.adapters.field.profile import LogProfile, load_profile
@@ -51,7 +57,7 @@ from wam.progress import progress_bar
 from wam.schemas.invariants import VOLUME_CAPACITY_FACTOR
 from wam.schemas.store import SampleStore, StoreWriter, sample_chunk_length
 
-__all__ = ["EventRecord", "convert_field_logs", "event_heightmaps"]
+__all__ = ["EventRecord", "LogClock", "convert_field_logs", "event_heightmaps"]
 
 # Distance ahead of the first lip position to the centre of the gridded window [m]: the scoop
 # happens ahead of the lip, and the local ROI spans x in [-1, L - 1] from it.
@@ -98,7 +104,7 @@ class EventRecord:
 
 # A field-log conversion's report, one record per loading event of each bag.
 REPORT_TERMS = ReportTerms(source="bag", record="loading event", sources_key="bags", records_key="events",
-                           optional_label=True)
+                           optional_label=True, partial_sources=True)
 
 
 @dataclass
@@ -113,10 +119,52 @@ class _Pending:
     pre_by_lidar: dict[str, list[np.ndarray]] = field(default_factory=dict)
     empty: list[str] = field(default_factory=list)
     gap: str = ""
+    # Where the bag's salvaged part ends inside the event's keyframes, or inside its label window.
+    cut: str = ""
+    cut_label: str = ""
     spec: GridSpec | None = None
 
 
-class _Clock:
+class _InFlight:
+    """Events being built, on ``workers`` threads, and committed in event order.
+
+    Building an event (ICP, gridding, the sample) runs while the stream goes on decoding the next
+    events' clouds; numpy, scipy and open3d release the GIL in their inner loops. Commits stay in
+    event order, so episode ids and bytes are those of a run on one thread. At most
+    ``2 * workers`` events wait, bounding the clouds held.
+    """
+
+    def __init__(self, workers: int, commit):
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.commit = commit
+        self.workers = workers
+        self.pool = ThreadPoolExecutor(max_workers=workers) if workers > 1 else None
+        self.queue: deque = deque()
+
+    def submit(self, item, build) -> None:
+        if self.pool is None:
+            self.commit(item, build())
+            return
+        self.queue.append((item, self.pool.submit(build)))
+        while self.queue and (self.queue[0][1].done() or len(self.queue) > 2 * self.workers):
+            item0, future = self.queue.popleft()
+            self.commit(item0, future.result())
+
+    def close(self, *, drain: bool) -> None:
+        """Commit what is left (``drain``) or drop it (after an error), and stop the threads."""
+        try:
+            while drain and self.queue:
+                item0, future = self.queue.popleft()
+                self.commit(item0, future.result())
+        finally:
+            if self.pool is not None:
+                for _, future in self.queue:
+                    future.cancel()
+                self.pool.shutdown(wait=True)
+
+
+class LogClock:
     """Poses and angles interpolated at any time, with the pose gap that time falls in."""
 
     def __init__(self, streams: LogStreams, origin_m: np.ndarray):
@@ -145,6 +193,11 @@ class _Clock:
         rpy = np.stack([np.interp(t, tt, rpy_w[:, k]) for k in range(3)], axis=1)
         return xyz, rotation_matrices(rpy[:, 2], rpy[:, 1], rpy[:, 0]), rpy
 
+    def pose_xyz_rot(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and rotations at ``t_s`` (the ``pose_at`` of :func:`points_to_world`)."""
+        xyz, rot, _ = self.pose(t_s)
+        return xyz, rot
+
     def angles(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t = np.atleast_1d(t_s)
         w = self._span(self.j.t_s, t)
@@ -164,7 +217,7 @@ class _Clock:
         return float(d[k]), float(series[i0 + k])
 
 
-def _bucket_boxes(kin: LoaderKinematics, clock: _Clock, t_s: float, margin_m: float):
+def _bucket_boxes(kin: LoaderKinematics, clock: LogClock, t_s: float, margin_m: float):
     boom, bucket = clock.angles(np.array([t_s]))
     fk = kin.forward(boom, bucket)
     xyz, rot, _ = clock.pose(np.array([t_s]))
@@ -173,7 +226,7 @@ def _bucket_boxes(kin: LoaderKinematics, clock: _Clock, t_s: float, margin_m: fl
     return [(centre, rot[0] @ fk["bucket_rot"][0], 0.5 * (hi - lo) + margin_m)]
 
 
-def _trajectory(ev: LoadingEvent, clock: _Clock, kin: LoaderKinematics, source: str) -> BucketTrajectory:
+def _trajectory(ev: LoadingEvent, clock: LogClock, kin: LoaderKinematics, source: str) -> BucketTrajectory:
     """The lip's path from the angle sensors and the RTK pose, frames at the joint-state times."""
     jt = clock.j.t_s
     k0 = int(np.searchsorted(jt, ev.start_s, side="left"))
@@ -284,8 +337,19 @@ def _tip_frame(traj: BucketTrajectory):
 
 
 class _Converter:
-    def __init__(self, out: Path, profile: LogProfile, progress: bool | None, *, bags: Sequence[Path] = ()):
+    def __init__(
+        self,
+        out: Path,
+        profile: LogProfile,
+        progress: bool | None,
+        *,
+        bags: Sequence[Path] = (),
+        salvage: bool = False,
+        workers: int = 1,
+    ):
         self.out = out
+        self.salvage = salvage
+        self.workers = workers
         self.profile = profile
         self.bucket = profile.make_bucket()
         self.spec = roi_spec(profile.roi)
@@ -344,7 +408,7 @@ class _Converter:
             self.done[(str(bag), int(event))] = int(eid)
         self.next_episode = max(writer.committed_episodes, default=-1) + 1
 
-    def _window(self, ev: LoadingEvent, clock: _Clock) -> GridSpec:
+    def _window(self, ev: LoadingEvent, clock: LogClock) -> GridSpec:
         """The world-aligned grid of an event: ahead of the lip at the scoop's first frame."""
         boom, bucket = clock.angles(np.array([ev.start_s]))
         xyz, rot, rpy = clock.pose(np.array([ev.start_s]))
@@ -376,7 +440,9 @@ class _Converter:
 
     def convert_bag(self, path: Path, report: ConversionReport) -> None:
         p = self.profile
-        with BagReader(path) as bag:
+        with BagReader(path, salvage=self.salvage) as bag:
+            cuts = _dropped_spans(bag)
+            report.salvaged.extend(r.describe() for r in bag.salvaged)
             streams = read_streams(bag, p, joint_ranges_rad=self.joint_ranges_rad)
             self.extrinsics = streams.extrinsics
             if self.world_origin_m is None:
@@ -388,7 +454,7 @@ class _Converter:
                 step = WORLD_ORIGIN_STEP_M
                 self.world_origin_m = [float(np.round(v / step) * step) if far else 0.0 for v in first]
                 self.world_origin_m.append(0.0)
-            clock = _Clock(streams, np.asarray(self.world_origin_m, dtype=np.float64))
+            clock = LogClock(streams, np.asarray(self.world_origin_m, dtype=np.float64))
             t = clock.t
             boom, bucket = clock.angles(t)
             speed = signed_speed(t, clock.xyz[:, :2], clock.rpy[:, 2], window_s=p.segmentation.speed_window_s)
@@ -407,16 +473,27 @@ class _Converter:
                             f"(more than {p.segmentation.max_pose_gap_s:.2f} s)"
                         )
                         break
+                item.cut = _cut_through(cuts, ev.pre_dwell[0], ev.post_dwell[1] + CLOUD_LATENCY_S)
+                label_end = ev.post_dwell[1] + p.segmentation.label_window_s
+                if not item.cut and label is None and _cut_through(cuts, ev.post_dwell[1], label_end):
+                    item.cut_label = _cut_through(cuts, ev.post_dwell[1], label_end)
                 pending.append(item)
+            last_end = max((ev.post_dwell[1] for ev in events), default=-np.inf)
             for s in skipped:
-                report.records.append(EventRecord(str(path), -1, s.t0_s, s.t1_s, "skipped", s.reason))
+                reason = s.reason
+                # A stretch after the last event may lack its stages because the log ends in it.
+                cut = _cut_through(cuts, s.t0_s, np.inf) if s.t0_s > last_end else ""
+                if cut:
+                    reason += f" ({cut})"
+                report.records.append(EventRecord(str(path), -1, s.t0_s, s.t1_s, "skipped", reason))
             self._scan_clouds(bag, path, clock, pending, report)
 
     def _scan_clouds(
-        self, bag: BagReader, path: Path, clock: _Clock, pending: list[_Pending], report: ConversionReport
+        self, bag: BagReader, path: Path, clock: LogClock, pending: list[_Pending], report: ConversionReport
     ) -> None:
         p = self.profile
         frames = {lidar.topic: lidar.frame for lidar in p.lidars}
+        lidars = {lidar.topic: lidar for lidar in p.lidars}
         windows: list[tuple[float, float, int, str]] = []
         prev_retreat = -np.inf
         for k, item in enumerate(pending):
@@ -441,8 +518,10 @@ class _Converter:
             unit="event",
             disable=(not self.progress) if self.progress is not None else None,
         )
+        flight = _InFlight(self.workers, self._commit)
+        streamed = False
         try:
-            for topic, t_ns, data in bag.raw(frames):
+            for topic, t_ns, data in self._window_clouds(bag, frames, windows, pending):
                 t = t_ns * 1e-9
                 # Windows are on the header-stamp clock, like the poses; the receive time t only says
                 # which windows the scan may fall in (its stamp is at most CLOUD_LATENCY_S earlier),
@@ -451,12 +530,13 @@ class _Converter:
                 near = []
                 w = bisect.bisect_right(starts, t) - 1
                 while w >= 0 and windows[w][0] >= t - longest - CLOUD_LATENCY_S:
-                    if windows[w][1] >= t - CLOUD_LATENCY_S and not pending[windows[w][2]].gap:
+                    item = pending[windows[w][2]]
+                    if windows[w][1] >= t - CLOUD_LATENCY_S and not (item.gap or item.cut):
                         near.append(windows[w])
                     w -= 1
                 # Finish every event whose post-scoop dwell the stream has passed.
                 while done < len(pending) and pending[done].event.post_dwell[1] + CLOUD_LATENCY_S + 0.5 < t:
-                    self._finish(pending[done], clock, report)
+                    self._finish(pending[done], clock, report, flight)
                     done += 1
                     bar.update(1)
                 if not near:
@@ -477,8 +557,10 @@ class _Converter:
                         f"{where}cloud is in frame {msg.header.frame_id!r}, the profile says "
                         f"{frames[topic]!r}; the calibration does not fit this log"
                     )
-                pts = read_points(msg, ("x", "y", "z"), source=where)
-                rng = np.linalg.norm(pts, axis=1)
+                lidar = lidars[topic]
+                fields = ("x", "y", "z") + ((lidar.time_field,) if lidar.time_field else ())
+                pts = read_points(msg, fields, source=where)
+                rng = np.linalg.norm(pts[:, :3], axis=1)
                 pts = pts[(rng >= MIN_RANGE_M) & (rng <= p.heightmap.max_range_m)]
                 if not len(pts):
                     for _, _, k, _ in hits:
@@ -486,10 +568,11 @@ class _Converter:
                     continue
                 ts = stamp * 1e-9
                 e = ext[frames[topic]]
-                xyz, rot, _ = clock.pose(np.array([ts]))
-                # One rotation and offset sensor -> world (contiguous: matmul's fast path).
-                r_sw = np.ascontiguousarray((rot[0] @ e.rot).T)
-                world_all = pts @ r_sw + (rot[0] @ e.xyz + xyz[0])
+                # A sweep with per-point time is de-skewed: each point with the pose at its own time.
+                t_pts = ts + pts[:, 3] * lidar.time_scale_s if lidar.time_field else ts
+                world_all = points_to_world(
+                    pts[:, :3], t_pts, clock.pose_xyz_rot, extrinsic_rot=e.rot, extrinsic_xyz=e.xyz
+                )
                 boxes = _bucket_boxes(self.kin, clock, ts, p.heightmap.self_filter_margin_m)
                 for _, _, k, which in hits:
                     item = pending[k]
@@ -508,13 +591,38 @@ class _Converter:
                     else:
                         item.post.append(world)
             while done < len(pending):
-                self._finish(pending[done], clock, report)
+                self._finish(pending[done], clock, report, flight)
                 done += 1
                 bar.update(1)
+            streamed = True
         finally:
-            bar.close()
+            try:
+                flight.close(drain=streamed)
+            finally:
+                bar.close()
 
-    def _finish(self, item: _Pending, clock: _Clock, report: ConversionReport) -> None:
+    @staticmethod
+    def _window_clouds(bag: BagReader, frames, windows, pending: list[_Pending]):
+        """The undecoded clouds received while a keyframe window is open, in time order.
+
+        Only the bag's chunks that overlap a window are read: in a continuous log (clouds all the
+        time, not only at keyframes) most clouds lie between events and are never read from disk.
+        A cloud's stamp is at most CLOUD_LATENCY_S before its receive time, so a window
+        ``[w0, w1]`` on the stamp clock is read as ``[w0, w1 + CLOUD_LATENCY_S]`` on receive time.
+        """
+        spans: list[list[float]] = []
+        for w0, w1, k, _ in windows:  # sorted by start
+            if pending[k].gap or pending[k].cut:
+                continue
+            if spans and w0 <= spans[-1][1]:
+                spans[-1][1] = max(spans[-1][1], w1 + CLOUD_LATENCY_S)
+            else:
+                spans.append([w0, w1 + CLOUD_LATENCY_S])
+        for a, b in spans:
+            yield from bag.raw(frames, start_ns=int(np.floor(a * 1e9)), stop_ns=int(np.ceil(b * 1e9)) + 1)
+
+    def _finish(self, item: _Pending, clock: LogClock, report: ConversionReport, flight: _InFlight) -> None:
+        """An event the cloud stream has passed: check it, then build and commit its sample."""
         rec = item.record
         report.records.append(rec)
         earlier = self.done.get((Path(rec.bag).name, rec.index))
@@ -524,6 +632,9 @@ class _Converter:
             return
         rec.pre_points = int(sum(len(x) for x in item.pre))
         rec.post_points = int(sum(len(x) for x in item.post))
+        if item.cut:
+            rec.status, rec.reason = "skipped", f"cut off: {item.cut}"
+            return
         if item.gap:
             rec.status, rec.reason = "skipped", f"pose gap: {item.gap}"
             return
@@ -533,10 +644,21 @@ class _Converter:
                 rec.status, rec.reason = "skipped", f"no LiDAR points in the {name} keyframes{detail}"
                 return
         where = f"bag {rec.bag}: event {rec.index} at t={item.event.start_s:.3f} s"
+        # The kinematic model (one MuJoCo data) is used here, in the stream's thread, only.
         traj = _trajectory(item.event, clock, self.kin, where)
         if len(traj) < 2:
             rec.status, rec.reason = "skipped", "fewer than two angle samples in the scoop"
             return
+        flight.submit(item, lambda: self._build(item, traj, clock, where))
+
+    def _build(
+        self, item: _Pending, traj: BucketTrajectory, clock: LogClock, where: str
+    ) -> dict[str, np.ndarray] | None:
+        """An event's sample (its episode id set on commit), or None with the reason in its record.
+
+        Touches only the event's own record and data, so events build in parallel threads.
+        """
+        rec = item.record
         pre, post, icp = event_heightmaps(item, traj, self.profile, self.bucket, where)
         rec.icp = f"fitness {icp.fitness:.2f}, rmse {icp.rmse_m:.3f} m" if icp.used else icp.reason
         rec.icp_used = icp.used
@@ -553,7 +675,7 @@ class _Converter:
                 f"no penetration: the lip never goes {CUT_DEPTH_M:.2f} m below the pre-scoop surface "
                 f"({deepest})"
             )
-            return
+            return None
         boom, bucket = clock.angles(traj.t_s)
         traj.phase = _label_phases(traj, pre, boom, bucket, self.profile)
         label, valid = item.label, item.label is not None
@@ -565,7 +687,8 @@ class _Converter:
             valid = False
         elif not valid:
             rec.reason = "no volume label: kept with volume_valid = 0"
-        eid = self.next_episode
+            if item.cut_label:
+                rec.reason += f" ({item.cut_label}, inside its label window)"
         sample = make_sample(
             pre,
             post,
@@ -574,13 +697,25 @@ class _Converter:
             spec=self.spec,
             volume_m3=label if valid else None,
             volume_valid=valid,
-            episode=eid,
+            episode=0,
             step=0,
         )
         rec.valid_cells = int(sample["valid"].sum())
         if rec.valid_cells == 0:
             rec.status, rec.reason = "skipped", "no ROI cell is observed both before and after the scoop"
+            return None
+        rec.volume_m3, rec.volume_valid = (float(label) if valid else None), bool(valid)
+        # The clouds are no longer needed (a pool of events in flight holds only their samples).
+        item.pre, item.post, item.pre_by_lidar = [], [], {}
+        return sample
+
+    def _commit(self, item: _Pending, sample: dict[str, np.ndarray] | None) -> None:
+        """Write a built event to the store, in event order (episode ids follow it)."""
+        rec = item.record
+        if sample is None:
             return
+        eid = self.next_episode
+        sample["episode"] = np.asarray(eid, dtype=sample["episode"].dtype)[()]
         self._store().append_episode(
             eid,
             stack_samples([sample]),
@@ -593,7 +728,6 @@ class _Converter:
         )
         self.next_episode += 1
         rec.status, rec.episode = "converted", eid
-        rec.volume_m3, rec.volume_valid = (float(label) if valid else None), bool(valid)
 
 
 def convert_field_logs(
@@ -603,8 +737,17 @@ def convert_field_logs(
     profile: LogProfile | str | Path | None = None,
     report_path: str | Path | None = None,
     progress: bool | None = None,
+    salvage: bool = False,
+    workers: int = 1,
 ) -> ConversionReport:
     """Convert loader bags into the sample store ``out``; return (and optionally write) the report.
+
+    ``salvage``: read a bag whose MCAP file was cut off (a recorder killed mid-write) up to its last
+    complete chunk and convert the events that end before the cut (see the module docstring);
+    without it such a bag is refused.
+
+    ``workers``: threads that build events (ICP, gridding, samples) while the bag is streamed; the
+    store is the same for any number.
 
     Raises:
         InputError: A bag or the profile is bad (missing topic, wrong type, corrupt file, time going
@@ -625,7 +768,9 @@ def convert_field_logs(
     if report_path is not None:
         _prepare_report(Path(report_path))
     report = ConversionReport(str(out), [str(b) for b in paths], terms=REPORT_TERMS)
-    conv = _Converter(out, profile, progress, bags=paths)
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise InputError(f"convert field-logs: workers must be an integer >= 1, got {workers!r}")
+    conv = _Converter(out, profile, progress, bags=paths, salvage=salvage, workers=workers)
     try:
         if resuming:
             conv.resume()
@@ -654,6 +799,26 @@ def convert_field_logs(
     if report_path is not None:
         report.write(report_path)
     return report
+
+
+def _dropped_spans(bag: BagReader) -> list[tuple[float, float, str]]:
+    """Time spans [s] (receive time) a salvaged bag lost: from a cut file's last message to the next
+    file's first (or forever), each with the line that names where the bag is cut."""
+    spans = []
+    for r in bag.salvaged:
+        t = (r.end_ns or 0) * 1e-9
+        resumes = float("inf") if r.resumes_ns is None else r.resumes_ns * 1e-9
+        line = f"the bag is cut at t={t:.3f} s, the last message salvaged from {r.path.name}"
+        spans.append((t, resumes, line))
+    return spans
+
+
+def _cut_through(spans: list[tuple[float, float, str]], t0_s: float, t1_s: float) -> str:
+    """The line of the first dropped span that ``[t0_s, t1_s]`` reaches into ("" if none)."""
+    for a, b, line in spans:
+        if t1_s > a and t0_s < b:
+            return line
+    return ""
 
 
 def _prepare_report(path: Path) -> None:
