@@ -278,7 +278,7 @@ def test_truncated_bag_salvaged_converts_the_complete_events(sim_log, converted,
     # The event the cut runs through is never converted from part of its scans; the report says so.
     (line,) = report.salvaged
     assert str(mcap) in line and "dropped the last" in line and "chunk record" in line
-    assert any("the bag is cut at t=" in e.reason for e in report.skipped)
+    assert any("the bag is cut at t=" in e.reason for e in report.skipped), [e.reason for e in report.records]
     assert json.loads((tmp_path / "r.json").read_text())["salvaged"] == [line]
     assert f"salvaged {line}" in report.summary()
 
