@@ -66,3 +66,33 @@ def test_same_seed_same_run_and_walls_hold_a_section():
     pts = runs[0]
     assert pts[:, 0].min() > 10.0 and pts[:, 0].max() < 12.4
     assert pts[:, 1].min() > -3.0 and pts[:, 1].max() < -0.6
+
+
+def test_solid_fraction_of_a_touching_fcc_lattice():
+    from wam.datagen.dem.calibrate import solid_fraction
+    from wam.datagen.dem.scene import fcc_particles
+
+    d = 0.25
+    pts = fcc_particles(HeightGrid(np.full((20, 20), 2.0), 0.0, 0.0, 0.2), distance_m=d)
+    g = np.arange(1.0, 3.0, 0.021)
+    samples = np.stack(np.meshgrid(g, g, 0.5 * g, indexing="ij"), axis=-1).reshape(-1, 3)  # inside, z 0.5-1.5
+    phi = solid_fraction(pts, np.full(len(pts), 0.5 * d), samples)
+    assert phi == pytest.approx(np.pi / (3 * np.sqrt(2)), abs=0.01)  # 0.7405, touching spheres
+    assert solid_fraction(pts, np.full(len(pts), 0.25 * d), samples) == pytest.approx(0.7405 / 8, abs=0.01)
+
+
+def test_a_sphere_spinning_on_the_ground_comes_to_rest():
+    """Twisting resistance: a spin about the contact normal is braked (without it, it lasts for ever)."""
+    from wam.datagen.dem.materials import dem_material
+    from wam.datagen.dem.scene import DemScene
+
+    r = 0.2
+    floor = HeightGrid(np.zeros((10, 10)), -1.0, -1.0, 0.2)
+    scene = DemScene([floor], material=dem_material("dry_sand"), radius_m=r, device="cpu", walls=False,
+                     particles=[np.array([[0.0, 0.0, 0.97 * r]])])
+    scene.step(round(0.3 / scene.dt_s))  # seated on the ground
+    scene.w.assign(np.array([[0.0, 0.0, 10.0]], np.float32))
+    scene.step(round(1.0 / scene.dt_s))
+    w = scene.w.numpy()[0]
+    assert abs(w[2]) < 0.1, w  # 10 rad/s braked to rest within 1 s
+    assert np.linalg.norm(scene.velocities(0)[0]) < 0.01

@@ -29,20 +29,52 @@ from wam.geometry.grid import GridSpec, HeightGrid
 
 from .materials import DEM_PRESETS, DemMaterial
 
-__all__ = ["bulk_packing", "main", "measure"]
+__all__ = ["bulk_packing", "calibrate", "main", "measure", "solid_fraction"]
 
 
-def bulk_packing(material: DemMaterial, *, radius_m: float, device: str = "cpu", seed: int = 0) -> float:
-    """Solid volume over the volume under the top-surface map of a settled 3 m box of spheres."""
+def solid_fraction(points: np.ndarray, radii: np.ndarray, samples: np.ndarray) -> float:
+    """Share of ``samples`` (points, ``(M, 3)``) that lie inside a sphere: the solid fraction there.
+
+    A regular lattice of samples much finer than the spheres measures the packing of a region
+    without the bias of counting whole spheres by their centres at its boundary.
+    """
+    from scipy.spatial import cKDTree
+
+    if len(samples) == 0:
+        return float("nan")
+    k = min(8, len(points))
+    d, j = cKDTree(points).query(samples, k=k)
+    d, j = d.reshape(len(samples), k), j.reshape(len(samples), k)
+    return float(np.mean((d < radii[j]).any(axis=1)))
+
+
+def _lattice(lo: np.ndarray, hi: np.ndarray, step_m: float) -> np.ndarray:
+    axes = [np.arange(a + 0.5 * step_m, b, step_m) for a, b in zip(lo, hi, strict=True)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def bulk_packing(material: DemMaterial, *, radius_m: float, device: str = "cpu", seed: int = 0) -> dict:
+    """Packing of a settled 3 m x 3 m box of spheres filled 2 m high between walls.
+
+    Returns ``interior``, the solid fraction of the bed away from its boundaries (two radii from the
+    walls and the ground, three below the lowest top surface, where a wall orders the spheres into
+    layers), and ``map``, the solid volume over the volume under the top-surface map (``z + r`` per
+    0.2 m cell), the fraction the pre- and post-scoop maps see.
+    """
     from .scene import DemScene
     from .scoop import surface
 
+    r = radius_m
     box = HeightGrid(np.full((15, 15), 2.0), 0.0, 0.0, 0.2)
-    scene = DemScene([box], material=material, radius_m=radius_m, device=device, seed=seed, walls=True)
+    scene = DemScene([box], material=material, radius_m=r, device=device, seed=seed, walls=True)
     scene.settle(max_time_s=4.0, speed_m_s=0.02)
     top = surface(scene, 0, box)
-    solid = float((4.0 / 3.0 * math.pi * scene.radii(0) ** 3).sum())
-    return solid / float(np.nansum(top.z) * 0.2**2)
+    pts, rad = scene.positions(0), scene.radii(0)
+    solid = float((4.0 / 3.0 * math.pi * rad**3).sum())
+    z_top = float(np.percentile(np.nan_to_num(top.z), 10))  # a cell by a wall may hold no centre
+    samples = _lattice(np.array([2.0 * r, 2.0 * r, 2.0 * r]), np.array([3.0 - 2.0 * r, 3.0 - 2.0 * r,
+                       z_top - 3.0 * r]), 0.2 * r)
+    return {"interior": solid_fraction(pts, rad, samples), "map": solid / float(np.nansum(top.z) * 0.2**2)}
 
 
 def measure(material: DemMaterial, *, radius_m: float, spheres: int, device: str = "cpu",
@@ -99,15 +131,30 @@ def measure(material: DemMaterial, *, radius_m: float, spheres: int, device: str
     foot = float(rho[h > 0.2 * peak].max()) if (h > 0.2 * peak).any() else 0.0
     core_r = 0.3 * foot
     z_lo, z_hi = 3.0 * r, peak - 3.0 * r - core_r * abs(slope)
-    d = np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1])
-    core = (d < core_r) & (pts[:, 2] > z_lo) & (pts[:, 2] < z_hi)
-    vol = math.pi * core_r**2 * max(z_hi - z_lo, 0.0)
-    packing = float((4.0 / 3.0 * math.pi * rad[core] ** 3).sum() / vol) if vol > 0 else float("nan")
+    lo = np.array([centre[0] - core_r, centre[1] - core_r, z_lo])
+    samples = _lattice(lo, lo + np.array([2.0 * core_r, 2.0 * core_r, max(z_hi - z_lo, 0.0)]), 0.2 * r)
+    samples = samples[np.hypot(samples[:, 0] - centre[0], samples[:, 1] - centre[1]) < core_r]
+    packing = solid_fraction(pts, rad, samples)
     return {"material": material.name, "nominal_deg": material.nominal_repose_deg,
             "repose_deg": math.degrees(math.atan(-slope)), "packing": packing, "spheres": spheres,
             "height_m": peak, "settle_s": poured + settled, "max_speed_m_s": speed,
             "at_rest": speed < rest_speed_m_s, "friction": material.friction,
             "rolling_friction": material.rolling_friction, "wall_s": wall}
+
+
+def calibrate(material: DemMaterial, *, radius_m: float, spheres: int, heaps: int, device: str = "cpu",
+              rest_speed_m_s: float = 0.02, max_time_s: float = 12.0) -> dict:
+    """One preset's row: ``heaps`` heaps (seeds 0 .. heaps - 1) and the settled box."""
+    rows = [measure(material, radius_m=radius_m, spheres=spheres, device=device,
+                    rest_speed_m_s=rest_speed_m_s, max_time_s=max_time_s, seed=k) for k in range(heaps)]
+    angles = np.array([row["repose_deg"] for row in rows])
+    return {"material": material.name, "nominal_deg": material.nominal_repose_deg,
+            "repose_deg": float(angles.mean()), "repose_each_deg": angles.tolist(),
+            "heap_packing": float(np.mean([row["packing"] for row in rows])),
+            "box": bulk_packing(material, radius_m=radius_m, device=device),
+            "at_rest": all(row["at_rest"] for row in rows),
+            "max_speed_m_s": max(row["max_speed_m_s"] for row in rows),
+            "settle_s": max(row["settle_s"] for row in rows), "wall_s": sum(row["wall_s"] for row in rows)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -116,26 +163,28 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--presets", nargs="*", default=list(DEM_PRESETS), help="preset names")
     parser.add_argument("--radius", type=float, default=0.1, help="mean sphere radius [m]")
     parser.add_argument("--spheres", type=int, default=4000, help="spheres poured per heap")
+    parser.add_argument("--heaps", type=int, default=4, help="heaps per preset (seeds 0, 1, ...), averaged")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--rest-speed", type=float, default=0.02, help="at rest: every sphere slower [m/s]")
     parser.add_argument("--max-time", type=float, default=12.0, help="longest slump [s]")
     parser.add_argument("--friction", type=float, default=None, help="override the presets' friction")
     parser.add_argument("--rolling", type=float, default=None, help="override the presets' rolling friction")
     args = parser.parse_args(argv)
-    print("| preset | nominal [deg] | repose [deg] | heap packing | bulk packing | spheres "
-          "| at rest (max speed) | friction / rolling | pour + settle [s] | wall [s] |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| preset | nominal [deg] | repose, mean [deg] | each heap [deg] | heap packing | box packing "
+          "| box map fraction | at rest (max speed) | friction / rolling | cohesion [Pa] | wall [s] |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for name in args.presets:
         mat = DEM_PRESETS[name]
         changes = {k: v for k, v in (("friction", args.friction), ("rolling_friction", args.rolling))
                    if v is not None}
-        bulk = bulk_packing(mat.with_(**changes), radius_m=args.radius, device=args.device)
-        row = measure(mat.with_(**changes), radius_m=args.radius, spheres=args.spheres,
-                      device=args.device, rest_speed_m_s=args.rest_speed, max_time_s=args.max_time)
-        print(f"| {row['material']} | {row['nominal_deg']:.0f} | {row['repose_deg']:.1f} "
-              f"| {row['packing']:.3f} | {bulk:.3f} | {row['spheres']} | {'yes' if row['at_rest'] else 'no'} "
-              f"({row['max_speed_m_s']:.3f} m/s) "
-              f"| {row['friction']:.2f} / {row['rolling_friction']:.2f} | {row['settle_s']:.1f} "
+        mat = mat.with_(**changes)
+        row = calibrate(mat, radius_m=args.radius, spheres=args.spheres, heaps=args.heaps, device=args.device,
+                        rest_speed_m_s=args.rest_speed, max_time_s=args.max_time)
+        each = ", ".join(f"{a:.1f}" for a in row["repose_each_deg"])
+        print(f"| {name} | {row['nominal_deg']:.0f} | {row['repose_deg']:.1f} | {each} "
+              f"| {row['heap_packing']:.3f} | {row['box']['interior']:.3f} | {row['box']['map']:.3f} "
+              f"| {'yes' if row['at_rest'] else 'no'} ({row['max_speed_m_s']:.3f} m/s) "
+              f"| {mat.friction:.2f} / {mat.rolling_friction:.2f} | {mat.cohesion_pa:.0f} "
               f"| {row['wall_s']:.0f} |", flush=True)
     return 0
 

@@ -2,14 +2,16 @@
 
 Every contact (particle-particle, ground plane, section wall, bucket mesh) goes through one
 :func:`contact` function: a linear spring-dashpot normal force with optional cohesion, a tangential
-spring whose elongation is the contact's history (Coulomb-capped, the spring slips at the cap), and an
-elastic-plastic rolling-resistance spring. Each particle gathers its own forces (no atomics on particles),
-so a step is deterministic on the CPU and on the GPU; only the bucket's draft force is an atomic sum.
+spring whose elongation is the contact's history (Coulomb-capped, the spring slips at the cap), and
+elastic-plastic rolling and twisting resistance springs. Each particle gathers its own forces (no
+atomics on particles), so a step is deterministic on the CPU and on the GPU; only the bucket's draft
+force is an atomic sum.
 
 History: a particle keeps ``MAX_NEIGHBOURS`` (neighbour id, tangential elongation, rolling angle)
 slots and one per boundary (ground, four walls, bucket); elongations sit in the first half of the
-history arrays' columns, rolling angles in the second. The force kernel reads last step's slots and writes
-this step's into a second buffer; the caller swaps them.
+history arrays' columns, rolling angles (their tangential part) and twist angles (their normal part)
+in the second. The force kernel reads last step's slots and writes this step's into a second buffer;
+the caller swaps them.
 """
 
 from __future__ import annotations
@@ -65,7 +67,8 @@ def contact(
         if ftl > 0.0:
             ft = ft * (cap / ftl)
         xi = -ft / p.kt  # the spring slips to the Coulomb cap
-    wt = w_rel - wp.dot(w_rel, n) * n  # rolling, not twisting
+    wn = wp.dot(w_rel, n)
+    wt = w_rel - wn * n  # rolling
     rho = rho_old - wp.dot(rho_old, n) * n + wt * p.dt
     kr = 2.25 * mu_roll * mu_roll * r_eff * r_eff * p.kn
     torque = -kr * rho - 2.0 * p.damping * wp.sqrt(kr * i_eff) * wt
@@ -76,7 +79,20 @@ def contact(
             torque = torque * (rcap / tl)
         if kr > 0.0:
             rho = -torque / kr
-    return (fn - cohesion) * n + ft, xi, torque, rho
+    # Twisting (spin about n): the contact patch of radius a = mu_r r_eff that the rolling resistance
+    # stands for, with tangential springs over it (stiffness kt a^2 / 2) slipping at the torsional
+    # friction of a uniformly loaded disc, 2/3 mu a f_n. Without it a sphere spinning on one contact
+    # keeps its spin for ever and a heap never comes to rest.
+    a = mu_roll * r_eff
+    ktw = 0.5 * p.kt * a * a
+    tw = wp.dot(rho_old, n) + wn * p.dt  # the twist angle rides in the normal part of the history
+    ttw = -ktw * tw - 2.0 * p.damping * wp.sqrt(ktw * i_eff) * wn
+    twcap = 2.0 / 3.0 * mu * a * fn
+    if wp.abs(ttw) > twcap:
+        ttw = wp.sign(ttw) * twcap
+        if ktw > 0.0:
+            tw = -ttw / ktw
+    return (fn - cohesion) * n + ft, xi, torque + ttw * n, rho + tw * n
 
 
 @wp.func

@@ -78,24 +78,31 @@ class DemMaterial:
         return asdict(self)
 
 
-# Friction and rolling resistance per preset from docs/dem.md's calibration (poured heaps at radius
-# 0.15 m). The packing fraction of the label is a little above the bulk fraction a settled box shows
-# the maps (0.53-0.57): a scoop's map drop is smaller than its load's bulk volume (the bucket
-# loosens the surface), and at 0.53-0.57 the labels of a CPU run stood 17 % above the drop, at
-# these 6-8 %.
+# Grain parameters per preset from docs/dem.md's calibration (poured heaps at radius 0.15 m, every
+# sphere at rest). Sliding friction is the grains' surface friction; rolling resistance stands for
+# their shape (the lever arm of an off-centre contact, mu_r r_eff: rounder sand, angular fines and
+# crushed gravel); moist sand is dry sand's grains with the preset's capillary cohesion. The packing
+# fraction of the label is the heaps' measured solid fraction.
 _CONTACT = {  # friction, rolling friction, packing fraction
-    "dry_sand": (0.80, 0.60, 0.59),
-    "gravel": (1.00, 1.00, 0.56),  # 1.50 stood at 37.3 deg but left a small block creeping at 0.2 m
-    "iron_ore_fines": (0.80, 0.60, 0.58),
-    "moist_sand": (0.70, 0.40, 0.58),
+    "dry_sand": (0.80, 0.55, 0.59),
+    "gravel": (1.00, 1.00, 0.56),
+    "iron_ore_fines": (0.80, 0.90, 0.58),
+    "moist_sand": (0.80, 0.55, 0.58),
 }
+# Ground and section walls: a bed of packed grains (the section walls stand for the cut-away pile).
+# A sphere seated in the hollows of such a bed must climb out of them to slide or roll, so it holds
+# at least as well as grain on grain; a smoother floor (friction 0.6) let a heap's toe slide out and
+# capped gravel near 33 degrees.
+GROUND_FRICTION = 1.0
+GROUND_ROLLING_FRICTION = 1.0
 
 
 def _preset(m: Material) -> DemMaterial:
     mu, mu_r, phi = _CONTACT[m.name]
-    return DemMaterial(m.name, m.bulk_density_kg_m3, phi, mu, mu_r, wall_friction=0.6,
-                       wall_rolling_friction=1.0, bucket_friction=math.tan(m.wall_friction_rad),
-                       cohesion_pa=m.cohesion_pa, nominal_repose_deg=m.repose_angle_deg)
+    return DemMaterial(m.name, m.bulk_density_kg_m3, phi, mu, mu_r, wall_friction=GROUND_FRICTION,
+                       wall_rolling_friction=GROUND_ROLLING_FRICTION,
+                       bucket_friction=math.tan(m.wall_friction_rad), cohesion_pa=m.cohesion_pa,
+                       nominal_repose_deg=m.repose_angle_deg)
 
 
 DEM_PRESETS: dict[str, DemMaterial] = {name: _preset(m) for name, m in MATERIALS.items()}
