@@ -96,3 +96,17 @@ def test_a_sphere_spinning_on_the_ground_comes_to_rest():
     w = scene.w.numpy()[0]
     assert abs(w[2]) < 0.1, w  # 10 rad/s braked to rest within 1 s
     assert np.linalg.norm(scene.velocities(0)[0]) < 0.01
+
+
+@pytest.mark.slow
+def test_a_poured_gravel_heap_comes_to_rest_at_gravels_repose_angle():
+    """One heap of the calibration (docs/dem.md): at rest, within a single heap's spread (+-3 deg) of
+    the preset's 40 degrees; the settled bed's packing within random loose to random close."""
+    from wam.datagen.dem.calibrate import bulk_packing, measure
+    from wam.datagen.dem.materials import dem_material
+
+    gravel = dem_material("gravel")
+    row = measure(gravel, radius_m=0.15, spheres=600, max_time_s=12.0, seed=0)
+    assert row["at_rest"], f"fastest sphere {row['max_speed_m_s']:.3f} m/s"
+    assert abs(row["repose_deg"] - gravel.nominal_repose_deg) <= 3.0, row["repose_deg"]
+    assert 0.55 <= bulk_packing(gravel, radius_m=0.15)["interior"] <= 0.64

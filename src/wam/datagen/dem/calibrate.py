@@ -1,19 +1,19 @@
 """Repose angle and packing fraction of the DEM presets: ``python -m wam.datagen.dem.calibrate``.
 
-Protocol (docs/dem.md): ``--spheres`` spheres are poured onto the rough ground, a batch of nine
-(a 3 x 3 patch) every 0.35 s, each batch released three radii above the heap's current top, so
-the heap grows by avalanches on its flanks like a stockpile under a conveyor. After the last batch
-the heap settles until it is at rest, i.e. every sphere is slower than ``--rest-speed`` (or
-``--max-time`` runs out, which the table says). Then
+Protocol (docs/dem.md): ``--spheres`` spheres are poured onto the ground, a batch of nine (a 3 x 3
+patch) every 0.35 s, each batch released three radii above the heap's current top, so the heap
+grows by avalanches on its flanks like a stockpile under a conveyor. After the last batch the heap
+settles until it is at rest, i.e. every sphere is slower than ``--rest-speed`` (or ``--max-time``
+runs out, which the table says). Then
 
 * the repose angle is the slope of a straight line fitted to the top-surface heights against the
-  distance from the pile's axis, over the flank between 20 % and 80 % of the pile's height;
-* the heap's packing fraction is the spheres' solid volume inside a core cylinder (radius 0.3 of the
-  flank's foot, from 3 radii above the ground to 3 radii below the surface there) over its volume
-  (a small heap holds few spheres there: noisy);
-* the bulk packing fraction, the one the loaded-volume label divides by, is measured as the maps see
-  it: a 3 m x 3 m box between walls filled 2 m high settles, and the solid volume of its spheres
-  over the volume under its top-surface map (``z + r`` per 0.2 m cell) is the fraction.
+  distance from the pile's axis, over the flank between 20 % and 80 % of the pile's height; one
+  heap stands 1-3 degrees off the mean, so ``--heaps`` heaps (seeds 0, 1, ...) are averaged;
+* packing is a solid fraction sampled on a lattice of points (:func:`solid_fraction`): in a core
+  cylinder of each heap (radius 0.3 of the flank's foot, from 3 radii above the ground to 3 radii
+  below the surface there), and in the interior of a settled 3 m x 3 m box filled 2 m high between
+  walls; the box's solid volume over the volume under its top-surface map (``z + r`` per 0.2 m
+  cell) is the fraction the scoop maps see.
 """
 
 from __future__ import annotations

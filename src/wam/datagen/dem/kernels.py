@@ -47,12 +47,13 @@ def contact(
     m_eff: float, r_eff: float, i_eff: float, mu: float, mu_roll: float, cohesion: float, p: Params,
 ):
     """Force on the particle (normal ``n`` points to it), the new tangential elongation, the rolling
-    torque and the new rolling angle.
+    and twisting torque and the new rolling and twist angles (one vector: tangential and normal part).
 
     Rolling resistance is an elastic-plastic spring on the relative rolling angle (Ai et al. 2011,
-    stiffness ``2.25 mu_r^2 r_eff^2 k_n``, damped, capped at ``mu_r r_eff f_n``): it holds a sphere
-    still on a slope, where a constant torque that only opposes a spin lets it creep and a heap
-    never comes to rest (``i_eff`` is the pair's effective moment of inertia, for the damper).
+    stiffness ``2.25 mu_r^2 r_eff^2 k_n``, capped at ``mu_r r_eff f_n``, damped below the cap): it
+    holds a sphere still on a slope, where a constant torque that only opposes a spin lets it creep
+    and a heap never comes to rest (``i_eff`` is the pair's effective moment of inertia, for the
+    damper).
     """
     vn = wp.dot(v_rel, n)
     vt = v_rel - vn * n
@@ -71,14 +72,17 @@ def contact(
     wt = w_rel - wn * n  # rolling
     rho = rho_old - wp.dot(rho_old, n) * n + wt * p.dt
     kr = 2.25 * mu_roll * mu_roll * r_eff * r_eff * p.kn
-    torque = -kr * rho - 2.0 * p.damping * wp.sqrt(kr * i_eff) * wt
+    torque = -kr * rho
     rcap = mu_roll * r_eff * fn
     tl = wp.length(torque)
     if tl > rcap:
-        if tl > 0.0:
-            torque = torque * (rcap / tl)
-        if kr > 0.0:
-            rho = -torque / kr
+        # Full mobilisation: the spring torque stays at the cap and the damper is off (Ai et al.'s
+        # f = 0); a damper inside the cap reset the spring by its own torque every step, and a
+        # lightly loaded cage of spheres then rang at the contact frequency without coming to rest.
+        torque = torque * (rcap / tl)
+        rho = -torque / kr
+    else:
+        torque = torque - 2.0 * p.damping * wp.sqrt(kr * i_eff) * wt
     # Twisting (spin about n): the contact patch of radius a = mu_r r_eff that the rolling resistance
     # stands for, with tangential springs over it (stiffness kt a^2 / 2) slipping at the torsional
     # friction of a uniformly loaded disc, 2/3 mu a f_n. Without it a sphere spinning on one contact
@@ -86,12 +90,13 @@ def contact(
     a = mu_roll * r_eff
     ktw = 0.5 * p.kt * a * a
     tw = wp.dot(rho_old, n) + wn * p.dt  # the twist angle rides in the normal part of the history
-    ttw = -ktw * tw - 2.0 * p.damping * wp.sqrt(ktw * i_eff) * wn
+    ttw = -ktw * tw
     twcap = 2.0 / 3.0 * mu * a * fn
     if wp.abs(ttw) > twcap:
         ttw = wp.sign(ttw) * twcap
-        if ktw > 0.0:
-            tw = -ttw / ktw
+        tw = -ttw / ktw
+    else:
+        ttw = ttw - 2.0 * p.damping * wp.sqrt(ktw * i_eff) * wn
     return (fn - cohesion) * n + ft, xi, torque + ttw * n, rho + tw * n
 
 

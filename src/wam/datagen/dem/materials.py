@@ -85,7 +85,7 @@ class DemMaterial:
 # fraction of the label is the heaps' measured solid fraction.
 _CONTACT = {  # friction, rolling friction, packing fraction
     "dry_sand": (0.80, 0.55, 0.59),
-    "gravel": (1.00, 1.00, 0.56),
+    "gravel": (1.00, 1.10, 0.56),
     "iron_ore_fines": (0.80, 0.90, 0.58),
     "moist_sand": (0.80, 0.55, 0.58),
 }
