@@ -183,7 +183,7 @@ def main(argv: list[str] | None = None) -> int:
         each = ", ".join(f"{a:.1f}" for a in row["repose_each_deg"])
         print(f"| {name} | {row['nominal_deg']:.0f} | {row['repose_deg']:.1f} | {each} "
               f"| {row['heap_packing']:.3f} | {row['box']['interior']:.3f} | {row['box']['map']:.3f} "
-              f"| {'yes' if row['at_rest'] else 'no'} ({row['max_speed_m_s']:.3f} m/s) "
+              f"| {'yes' if row['at_rest'] else 'no'} ({row['max_speed_m_s']:.4f} m/s) "
               f"| {mat.friction:.2f} / {mat.rolling_friction:.2f} | {mat.cohesion_pa:.0f} "
               f"| {row['wall_s']:.0f} |", flush=True)
     return 0

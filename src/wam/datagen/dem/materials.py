@@ -78,11 +78,13 @@ class DemMaterial:
         return asdict(self)
 
 
-# Grain parameters per preset from docs/dem.md's calibration (poured heaps at radius 0.15 m, every
-# sphere at rest). Sliding friction is the grains' surface friction; rolling resistance stands for
-# their shape (the lever arm of an off-centre contact, mu_r r_eff: rounder sand, angular fines and
-# crushed gravel); moist sand is dry sand's grains with the preset's capillary cohesion. The packing
-# fraction of the label is the heaps' measured solid fraction.
+# Grain parameters per preset from docs/dem.md's calibration (six or more poured heaps per preset at
+# radius 0.15 m, every sphere at rest). Sliding friction is the grains' surface friction; rolling
+# resistance stands for their shape (the lever arm of an off-centre contact, mu_r r_eff: rounder
+# sand, angular fines, crushed gravel); moist sand is dry sand's grains with the preset's capillary
+# cohesion. The label's packing fraction lies between the map fraction of a settled bed (0.53-0.57)
+# and the poured heaps' packing (0.55-0.58): a scoop's map drop is smaller than its load's bulk
+# volume (the bucket loosens the surface), and with these the labels stand 6-8 % above the drop.
 _CONTACT = {  # friction, rolling friction, packing fraction
     "dry_sand": (0.80, 0.55, 0.59),
     "gravel": (1.00, 1.10, 0.56),
