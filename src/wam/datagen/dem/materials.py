@@ -82,12 +82,13 @@ class DemMaterial:
 # radius 0.15 m, every sphere at rest). Sliding friction is the grains' surface friction; rolling
 # resistance stands for their shape (the lever arm of an off-centre contact, mu_r r_eff: rounder
 # sand, angular fines, crushed gravel); moist sand is dry sand's grains with the preset's capillary
-# cohesion. The label's packing fraction lies between the map fraction of a settled bed (0.53-0.57)
-# and the poured heaps' packing (0.55-0.58): a scoop's map drop is smaller than its load's bulk
-# volume (the bucket loosens the surface), and with these the labels stand 6-8 % above the drop.
+# cohesion and a little more rolling resistance (liquid bridges resist rolling). The label's packing
+# fraction lies between the map fraction of a settled bed (0.53-0.57) and its packing (0.59-0.63): a
+# scoop's map drop is smaller than its load's bulk volume (the bucket loosens the surface), and with
+# these the labels of a pile's later scoops stand within a few per cent of the drop (docs/dem.md).
 _CONTACT = {  # friction, rolling friction, packing fraction
-    "dry_sand": (0.80, 0.55, 0.59),
-    "gravel": (1.00, 1.10, 0.56),
+    "dry_sand": (0.80, 0.50, 0.59),
+    "gravel": (1.00, 1.05, 0.56),
     "iron_ore_fines": (0.80, 0.90, 0.58),
     "moist_sand": (0.80, 0.55, 0.58),
 }
