@@ -100,3 +100,26 @@ def test_boom_raised_while_driving_with_the_bucket_held_is_no_curl():
     t, v, boom, bucket = stream(phases)
     events, _ = find_events(t, v, boom, bucket, options=o)
     assert events == []
+
+
+def test_a_scoop_the_log_ends_in_is_reported():
+    """A log that ends (a recorder stopped or a bag cut) before the post-scoop stop: whatever stage the
+    scoop is in, the stretch after the last dwell is reported as skipped, never dropped."""
+    o = load_profile(None).segmentation
+    # Cut in the retreat: approach, curl, lift and the start of the reverse motion, no stop after.
+    t, v, boom, bucket = stream(SCOOP_PAUSED_CURL[:-1])
+    events, skipped = find_events(t, v, boom, bucket, options=o)
+    assert events == []
+    (s,) = skipped
+    assert abs(s.t0_s - 4.5) < 0.1 and s.t1_s == t[-1]
+    assert "no post-scoop stop" in s.reason and "log ends" in s.reason
+    # Cut anywhere from the drive-in on: one stretch, from the pre-scoop dwell to the log's end.
+    for k in range(4, len(SCOOP_PAUSED_CURL)):
+        t, v, boom, bucket = stream(SCOOP_PAUSED_CURL[:k])
+        events, skipped = find_events(t, v, boom, bucket, options=o)
+        assert events == [], k
+        assert [(round(s.t0_s, 1), s.t1_s) for s in skipped] == [(4.5, t[-1])], k
+        assert skipped[0].reason, k
+    # The same log with its retreat and a stop: one event, nothing skipped (the tail after it is empty).
+    t, v, boom, bucket = stream(SCOOP_PAUSED_CURL)
+    assert find_events(t, v, boom, bucket, options=o)[1] == []

@@ -4,7 +4,8 @@ A loading event is the work cycle around one scoop: the loader stands (a dwell: 
 keyframes), drives forward with the boom low (approach and penetration), curls the bucket, lifts the
 boom, reverses (retreat) and stands again (the post-scoop keyframes and the volume estimate). The
 segmentation looks for exactly that order between two consecutive dwells; a stretch that starts
-like a scoop but misses a stage is reported as skipped with the stage it lacks.
+like a scoop but misses a stage is reported as skipped with the stage it lacks. The stretch after the
+last dwell is one too: a log that ends (or is cut) inside a scoop reports that scoop as skipped.
 """
 
 from __future__ import annotations
@@ -132,7 +133,7 @@ def _no_curl(log: _Log, o: SegmentationOptions, *, start: int, close_end: int, h
 
 def _analyse(log: _Log, o: SegmentationOptions, a1: int, b0: int, b1: int) -> _Verdict:
     """The stretch after the dwell ending at ``a1`` up to the stop ``[b0, b1]``: approach, curl,
-    lift and retreat, in that order."""
+    lift and retreat, in that order. ``b0 == len(log.t_s)`` is the end of the log (no stop)."""
     seg = slice(a1 + 1, b0)
     v, boom, bucket, dt = log.speed_mps[seg], log.boom_rad[seg], log.bucket_rad[seg], log.dt_s[seg]
     fwd_low = np.flatnonzero((v > o.move_speed_mps) & (boom < o.boom_low_rad))
@@ -157,7 +158,8 @@ def _analyse(log: _Log, o: SegmentationOptions, a1: int, b0: int, b1: int) -> _V
         # The loader often stands while it lifts: a later stop may still complete the scoop.
         return _Verdict("short", "no lift: the boom does not rise after the curl")
     if r0 < 0 or retreat_m < o.min_retreat_m:
-        return _Verdict("short", f"no retreat: the loader backs off {retreat_m:.1f} m before it stops "
+        until = "the log ends" if b0 == log.t_s.size else "it stops"
+        return _Verdict("short", f"no retreat: the loader backs off {retreat_m:.1f} m before {until} "
                                  f"(at least {o.min_retreat_m:.1f} m)")
     return _Verdict("ok", retreat=a1 + 1 + r0)
 
@@ -173,28 +175,39 @@ def find_events(
     """Loading events on a common clock ``t_s`` (speed, boom and bucket sampled at the same times).
 
     Returns:
-        The complete events in time order, and the stretches that looked like a scoop but were not.
+        The complete events in time order, and the stretches that looked like a scoop but were not
+        (one the log ends in among them: a scoop without its post-scoop stop is no event).
     """
     o = options
     stops = dwells(t_s, np.abs(speed_mps) < o.move_speed_mps, min_s=o.dwell_s)
     log = _Log(t_s, speed_mps, boom_rad, bucket_rad, np.gradient(t_s) if t_s.size > 1 else np.ones_like(t_s))
+    # What closes a stretch: each stop, then the end of the log (an empty stop past the last sample),
+    # so a scoop the log ends in is analysed like any other stretch and reported.
+    n = t_s.size
+    closers = [*stops, (n, n - 1)]
     events: list[LoadingEvent] = []
     skipped: list[Skipped] = []
     i = 0
-    while i < len(stops) - 1:
+    while i < len(stops):
         a0, a1 = stops[i]
         j = i + 1
-        verdict = _analyse(log, o, a1, *stops[j])
+        verdict = _analyse(log, o, a1, *closers[j])
         # A pause inside the scoop (the loader stands while it curls or lifts) is no post-scoop
         # stop: look past it, a few stops at most.
-        while verdict.status == "short" and j + 1 < len(stops) and j - i < 4:
+        while verdict.status == "short" and j + 1 < len(closers) and j - i < 4:
             j += 1
-            verdict = _analyse(log, o, a1, *stops[j])
-        b0, b1 = stops[j]
+            verdict = _analyse(log, o, a1, *closers[j])
+        b0, b1 = closers[j]
         if verdict.status == "none":
             i += 1
             continue
-        if verdict.status == "ok":
+        if b0 == n:
+            # Even a stretch with approach, curl, lift and retreat is no event when the log ends before the
+            # loader stands again: the post-scoop keyframes and the label are missing.
+            complete = verdict.status == "ok"
+            reason = "no post-scoop stop: the log ends during the retreat" if complete else verdict.reason
+            skipped.append(Skipped(float(t_s[a1]), float(t_s[-1]), reason))
+        elif verdict.status == "ok":
             events.append(LoadingEvent(pre_dwell=(float(t_s[a0]), float(t_s[a1])), start_s=float(t_s[a1]),
                                        retreat_s=float(t_s[verdict.retreat]),
                                        post_dwell=(float(t_s[b0]), float(t_s[b1]))))
