@@ -45,12 +45,15 @@ def test_generate_mpm_writes_a_valid_store(tmp_path):
 
     from wam.datagen.mpm.generate import GENERATOR_VERSION, generate_mpm
     from wam.errors import InputError
+    from wam.schemas.store.attributes import decode_attrs, encode_attrs
 
     assert prov["generator_version"] == GENERATOR_VERSION
     old = tmp_path / "old.zarr"
     shutil.copytree(out, old)
     meta = json.loads((old / "zarr.json").read_text())
-    del meta["attributes"]["provenance"]["generator_version"]  # a store from before the version
+    attrs = decode_attrs(meta["attributes"])
+    del attrs["provenance"]["generator_version"]  # a store from before the version
+    meta["attributes"] = encode_attrs(attrs)
     (old / "zarr.json").write_text(json.dumps(meta))
     with pytest.raises(InputError, match="generator version 1"):
         generate_mpm(old, episodes=3, scoops=2, envs=2, section_m=8.0, seed=5, progress=False)
