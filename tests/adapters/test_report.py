@@ -40,8 +40,10 @@ def test_a_field_report_names_bags_events_and_counts_missing_labels(tmp_path):
     ]
     report.write(tmp_path / "new" / "r.json")
     saved = json.loads((tmp_path / "new" / "r.json").read_text())
-    assert list(saved) == ["store", "bags", "seconds", "converted", "skipped", "without_label", "events"]
-    assert saved["without_label"] == 1 and [e["index"] for e in saved["events"]] == [0, 1, 2]
+    assert list(saved) == ["store", "bags", "seconds", "converted", "skipped", "without_label", "salvaged",
+                           "events"]
+    assert saved["salvaged"] == [] and saved["without_label"] == 1
+    assert [e["index"] for e in saved["events"]] == [0, 1, 2]
 
 
 def test_a_report_that_cannot_be_written_is_one_line(tmp_path):
