@@ -13,7 +13,7 @@ from wam.cli.main import main
 def test_domains_register_their_checks(monkeypatch):
     import wam.check.physics as physics
 
-    assert {"minslope", "mpm"} <= set(domains())
+    assert {"minslope", "mpm", "dem"} <= set(domains())
     monkeypatch.setattr(physics, "_REGISTRY", dict(physics._REGISTRY))  # the toy domain goes again
     calls = []
 
@@ -65,3 +65,15 @@ def test_mpm_rows_run_on_the_cpu():
     assert by_check["label closure: map drop / loaded volume"].passed
     repose = by_check["repose angle at rest (cone slump)"]
     assert repose.passed, repose  # passing needs every particle below 0.03 m/s
+
+
+def test_dem_rows_run_on_the_cpu():
+    pytest.importorskip("warp")
+    rows = {r.check: r for r in run_checks(domain="dem", size="small")}
+    assert rows["sphere conservation per scoop"].passed, rows["sphere conservation per scoop"]
+    # A dry-sand heap poured at the calibration radius stands within 2 degrees of 34, at rest; the
+    # settled bed's solid fraction lies in the bulk range.
+    assert rows["repose angle at rest (poured heap)"].passed, rows["repose angle at rest (poured heap)"]
+    assert rows["packing fraction of a settled bed"].passed, rows["packing fraction of a settled bed"]
+    closure = rows["label closure: map drop / loaded volume"]
+    assert 0.5 < closure.value < 1.5, closure  # measured and reported (docs/physics.md states the gap)
