@@ -318,3 +318,24 @@ def test_static_graph_replays_the_eager_result_for_new_inputs():
         for g, e in zip(got, want, strict=True):
             torch.testing.assert_close(g, e)
     assert graph.fits([x, b]) and not graph.fits([x[:4], b])
+
+
+@pytest.mark.gpu
+@cuda
+def test_step_checkpoints_resume_mid_epoch_with_graphs_on_cuda(store_factory, tmp_path):
+    # 54 steps an epoch at batch 1: the budget check at step 50 cuts the first epoch; the resumed run
+    # re-captures its graph and ends where an uninterrupted graph run ends.
+    store = store_factory("steps", episodes=10, splits=["train"] * 9 + ["val"])
+    base = {"data": str(store.path), "device": "cuda", "batch_size": 1, "epochs": 2, "checkpoint_every": 7,
+            "cuda_graphs": True, **{k: v for k, v in TINY.items() if k != "device"}}
+    whole = train(TrainConfig(**base), out=tmp_path / "a", log=None)
+    cut = train(TrainConfig(**base, time_budget_s=0.0), out=tmp_path / "b", log=None)
+    assert cut.status == "time-budget" and cut.epochs_completed == 0
+    lines: list[str] = []
+    done = train(TrainConfig(**base), out=tmp_path / "b", log=lines.append)
+    assert any("resuming in epoch 1 after step 50" in s for s in lines)
+    assert any("captured" in s for s in lines)
+    assert done.status == "done" and done.epochs_completed == 2
+    for a, b in zip(whole.history, done.history, strict=True):
+        assert b["train_loss"] == pytest.approx(a["train_loss"], rel=3e-2)
+        assert b["val_loss"] == pytest.approx(a["val_loss"], rel=3e-2)
