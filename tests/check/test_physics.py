@@ -13,7 +13,7 @@ from wam.cli.main import main
 def test_domains_register_their_checks(monkeypatch):
     import wam.check.physics as physics
 
-    assert {"minslope", "mpm", "dem"} <= set(domains())
+    assert {"minslope", "mpm", "dem", "chrono-style"} <= set(domains())
     monkeypatch.setattr(physics, "_REGISTRY", dict(physics._REGISTRY))  # the toy domain goes again
     calls = []
 
@@ -77,3 +77,9 @@ def test_dem_rows_run_on_the_cpu():
     assert rows["packing fraction of a settled bed"].passed, rows["packing fraction of a settled bed"]
     closure = rows["label closure: map drop / loaded volume"]
     assert 0.5 < closure.value < 1.5, closure  # measured and reported (docs/physics.md states the gap)
+
+
+def test_chrono_style_gravel_cone_comes_to_rest_at_its_angle():
+    pytest.importorskip("pybullet")
+    (row,) = run_checks(domain="chrono-style", size="small")
+    assert row.passed, row  # gravel: within 2 degrees of 40, 99 % of spheres slower than 5 mm/s
