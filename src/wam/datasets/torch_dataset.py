@@ -59,6 +59,7 @@ __all__ = [
     "channel_indices",
     "normalize_inputs",
     "open_split",
+    "prediction_inputs",
     "shard_indices",
     "split_bytes",
 ]
@@ -136,6 +137,24 @@ class Normalization:
         # A constant channel (say nz on a flat test store) has std 0; scale it by 1 instead of inf.
         std = np.asarray(self.std, dtype=np.float32)
         return np.where(std > 1e-8, std, 1.0).astype(np.float32)
+
+
+def prediction_inputs(inputs: dict[str, np.ndarray]) -> tuple[np.ndarray, ...]:
+    """``(height, normals, sweep, dig_depth, valid)`` of a world model's candidates, batched.
+
+    ``inputs`` holds numpy arrays ``height`` ``[B,R,R]`` (m), ``normals`` ``[B,3,R,R]``, ``sweep``,
+    ``dig_depth`` (m) and ``valid`` (``[B,R,R]``), or one candidate without the batch axis.
+
+    Raises:
+        InputError: an array is missing.
+    """
+    try:
+        arrays = tuple(np.asarray(inputs[k]) for k in ("height", "normals", "sweep", "dig_depth", "valid"))
+    except KeyError as err:
+        raise InputError(f"world model inputs: missing {err.args[0]!r}") from err
+    if arrays[0].ndim == 2:  # one candidate
+        arrays = tuple(a[None] for a in arrays)
+    return arrays
 
 
 def normalize_inputs(

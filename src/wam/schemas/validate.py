@@ -566,9 +566,7 @@ def _check_norm(s: _Store) -> list[Violation]:
         out.append(_no_accumulator())
     else:
         try:
-            from_acc = NormAccumulator.from_dict(s.attrs["norm_accumulator"]).norm(
-                bucket_capacity_m3=s.capacity, tau_h_m=s.attrs.get("tau_h_m")
-            )
+            from_acc = _accumulator_norm(s)
             acc_problems = norm_close(from_acc, fresh)
         except (KeyError, TypeError, ValueError) as exc:
             acc_problems = [f"unreadable ({exc})"]
@@ -584,6 +582,13 @@ def _check_norm(s: _Store) -> list[Violation]:
     return out
 
 
+def _accumulator_norm(s: _Store):
+    """The norm the stored accumulator gives (raises KeyError, TypeError or ValueError when unreadable)."""
+    return NormAccumulator.from_dict(s.attrs["norm_accumulator"]).norm(
+        bucket_capacity_m3=s.capacity, tau_h_m=s.attrs.get("tau_h_m")
+    )
+
+
 def _check_norm_cheap(s: _Store) -> list[Violation]:
     """The norm against the accumulator and against the digests and splits of the committed samples
     (two small arrays), without reading the cell arrays."""
@@ -594,10 +599,7 @@ def _check_norm_cheap(s: _Store) -> list[Violation]:
     if "norm_accumulator" not in s.attrs:
         return [_no_accumulator()]
     try:
-        from_acc = NormAccumulator.from_dict(s.attrs["norm_accumulator"]).norm(
-            bucket_capacity_m3=s.capacity, tau_h_m=s.attrs.get("tau_h_m")
-        )
-        problems = norm_close(norm, from_acc)
+        problems = norm_close(norm, _accumulator_norm(s))
     except (KeyError, TypeError, ValueError) as exc:
         problems = [f"accumulator unreadable ({exc})"]
     if problems:

@@ -30,7 +30,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save
 
-from wam.datasets.torch_dataset import Normalization, channel_indices, normalize_inputs
+from wam.datasets.torch_dataset import Normalization, channel_indices, normalize_inputs, prediction_inputs
 from wam.errors import InputError
 from wam.schemas.atomic_store import atomic_write, atomic_write_text
 from wam.train.config import TrainConfig
@@ -363,13 +363,7 @@ class WorldModel:
         Returns:
             ``(delta_h_m [B,R,R], volume_m3 [B])``; delta_h is NaN on invalid cells.
         """
-        try:
-            height, normals = np.asarray(inputs["height"]), np.asarray(inputs["normals"])
-            sweep, dig, valid = (np.asarray(inputs[k]) for k in ("sweep", "dig_depth", "valid"))
-        except KeyError as err:
-            raise InputError(f"world model inputs: missing {err.args[0]!r}") from err
-        if height.ndim == 2:  # one candidate
-            height, normals, sweep, dig, valid = (a[None] for a in (height, normals, sweep, dig, valid))
+        height, normals, sweep, dig, valid = prediction_inputs(inputs)
         b, r = height.shape[0], height.shape[-1]
         host, dev = self._buffers(b, r)
         normalize_inputs(height, normals, sweep, dig, valid, norm=self.norm, channels=self.channels,

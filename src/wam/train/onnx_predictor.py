@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wam.datasets.torch_dataset import Normalization, channel_indices, normalize_inputs
+from wam.datasets.torch_dataset import Normalization, channel_indices, normalize_inputs, prediction_inputs
 from wam.errors import InputError
 from wam.train.config import TrainConfig
 
@@ -101,13 +101,7 @@ class OnnxWorldModel:
         Returns:
             ``(delta_h_m [B,R,R], volume_m3 [B])``; delta_h is NaN on invalid cells.
         """
-        try:
-            height, normals = np.asarray(inputs["height"]), np.asarray(inputs["normals"])
-            sweep, dig, valid = (np.asarray(inputs[k]) for k in ("sweep", "dig_depth", "valid"))
-        except KeyError as err:
-            raise InputError(f"world model inputs: missing {err.args[0]!r}") from err
-        if height.ndim == 2:  # one candidate
-            height, normals, sweep, dig, valid = (a[None] for a in (height, normals, sweep, dig, valid))
+        height, normals, sweep, dig, valid = prediction_inputs(inputs)
         key = (height.shape[0], height.shape[-1])
         if key not in self._host:
             self._host[key] = np.empty((key[0], len(self.channels), key[1], key[1]), dtype=np.float32)

@@ -32,7 +32,8 @@ from wam.datagen.minslope.behaviour import BehaviourPolicy, volume_stratum
 from wam.datagen.minslope.env import MinSlopeEnv
 from wam.datagen.minslope.materials import MATERIALS
 from wam.datagen.minslope.piles import geometries
-from wam.errors import InputError, StoreError
+from wam.datagen.versions import refuse_other_version
+from wam.errors import InputError
 from wam.geometry.bucket import Bucket
 from wam.geometry.roi import roi_spec
 
@@ -181,7 +182,8 @@ def generate(
 
     spec = roi_spec(config.roi)
     bucket = Bucket()
-    _refuse_other_version(Path(out))
+    refuse_other_version(out, generator="wam.datagen.minslope", version=GENERATOR_VERSION, name="MinSlope",
+                         changed="different physics")
     provenance = {
         "generator": "wam.datagen.minslope",
         "generator_version": GENERATOR_VERSION,
@@ -275,20 +277,3 @@ def _follow(executor, bar, *, every_s: float = 0.25) -> Iterator[None]:
         sync()
 
 
-def _refuse_other_version(out: Path) -> None:
-    """An existing store at ``out`` must come from this generator version: old and new physics
-    never share a store."""
-    from wam.schemas.store import SampleStore
-
-    if not out.exists():
-        return
-    try:
-        provenance = SampleStore.open(out).provenance
-    except StoreError:
-        return  # not a readable store: the writer says what is wrong with it
-    found = provenance.get("generator_version")
-    if provenance.get("generator") == "wam.datagen.minslope" and found != GENERATOR_VERSION:
-        raise InputError(
-            f"{out}: cannot resume: written by MinSlope generator version {found if found else 1}, "
-            f"this is version {GENERATOR_VERSION} (different physics); write a new store"
-        )

@@ -34,8 +34,9 @@ from wam.datagen.particle_piles import (
     pile_section,
     trim_approach,
 )
+from wam.datagen.versions import refuse_other_version
 from wam.datagen.warp_env import versions
-from wam.errors import InputError, StoreError
+from wam.errors import StoreError
 from wam.geometry.bucket import DEFAULT_BUCKET, Bucket
 from wam.geometry.grid import HeightGrid
 from wam.geometry.roi import roi_spec
@@ -69,25 +70,6 @@ def _provenance(settings: SolverSettings, *, seed: int, scoops: int, envs: int, 
         "simulator": {"name": "newton.solvers.SolverImplicitMPM", **versions(), "device": device,
                       "envs": envs},
     }
-
-
-def _refuse_other_version(out: Path) -> None:
-    """An existing store at ``out`` must come from this generator version: samples of old and new
-    physics never share a store."""
-    from wam.schemas.store import SampleStore
-
-    if not out.exists():
-        return
-    try:
-        provenance = SampleStore.open(out).provenance
-    except StoreError:
-        return  # not a readable store: the writer says what is wrong with it
-    found = provenance.get("generator_version")
-    if provenance.get("generator") == "wam.datagen.mpm" and found != GENERATOR_VERSION:
-        raise InputError(
-            f"{out}: cannot resume: written by MPM generator version {found if found else 1}, "
-            f"this is version {GENERATOR_VERSION} (different maps and physics); write a new store"
-        )
 
 
 def _save_batch(path: Path, scene: MpmScene, meta: dict, samples: list[list[dict]]) -> None:
@@ -237,7 +219,8 @@ def generate_mpm(
     written, simulated and wall seconds, particles per pile.
     """
     out = Path(out)
-    _refuse_other_version(out)
+    refuse_other_version(out, generator="wam.datagen.mpm", version=GENERATOR_VERSION, name="MPM",
+                         changed="different maps and physics")
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     show = progress is not False
     ckpt_root = out.with_name(out.name + ".ckpt")
