@@ -304,3 +304,12 @@ def test_random_single_bit_flips_are_all_caught(template, tmp_path):
         hit = [v for v in found if v.kind == "chunk_corrupt" and f"'{name}'" in v.message]
         assert hit, (target, [str(v) for v in found])
         shutil.rmtree(p.parent)
+
+
+def test_a_store_path_with_a_colon_keeps_the_whole_message(template, tmp_path):
+    """The validator strips the store's own path from a read error, not the text up to the first ': '."""
+    p = tmp_path / "site: north" / "s.zarr"
+    shutil.copytree(template, p)
+    CORRUPTIONS["chunk_corrupt"](p)
+    [v] = [v for v in validate_store(p) if v.kind == "chunk_corrupt"]
+    assert v.message.startswith("array 'height'") and "north" not in v.message, v.message

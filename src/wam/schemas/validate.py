@@ -382,7 +382,7 @@ def _check_episode_table(s: _Store) -> list[Violation]:
         except Exception as exc:
             chunks = range(chunk_count(n_episodes, col.chunks[0]))
             msg = locate_read_error(s.path, f"{EPISODE_GROUP}/{name}", col, chunks, n_episodes, exc)
-            out.append(Violation("chunk_corrupt", msg.split(": ", 1)[1]))
+            out.append(Violation("chunk_corrupt", msg.removeprefix(f"{s.path}: ")))
     if len(s.table) != len(EPISODE_COLUMNS):
         return out
     ids, first, counts = (
@@ -423,7 +423,7 @@ def _read_block(s: _Store, start: int, stop: int) -> tuple[dict[str, np.ndarray]
         except Exception as exc:  # the crc32c codec raises ValueError, blosc RuntimeError, ...
             chunk = arr.chunks[0]
             chunks = range(start // chunk, chunk_count(stop, chunk))
-            msg = locate_read_error(s.path, name, arr, chunks, s.n, exc).split(": ", 1)[1]
+            msg = locate_read_error(s.path, name, arr, chunks, s.n, exc).removeprefix(f"{s.path}: ")
             ci = int(re.search(r"chunk (\d+)", msg).group(1)) if "chunk " in msg else start // chunk
             found.append(Violation("chunk_corrupt", msg, [ci * chunk], 1))
     return data, found
