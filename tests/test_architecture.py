@@ -20,7 +20,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("wam.schemas",),
     ("wam.datagen", "wam.adapters", "wam.interop"),
     ("wam.datasets", "wam.check"),
-    ("wam.train",),
+    ("wam.train", "wam.release"),
     ("wam.plan",),
     ("wam.export",),
     ("wam.cli", "wam.reproduce"),

@@ -196,7 +196,9 @@ class ProposalModel:
         from safetensors import SafetensorError
         from safetensors.torch import load_file
 
-        run_dir = Path(run_dir)
+        from wam.release.fetch import resolve_artefact
+
+        run_dir = resolve_artefact(run_dir, what="proposal-model run")  # a folder, or a released name
         cfg_path, w_path = run_dir / CHECKPOINT_CONFIG, run_dir / CHECKPOINT_WEIGHTS
         if not cfg_path.is_file() or not w_path.is_file():
             raise InputError(

@@ -163,10 +163,16 @@ def load_checkpoint(run_dir: str | os.PathLike, *, device: str | torch.device = 
                     ) -> tuple[torch.nn.Module, TrainConfig, Normalization]:
     """``(model in eval mode on device, config, normalization)`` from a run folder.
 
+    ``run_dir`` may also name a released artefact (``minslope-dignet-l``): its fetched copy is loaded
+    (see :func:`wam.release.resolve_artefact`).
+
     Raises:
         InputError: When the folder lacks a file or a file is unreadable.
+        ArtefactError: When it names an artefact that is neither fetched nor fetchable.
     """
-    run = check_run_folder(run_dir)
+    from wam.release.fetch import resolve_artefact
+
+    run = check_run_folder(resolve_artefact(run_dir))
     config, _ = TrainConfig.load(run / CONFIG)
     try:
         norm = Normalization.from_dict(json.loads((run / NORM).read_text()))
