@@ -28,7 +28,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from wam.errors import InputError, WamError
+from wam.errors import InputError
 
 __all__ = [
     "ENTRY",
@@ -56,7 +56,7 @@ _SHA256 = re.compile(r"[0-9a-f]{64}")
 _BLOCK = 1 << 20
 
 
-class ArtefactError(WamError):
+class ArtefactError(InputError):
     """A released artefact that cannot be found, read or trusted (names the artefact and what to do)."""
 
 
