@@ -21,7 +21,7 @@ def test_help_lists_every_target(capsys):
     assert main(["reproduce", "--help"]) == 0
     out = capsys.readouterr().out
     targets = ("prediction-tables", "table5", "minslope-row", "mpm-row", "field-row", "dem-row", "chrono-row",
-               "speed")
+               "speed", "release")
     for name in targets:
         assert f"  {name} " in out
 

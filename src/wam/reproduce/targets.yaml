@@ -52,6 +52,8 @@ variables:
   dem_episodes: 470
   dem_scoops: 4
   dem_envs: 38
+  # released artefacts (wam release): the small sample store's size
+  release_samples: 64
   # Chrono row (>= 500 scoops)
   chrono_episodes: 125
   chrono_scoops: 4
@@ -136,6 +138,20 @@ steps:
          --world-model {work}/runs/minslope-{row_model} --device {device} --decisions 100
     stdout: "{work}/table5/bench_plan_{policy}.txt"
     outputs: {file: "{work}/table5/bench_plan_{policy}.txt"}
+
+  # ---- released artefacts (wam release; publish {work}/release, then wam fetch NAME --from URL) ----
+  release-minslope-{name}:
+    for: {name: ["{row_model}", dignet-s], run: ["minslope-{row_model}", arch-dignet-s]}
+    zip: true
+    run: wam release {work}/runs/{run} --name minslope-{name} --out {work}/release
+    outputs: {file: "{work}/release/minslope-{name}/model.safetensors"}
+  release-minslope-proposal:
+    run: wam release {work}/runs/proposal --name minslope-proposal --out {work}/release
+    outputs: {file: "{work}/release/minslope-proposal/proposal.safetensors"}
+  release-minslope-samples:
+    run: wam release {work}/stores/minslope-roi10.zarr --name minslope-roi10-samples
+         --samples {release_samples} --out {work}/release
+    outputs: {file: "{work}/release/minslope-roi10-samples/zarr.json"}
 
   # ---- speed figures (each benchmark's output is kept in a file) ----
   bench-train:
@@ -247,6 +263,10 @@ targets:
   table5:
     help: Table V, closed-loop depletion of the 32 MinSlope test piles by the five policies
     steps: [minslope-roi10, train-minslope, train-proposal, train-sac, table5, bench-plan-*]
+  release:
+    help: the released MinSlope artefacts (dignet-l, dignet-s, the proposal DDPM, a small sample store) in WORK/release
+    steps: [minslope-roi10, validate-minslope-roi10, train-minslope, "evaluate-minslope-{row_model}-*",
+            train-arch-dignet-s, evaluate-arch-dignet-s-*, train-proposal, release-*]
   speed:
     help: the speed figures (training and inference of dignet-l, MinSlope generation, Newton MPM at 0.1 m)
     steps: [bench-train, bench-train-compiled, bench-infer-*, bench-minslope, bench-mpm-*]
