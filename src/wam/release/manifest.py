@@ -125,7 +125,10 @@ def parse_manifest(text: str | bytes, *, source: str) -> dict[str, dict[str, Any
         raise ArtefactError(f"{source}: the release manifest is not JSON ({err})") from None
     if not isinstance(body, dict) or body.get("format") != FORMAT:
         raise ArtefactError(f"{source}: not a wam release manifest (no \"format\": \"{FORMAT}\")")
-    if int(body.get("format_version", 0)) > FORMAT_VERSION:
+    version = body.get("format_version")
+    if not isinstance(version, int):
+        raise ArtefactError(f"{source}: the release manifest has no integer \"format_version\"")
+    if version > FORMAT_VERSION:
         raise ArtefactError(f"{source}: release format {body.get('format_version')} is newer than this wam "
                             f"reads ({FORMAT_VERSION}); upgrade wam")
     artefacts = body.get("artefacts")
