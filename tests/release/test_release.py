@@ -131,6 +131,11 @@ def test_a_missing_name_or_source_is_one_clear_line(released, tmp_path, capsys):
     assert main(["fetch", "tiny-unet", "--from", str(tmp_path / "nowhere")]) == 1
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "manifest.json is missing" in err
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / MANIFEST).write_text('{"format": "wam-release", "artefacts": ')
+    with pytest.raises(ArtefactError, match="the release manifest is not JSON"):
+        fetch_artefact("tiny-unet", source=str(broken))
     with pytest.raises(ArtefactError, match=r"no-such-model: no such run folder.*wam fetch no-such-model"):
         WorldModel.load("no-such-model")
     assert not cache_root().exists() or not any(cache_root().iterdir())
