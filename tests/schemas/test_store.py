@@ -260,6 +260,27 @@ def test_reorder_buffer_appends_in_episode_order_whatever_the_arrival_order(tmp_
     assert a.norm == b.norm
 
 
+def test_a_skipped_episode_does_not_hold_back_the_ones_after_it(tmp_path):
+    from wam.schemas.store import EpisodeReorderBuffer
+
+    kw = dict(domain="synthetic", roi_cells=R, bucket_capacity_m3=6.0, tau_h_m=0.02,
+              provenance={"generator": "wam.schemas.synthetic", "seed": 7})
+    ref, path = tmp_path / "ref.zarr", tmp_path / "s.zarr"
+    with StoreWriter(ref, **kw) as w:
+        for e in (0, 2, 3):
+            w.append_episode(e, episode(e))
+    with StoreWriter(path, **kw) as w:
+        buf = EpisodeReorderBuffer(w, range(4))
+        assert [buf.push(3, episode(3)), buf.push(0, episode(0))] == [0, 1]
+        assert buf.skip(1) == 0 and w.n_episodes == 1  # 2 is not in yet: 3 still waits
+        assert buf.push(2, episode(2)) == 2 and buf.pending == []
+        with pytest.raises(StoreError, match="not expected"):
+            buf.skip(1)
+    a, b = SampleStore.open(path), SampleStore.open(ref)
+    for name in ARRAYS:
+        np.testing.assert_array_equal(a.read(name), b.read(name), err_msg=name)
+
+
 def _files(p):
     return {
         str(f.relative_to(p)): f.read_bytes()

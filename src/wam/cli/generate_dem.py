@@ -13,13 +13,15 @@ DESCRIPTION = (
     "model (spheres, spring-dashpot contacts with friction history, rolling resistance, cohesion; the "
     "bucket mesh as a kinematic collider), many piles per launch (--envs), and write them through the "
     "shared adapter. A killed run resumes at the first episode batch not yet stored. --usd-out also "
-    "writes each episode as a USD stage that `wam convert isaac` reads. The first run compiles Warp "
+    "writes each episode as a USD stage that `wam convert isaac` reads. --scheduler runs the batches on a "
+    "Dask cluster (GPU workers declare `--resources GPU=1`). The first run compiles Warp "
     "kernels into $WARP_CACHE_PATH (default ~/.cache/wam/warp)."
 )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", required=True, help="store directory (resumed when it exists)")
+    parser.add_argument("--out", required=True, help="store directory (resumed when it exists), or an fsspec "
+                        "URL (s3://BUCKET/PATH ...): written in a local stage folder and published there")
     parser.add_argument("--episodes", type=options.count(1), default=4,
                         help="episodes (one pile section each)")
     parser.add_argument("--scoops", type=options.count(1), default=4, help="scoops per episode")
@@ -34,6 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="longest settle after a scoop [s]")
     options.add_roi(parser, sides_m=(5, 10))
     parser.add_argument("--usd-out", default=None, metavar="DIR", help="also write one USD stage per episode")
+    options.add_scheduler(parser, tasks="batches of --envs piles (each on a GPU worker on CUDA)")
     options.add_progress(parser, quiet_help="print nothing but errors (no per-scoop lines, no summary)")
 
 
@@ -51,15 +54,18 @@ def resolve_device(device: str) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from wam.datagen.dem.generate import generate_dem
+    from wam.schemas.store.remote import staged_output
 
-    device = resolve_device(args.device)
+    # On a cluster the workers' devices count, not this host's: a named device is taken as given.
+    device = args.device if args.scheduler and args.device != "auto" else resolve_device(args.device)
     radius = args.radius if args.radius is not None else (0.1 if device.startswith("cuda") else 0.25)
-    summary = generate_dem(args.out, episodes=args.episodes, scoops=args.scoops, device=device,
-                           radius_m=radius, envs=args.envs, seed=args.seed, section_m=args.section,
-                           roi=options.roi_name(args.roi),
-                           settle_s=args.settle, usd_out=args.usd_out,
-                           log=(lambda msg: None) if args.quiet else None,
-                           progress=None if options.progress(args) else False)
+    with staged_output(args.out) as out:
+        summary = generate_dem(out, episodes=args.episodes, scoops=args.scoops, device=device,
+                               radius_m=radius, envs=args.envs, seed=args.seed, section_m=args.section,
+                               roi=options.roi_name(args.roi),
+                               settle_s=args.settle, usd_out=args.usd_out, scheduler=args.scheduler,
+                               log=(lambda msg: None) if args.quiet else None,
+                               progress=None if options.progress(args) else False)
     if not args.quiet:
         counts = ", ".join(map(str, summary["particles_per_pile"]))
         print(f"wrote {summary['samples']} samples of {summary['episodes']} episodes to {args.out} in "

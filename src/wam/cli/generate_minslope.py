@@ -24,12 +24,10 @@ DESCRIPTION = (
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from wam.datagen.minslope.generate import GenerateConfig
 
-    parser.add_argument("--out", required=True, help="store directory (resumed when it exists)")
+    parser.add_argument("--out", required=True, help="store directory (resumed when it exists), or an fsspec "
+                        "URL (s3://BUCKET/PATH ...): written in a local stage folder and published there")
     parser.add_argument("--workers", type=options.count(1), default=1, help="simulation processes")
-    parser.add_argument("--scheduler", metavar="ADDRESS|local[:N]", default=None,
-                        help="run the episodes as tasks on a Dask cluster instead of --workers: a "
-                             "scheduler address (tcp://host:8786) or local[:N] for N local worker "
-                             "processes; the store is identical")
+    options.add_scheduler(parser, tasks="episodes (instead of --workers)")
     options.add_config(parser, GenerateConfig, exclude=("roi",),
                        types={"episodes": options.count(1), "max_scoops": options.count(1),
                               "policy_mix": options.fraction})
@@ -39,10 +37,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from wam.datagen.minslope.generate import GenerateConfig, generate
+    from wam.schemas.store.remote import staged_output
 
     config = options.config_from_args(GenerateConfig, args, roi=options.roi_name(args.roi))
-    summary = generate(args.out, config, workers=args.workers, scheduler=args.scheduler,
-                       progress=options.progress(args))
+    with staged_output(args.out) as out:
+        summary = generate(out, config, workers=args.workers, scheduler=args.scheduler,
+                           progress=options.progress(args))
     if not args.quiet:
         strata = " ".join(f"{100 * s:.0f}%" for s in summary["strata"])
         print(f"wrote {summary['samples']} samples of {summary['episodes']} episodes to {args.out} "

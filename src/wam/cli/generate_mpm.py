@@ -11,7 +11,8 @@ HELP = "simulate granular scoops with Newton's implicit MPM and write a sample s
 DESCRIPTION = (
     "Simulate episodes of scoops on 12 m x 12 m working-face sections of MinSlope piles with Newton's "
     "implicit MPM (SolverImplicitMPM), write them through the shared adapter, checkpoint after every "
-    "scoop (a killed run resumes). The first run compiles Warp kernels (minutes on a small CPU) into "
+    "scoop (a killed run resumes). --scheduler runs the batches on a Dask cluster (GPU workers declare "
+    "`--resources GPU=1`). The first run compiles Warp kernels (minutes on a small CPU) into "
     "$WARP_CACHE_PATH (default ~/.cache/wam/warp)."
 )
 
@@ -44,23 +45,28 @@ def solver_settings(args: argparse.Namespace, device: str):
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", required=True, help="store directory (resumed when it exists)")
+    parser.add_argument("--out", required=True, help="store directory (resumed when it exists), or an fsspec "
+                        "URL (s3://BUCKET/PATH ...): written in a local stage folder and published there")
     parser.add_argument("--episodes", type=options.count(1), default=4,
                         help="episodes (one pile section each)")
     parser.add_argument("--scoops", type=options.count(1), default=4, help="scoops per episode")
     add_solver_arguments(parser)
     options.add_roi(parser, sides_m=(5, 10))
+    options.add_scheduler(parser, tasks="batches of --envs piles (each on a GPU worker on CUDA)")
     options.add_progress(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     from wam.datagen.mpm.generate import generate_mpm
+    from wam.schemas.store.remote import staged_output
 
     device = options.warp_device(args.device)
-    summary = generate_mpm(args.out, episodes=args.episodes, scoops=args.scoops, device=device,
-                           settings=solver_settings(args, device), envs=args.envs, seed=args.seed,
-                           section_m=args.section, roi=options.roi_name(args.roi),
-                           log=(lambda _m: None) if args.quiet else None, progress=options.progress(args))
+    with staged_output(args.out) as out:
+        summary = generate_mpm(out, episodes=args.episodes, scoops=args.scoops, device=device,
+                               settings=solver_settings(args, device), envs=args.envs, seed=args.seed,
+                               section_m=args.section, roi=options.roi_name(args.roi),
+                               scheduler=args.scheduler, log=(lambda _m: None) if args.quiet else None,
+                               progress=options.progress(args))
     if not args.quiet:
         counts = ", ".join(map(str, summary["particles_per_pile"]))
         print(f"wrote {summary['samples']} samples of {summary['episodes']} episodes to {args.out} "

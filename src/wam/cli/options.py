@@ -297,6 +297,14 @@ def warp_device(name: str) -> str:
     return "cuda:0" if wp.get_cuda_device_count() > 0 else "cpu"
 
 
+def add_scheduler(parser: argparse.ArgumentParser, *, tasks: str = "episodes") -> None:
+    """``--scheduler ADDRESS|local[:N]`` (default: none, run here); ``tasks`` names what runs as tasks."""
+    parser.add_argument("--scheduler", metavar="ADDRESS|local[:N]", default=None,
+                        help=f"run the {tasks} as tasks on a Dask cluster: a scheduler address "
+                             "(tcp://host:8786) or local[:N] for N local worker processes; the store is "
+                             "identical")
+
+
 def add_seed(parser: argparse.ArgumentParser, *, help: str = SEED_HELP) -> None:
     """``--seed`` (default 0)."""
     parser.add_argument("--seed", type=int, default=0, help=help)

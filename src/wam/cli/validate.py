@@ -26,16 +26,21 @@ DESCRIPTION = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("path", help="store directory (a zarr v3 group written by wam)")
+    parser.add_argument("path", help="store directory (a zarr v3 group written by wam), or its fsspec URL "
+                                     "(s3://BUCKET/PATH ...; checked on a downloaded copy)")
     parser.add_argument("--json", action="store_true", help="print the violations as one JSON object")
     options.add_progress(parser, quiet_help="print nothing when the store is valid (violations are printed)")
     parser.add_argument("--repair", action="store_true", help="first repair what can be re-derived")
 
 
 def run(args: argparse.Namespace) -> int:
+    from wam.errors import InputError
+    from wam.schemas.store.remote import is_url
     from wam.schemas.validate import validate_store
 
     repaired: list[str] = []
+    if args.repair and is_url(args.path):
+        raise InputError(f"{args.path}: --repair needs a local store directory, not a URL")
     if args.repair:
         from wam.schemas.repair import repair_store
 

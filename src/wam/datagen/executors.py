@@ -9,6 +9,11 @@ On a Dask cluster only a bounded window of tasks is in flight at a time (by defa
 thread the cluster has, looked up as tasks finish, so workers that join later get work); the rest wait
 on the client, so a run of a million episodes does not put a million tasks on the scheduler.
 
+A task that needs a GPU (the batches of piles of the particle domains on a CUDA device) is submitted
+with Dask resources (:func:`device_resources`: ``{"GPU": 1}``), so the scheduler runs it only on a
+worker that declares one (``dask worker ADDRESS --nthreads 1 --resources GPU=1``) and never two on
+one GPU slot at a time.
+
 Tasks report progress within themselves (a scoop done) with :func:`tick`: in this process and in
 local worker processes it advances a shared counter that :attr:`Executor.ticks` reads; on a Dask
 cluster it does nothing and progress advances per finished task.
@@ -19,14 +24,14 @@ from __future__ import annotations
 import itertools
 import multiprocessing as mp
 import sys
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
 from wam.errors import InputError
 
-__all__ = ["Executor", "open_executor", "parse_scheduler", "tick"]
+__all__ = ["Executor", "device_resources", "open_executor", "parse_scheduler", "tick"]
 
 _ticks = None  # this process's shared progress counter (a multiprocessing Value), if any
 
@@ -72,8 +77,14 @@ def parse_scheduler(text: str) -> tuple[str, int | None]:
     return text, None
 
 
+def device_resources(device: str) -> dict[str, float] | None:
+    """The Dask resources a task simulating on Warp ``device`` needs: one GPU on CUDA, none on the CPU."""
+    return {"GPU": 1} if str(device).startswith("cuda") else None
+
+
 @contextmanager
 def open_executor(*, workers: int = 1, scheduler: str | None = None, max_in_flight: int | None = None,
+                  resources: Mapping[str, float] | None = None,
                   log: Callable[[str], None] | None = print) -> Iterator[Executor]:
     """The executor of ``workers`` local processes, or of the Dask ``scheduler`` when given.
 
@@ -83,12 +94,15 @@ def open_executor(*, workers: int = 1, scheduler: str | None = None, max_in_flig
             processes (default: one per core).
         max_in_flight: Tasks on the Dask cluster at a time at most (default: two per worker thread,
             at least two). Ignored without ``scheduler``.
+        resources: Dask resources every task needs (``{"GPU": 1}``, see :func:`device_resources`);
+            the workers of ``local[:N]`` declare them, those of a running cluster must (else an
+            :class:`~wam.errors.InputError`). Ignored without ``scheduler``.
         log: Receives the Dask dashboard address (None: silent).
     """
     if scheduler:
         if max_in_flight is not None and int(max_in_flight) < 1:
             raise InputError(f"max_in_flight must be >= 1, got {max_in_flight}")
-        with _dask(scheduler, max_in_flight, log) as run:
+        with _dask(scheduler, max_in_flight, dict(resources or {}), log) as run:
             yield Executor(run)
         return
     ctx = mp.get_context("spawn" if sys.platform == "darwin" else "fork")
@@ -110,7 +124,7 @@ def _serial(fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[Any]:
 
 
 @contextmanager
-def _dask(scheduler: str, max_in_flight: int | None,
+def _dask(scheduler: str, max_in_flight: int | None, resources: dict[str, float],
           log: Callable[[str], None] | None) -> Iterator[Callable[..., Iterator[Any]]]:
     try:
         from distributed import Client, LocalCluster, as_completed
@@ -120,15 +134,28 @@ def _dask(scheduler: str, max_in_flight: int | None,
     cluster = None
     if address == "local":
         # One thread per worker process: episodes are pure-Python CPU work that holds the GIL.
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
+        # With resources every local worker declares them: local:N on a CUDA device runs N batches
+        # side by side on that GPU.
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                               resources=resources or None)
         client = Client(cluster)
     else:
         try:
             client = Client(address, timeout="30s")
         except OSError as err:
             raise InputError(f"--scheduler {address}: cannot reach the Dask scheduler ({err})") from None
+    workers = client.scheduler_info()["workers"]
+    if resources and not any(all(w.get("resources", {}).get(k, 0) >= v for k, v in resources.items())
+                             for w in workers.values()):
+        client.close()
+        if cluster is not None:
+            cluster.close()
+        need = " ".join(f"{k}={v:g}" for k, v in resources.items())
+        raise InputError(f"--scheduler {address}: no worker declares the resources {need} these tasks need "
+                         f"(start such workers with `dask worker {address} --nthreads 1 --resources "
+                         f"{need}`)")
     if log is not None:
-        log(f"dask: {len(client.scheduler_info()['workers'])} workers, dashboard {client.dashboard_link}")
+        log(f"dask: {len(workers)} workers, dashboard {client.dashboard_link}")
 
     def window() -> int:
         if max_in_flight is not None:
@@ -145,7 +172,7 @@ def _dask(scheduler: str, max_in_flight: int | None,
         def refill() -> None:
             nonlocal in_flight
             for task in itertools.islice(waiting, max(0, window() - in_flight)):
-                running.add(client.submit(fn, task, pure=False))
+                running.add(client.submit(fn, task, pure=False, resources=resources or None))
                 in_flight += 1
 
         refill()

@@ -52,6 +52,7 @@ from wam.schemas.store.layout import (
     coordinate_values,
     schema_version_problem,
 )
+from wam.schemas.store.remote import is_url, local_copy
 
 __all__ = ["KINDS", "REQUIRED_ATTRS", "Violation", "check_store", "validate_store"]
 
@@ -649,9 +650,12 @@ def validate_store(path: str | os.PathLike, *, progress: bool | None = None) -> 
     """All violations of the store at ``path`` (empty when it is valid).
 
     Args:
-        path: Store directory.
+        path: Store directory, or an fsspec URL (checked on a downloaded copy).
         progress: Show a progress bar over the sample blocks (default: only on a terminal).
     """
+    if is_url(path):
+        with local_copy(str(path)) as local:
+            return validate_store(local, progress=progress)
     s = _Store(Path(path))
     return _run(
         s,
@@ -678,14 +682,23 @@ def check_store(store, *, for_training: bool = True, domain: str | None = None) 
     ``domain`` a command needs.
 
     Args:
-        store: A store directory or an open :class:`~wam.schemas.store.SampleStore`.
+        store: A store directory, an fsspec URL (checked on a downloaded copy) or an open
+            :class:`~wam.schemas.store.SampleStore`.
         for_training: Also require a train split (a norm to normalise with).
         domain: The domain the command needs, or None for any.
 
     Raises:
         StoreError: the first problem, naming the store, with ``wam validate`` for the full list.
     """
-    path = Path(getattr(store, "path", store))
+    where = getattr(store, "path", store)
+    if is_url(where):
+        with local_copy(str(where)) as local:
+            _check(local, str(where), for_training=for_training, domain=domain)
+    else:
+        _check(Path(where), str(where), for_training=for_training, domain=domain)
+
+
+def _check(path: Path, name: str, *, for_training: bool, domain: str | None) -> None:
     s = _Store(path)
     found = _run(
         s,
@@ -704,4 +717,4 @@ def check_store(store, *, for_training: bool = True, domain: str | None = None) 
     if found:
         v = found[0]
         more = f" (+{len(found) - 1} more; `wam validate` lists them)" if len(found) > 1 else ""
-        raise StoreError(f"{path}: {v.kind}: {v.message}{more}")
+        raise StoreError(f"{name}: {v.kind}: {v.message}{more}")

@@ -25,6 +25,7 @@ import numpy as np
 
 from wam.adapters.mpm import MPM_TAU_H_M, outcome_sample
 from wam.datagen.episodes import EpisodeSpec
+from wam.datagen.executors import device_resources, open_executor
 from wam.datagen.minslope.materials import MATERIALS
 from wam.datagen.particle_paths import LEVEL_CROWD_STYLE
 from wam.datagen.particle_piles import (
@@ -41,7 +42,7 @@ from wam.geometry.bucket import DEFAULT_BUCKET, Bucket
 from wam.geometry.grid import HeightGrid
 from wam.geometry.roi import roi_spec
 from wam.schemas.atomic_store import atomic_write, atomic_write_text
-from wam.schemas.store import StoreWriter
+from wam.schemas.store import EpisodeReorderBuffer, StoreWriter
 
 from .materials import REPOSE_CALIBRATION_BY_COHESION, mpm_material
 from .scene import WALL_BELOW_GROUND_M, MpmScene
@@ -119,11 +120,12 @@ class _BatchState:
 
 
 def _start_batch(batch: list[EpisodeSpec], scene: MpmScene, sections: list[tuple[HeightGrid, np.ndarray]],
-                 path: Path, *, seed: int, log: Callable[[str], None]) -> _BatchState:
-    """The batch resumed from its checkpoint at ``path``, or its piles settled for a fresh start."""
+                 path: Path | None, *, seed: int, log: Callable[[str], None]) -> _BatchState:
+    """The batch resumed from its checkpoint at ``path``, or its piles settled for a fresh start (always,
+    without ``path``)."""
     ids = [s.episode for s in batch]
     grids = [g for g, _ in sections]
-    saved = _load_batch(path, len(batch))
+    saved = None if path is None else _load_batch(path, len(batch))
     if saved is not None and saved[0].get("ids") == ids:
         meta, samples = saved
         scene.load_checkpoint(path / "scene.npz")
@@ -183,18 +185,54 @@ def _scoop_batch(scene: MpmScene, st: _BatchState, k: int, *, scoops: int, bucke
     st.next_scoop = k + 1
 
 
-def _write_batch(writer: StoreWriter, batch: list[EpisodeSpec], st: _BatchState,
-                 log: Callable[[str], None]) -> int:
-    """Append the batch's episodes to the store; returns the samples written."""
-    written = 0
+def _stack_batch(batch: list[EpisodeSpec], st: _BatchState,
+                 log: Callable[[str], None]) -> list[tuple[EpisodeSpec, dict[str, np.ndarray] | None]]:
+    """The batch's episodes as stacked sample arrays (None: an episode with no good scoop)."""
+    episodes = []
     for s, rows in zip(batch, st.samples, strict=True):
         if not rows:
             log(f"mpm: episode {s.episode} has no good scoop and is not written")
-            continue
-        stacked = {name: np.stack([r[name] for r in rows]) for name in rows[0]}
-        writer.append_episode(s.episode, stacked, context=s.context(), split=s.split)
-        written += len(rows)
-    return written
+        episodes.append((s, {name: np.stack([r[name] for r in rows]) for name in rows[0]} if rows else None))
+    return episodes
+
+
+@dataclass(frozen=True)
+class _BatchTask:
+    """One batch of episodes simulated together in one scene: a task, here or on a Dask worker."""
+
+    specs: list[EpisodeSpec]
+    scoops: int
+    device: str
+    settings: SolverSettings
+    seed: int
+    section_m: float
+    roi: str
+    bucket: Bucket
+    checkpoint: Path | None  # where the batch is checkpointed after every scoop (None: nowhere)
+    show: bool
+    log: Callable[[str], None]
+    t_wall: float
+
+
+def _run_batch(task: _BatchTask) -> tuple[list[tuple[EpisodeSpec, dict[str, np.ndarray] | None]], list[int]]:
+    """Simulate a batch's episodes (resuming its checkpoint); returns them stacked and the particles
+    of each pile."""
+    batch, bucket = task.specs, task.bucket
+    ids = [s.episode for s in batch]
+    sections = [pile_section(s, section_m=task.section_m, bucket=bucket) for s in batch]
+    scene = MpmScene([g for g, _ in sections], material=[mpm_material(s.material) for s in batch],
+                     settings=task.settings, bucket=bucket, device=task.device, seed=task.seed + ids[0],
+                     walls=True)
+    particles = [scene.envs[e].count for e in range(len(batch))]
+    st = _start_batch(batch, scene, sections, task.checkpoint, seed=task.seed, log=task.log)
+    for k in range(st.next_scoop, task.scoops):
+        if len(st.ended) == len(batch):
+            break
+        _scoop_batch(scene, st, k, scoops=task.scoops, bucket=bucket, settings=task.settings, roi=task.roi,
+                     show=task.show, t_wall=task.t_wall, log=task.log)
+        if task.checkpoint is not None:
+            st.save(task.checkpoint, scene)
+    return _stack_batch(batch, st, task.log), particles
 
 
 def generate_mpm(
@@ -209,49 +247,62 @@ def generate_mpm(
     section_m: float = 12.0,
     roi: str = "roi10",
     bucket: Bucket = DEFAULT_BUCKET,
+    scheduler: str | None = None,
+    max_in_flight: int | None = None,
     log: Callable[[str], None] | None = None,
     progress: bool | None = None,
 ) -> dict[str, Any]:
     """Simulate ``episodes`` x ``scoops`` MPM scoops and write them to the store at ``out``.
 
     Episodes run ``envs`` at a time in one scene; a batch is checkpointed after every scoop beside
-    the store (``<out>.ckpt``), so a killed run resumes at its last scoop. Returns a summary: samples
-    written, simulated and wall seconds, particles per pile.
+    the store (``<out>.ckpt``), so a killed run resumes at its last scoop. With ``scheduler`` (a Dask
+    address or ``local[:N]``, see :func:`wam.datagen.executors.open_executor`) every batch is a task
+    on the cluster, pinned to a GPU worker on a CUDA device, without checkpoints (a killed run resumes
+    at the first batch not stored); the store is the same as this process's. Returns a summary:
+    samples written, simulated and wall seconds, particles per pile.
     """
     out = Path(out)
     refuse_other_version(out, generator="wam.datagen.mpm", version=GENERATOR_VERSION, name="MPM",
                          changed="different maps and physics")
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
-    show = progress is not False
     ckpt_root = out.with_name(out.name + ".ckpt")
-    writer = StoreWriter(out, domain="mpm", roi_cells=roi_spec(roi).cells,
-                         bucket_capacity_m3=bucket.heaped_capacity_m3, tau_h_m=MPM_TAU_H_M,
-                         provenance=_provenance(settings, seed=seed, scoops=scoops, envs=envs, device=device,
-                                                section_m=section_m))
-    done = writer.committed_episodes
-    todo = [s for s in episode_specs(episodes, seed=seed) if s.episode not in done]
     t_wall = time.time()
     written = 0
-    particles: list[int] = []
-    with writer:
-        for b0 in range(0, len(todo), envs):
-            batch = todo[b0:b0 + envs]
-            ids = [s.episode for s in batch]
-            sections = [pile_section(s, section_m=section_m, bucket=bucket) for s in batch]
-            scene = MpmScene([g for g, _ in sections], material=[mpm_material(s.material) for s in batch],
-                             settings=settings, bucket=bucket, device=device, seed=seed + ids[0], walls=True)
-            particles += [scene.envs[e].count for e in range(len(batch))]
-            path = ckpt_root / ("batch_" + "_".join(map(str, ids)))
-            st = _start_batch(batch, scene, sections, path, seed=seed, log=log)
-            for k in range(st.next_scoop, scoops):
-                if len(st.ended) == len(batch):
-                    break
-                _scoop_batch(scene, st, k, scoops=scoops, bucket=bucket, settings=settings, roi=roi,
-                             show=show, t_wall=t_wall, log=log)
-                st.save(path, scene)
-            written += _write_batch(writer, batch, st, log)
-            shutil.rmtree(path, ignore_errors=True)
+    particles: dict[int, int] = {}
+    # The workers start before the store is opened: an unreachable scheduler leaves nothing behind.
+    with open_executor(scheduler=scheduler, max_in_flight=max_in_flight, resources=device_resources(device),
+                       log=log) as executor:
+        writer = StoreWriter(out, domain="mpm", roi_cells=roi_spec(roi).cells,
+                             bucket_capacity_m3=bucket.heaped_capacity_m3, tau_h_m=MPM_TAU_H_M,
+                             provenance=_provenance(settings, seed=seed, scoops=scoops, envs=envs,
+                                                    device=device, section_m=section_m))
+        with writer:
+            done = writer.committed_episodes
+            todo = [s for s in episode_specs(episodes, seed=seed) if s.episode not in done]
+            buffer = EpisodeReorderBuffer(writer, [s.episode for s in todo])
+
+            def checkpoint(specs: list[EpisodeSpec]) -> Path | None:
+                # A task on a cluster keeps no checkpoint (its worker may not see this filesystem): a
+                # killed run resumes at the first batch not stored.
+                return None if scheduler else ckpt_root / ("batch_" + "_".join(str(s.episode) for s in specs))
+
+            tasks = [_BatchTask(todo[b0:b0 + envs], scoops, device, settings, seed, section_m, roi, bucket,
+                                checkpoint(todo[b0:b0 + envs]), progress is not False and not scheduler, log,
+                                t_wall)
+                     for b0 in range(0, len(todo), envs)]
+            for task_episodes, counts in executor.map(_run_batch, tasks):
+                for (spec, stacked), count in zip(task_episodes, counts, strict=True):
+                    particles[spec.episode] = count
+                    if stacked is None:
+                        buffer.skip(spec.episode)
+                    else:
+                        buffer.push(spec.episode, stacked, context=spec.context(), split=spec.split)
+                        written += len(stacked["volume"])
+                path = checkpoint([spec for spec, _ in task_episodes])
+                if path is not None:  # in this process a batch's episodes are stored as it returns
+                    shutil.rmtree(path, ignore_errors=True)
+            buffer.flush()
     if ckpt_root.exists() and not any(ckpt_root.iterdir()):
         ckpt_root.rmdir()
     return {"samples": written, "episodes": len(todo), "wall_s": time.time() - t_wall,
-            "particles_per_pile": particles}
+            "particles_per_pile": [particles[e] for e in sorted(particles)]}

@@ -7,12 +7,18 @@ and, under it, only chunks whose committed rows are those the marker names: an a
 last partial chunk with its committed rows unchanged, so publishing a grown store over an older copy
 never shows a reader a half-updated store. :meth:`wam.schemas.store.SampleStore.open` reads a URL
 through zarr's ``FsspecStore`` (the filesystem's package must be installed: ``s3fs`` for ``s3://``).
+
+The command-line tools take URLs too: a generator writes into a local stage folder and publishes it
+when it finishes (:func:`staged_output`); the validator checks a downloaded copy (:func:`local_copy`),
+since its checks list and read files; the trainer reads the URL itself.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Mapping
+import tempfile
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +26,7 @@ import zarr
 
 from wam.errors import InputError, StoreError
 
-__all__ = ["is_url", "open_url_group", "publish_store"]
+__all__ = ["is_url", "local_copy", "open_url_group", "publish_store", "stage_path", "staged_output"]
 
 
 def is_url(path: str | os.PathLike) -> bool:
@@ -77,3 +83,54 @@ def publish_store(path: str | os.PathLike, url: str, *,
             fs.makedirs(f"{root}/{key}".rsplit("/", 1)[0], exist_ok=True)
             fs.pipe_file(f"{root}/{key}", f.read_bytes())
     return len(files)
+
+
+def stage_path(url: str) -> Path:
+    """The local folder a store bound for ``url`` is written in: ``$WAM_STAGE_DIR`` (default
+    ``~/.cache/wam/stage``), then the URL's scheme and path (``s3://bucket/x.zarr`` ->
+    ``.../stage/s3/bucket/x.zarr``)."""
+    base = Path(os.environ.get("WAM_STAGE_DIR") or Path.home() / ".cache" / "wam" / "stage")
+    scheme, rest = url.split("://", 1)
+    parts = [p for p in rest.split("/") if p not in ("", ".", "..")]
+    if not parts:
+        raise InputError(f"{url}: the URL names no store (expected {scheme}://BUCKET/PATH)")
+    return base.joinpath(scheme, *parts)
+
+
+@contextmanager
+def staged_output(out: str | os.PathLike, *,
+                  storage_options: Mapping[str, Any] | None = None) -> Iterator[Path]:
+    """The local directory a writer writes the store ``out`` in.
+
+    A local ``out`` is itself. For a URL it is :func:`stage_path`, published to the URL with
+    :func:`publish_store` when the block ends without an error; the stage is kept, so a killed run
+    resumes from it and a later run that grows the store publishes the grown store.
+    """
+    if not is_url(out):
+        yield Path(out)
+        return
+    url = str(out)
+    _filesystem(url, storage_options)  # an unknown scheme or a missing package fails before any work
+    stage = stage_path(url)
+    stage.parent.mkdir(parents=True, exist_ok=True)
+    yield stage
+    publish_store(stage, url, storage_options=storage_options)
+
+
+@contextmanager
+def local_copy(url: str, *, storage_options: Mapping[str, Any] | None = None) -> Iterator[Path]:
+    """The store at ``url`` downloaded into a temporary directory, removed after the block."""
+    fs, root = _filesystem(url, storage_options)
+    root = root.rstrip("/")
+    if not fs.exists(f"{root}/zarr.json"):
+        raise StoreError(f"{url}: zarr.json is missing; not a zarr store")
+    with tempfile.TemporaryDirectory(prefix="wam-store-") as tmp:
+        dest = Path(tmp) / (root.rsplit("/", 1)[-1] or "store")
+        try:
+            for key in fs.find(root):
+                target = dest / key[len(root):].lstrip("/")
+                target.parent.mkdir(parents=True, exist_ok=True)
+                target.write_bytes(fs.cat_file(key))
+        except OSError as err:
+            raise StoreError(f"{url}: cannot download the store ({type(err).__name__}: {err})") from err
+        yield dest

@@ -44,15 +44,25 @@ class EpisodeReorderBuffer:
 
     def push(self, episode_id: int, samples: Mapping[str, np.ndarray], *, context=None, split=None) -> int:
         """Hand over a finished episode; returns how many episodes were committed by this call."""
+        return self._take(episode_id, (samples, context, split))
+
+    def skip(self, episode_id: int) -> int:
+        """Hand over a listed episode that finished with nothing to store (a simulator dropped it), so
+        the episodes after it are not held back; returns how many episodes were committed by this call."""
+        return self._take(episode_id, None)
+
+    def _take(self, episode_id: int, entry: tuple | None) -> int:
         eid = int(episode_id)
         if eid not in self._order[self._next :] or eid in self._held:
             raise StoreError(
                 f"{self.writer.path}: episode {eid} is not expected (already pushed or not listed)"
             )
-        self._held[eid] = (samples, context, split)
+        self._held[eid] = entry
         while self._next < len(self._order) and self._order[self._next] in self._held:
             e = self._order[self._next]
-            self._ready.append((e, *self._held.pop(e)))
+            held = self._held.pop(e)
+            if held is not None:
+                self._ready.append((e, *held))
             self._next += 1
         if len(self._ready) >= self.batch or (self._next == len(self._order) and self._ready):
             return self.flush()
