@@ -72,9 +72,7 @@ def talus_heights(resolution_m: float, repose_angle_rad: float) -> tuple[float, 
     return resolution_m * t, math.sqrt(2.0) * resolution_m * t
 
 
-# error_model='numpy': no zero test before each division (a receiver's feeder count is >= 1, and the
-# quotients are the same IEEE divisions), about 2 % of a MinSlope scoop's CPU time.
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True)
 def _relax_kernel(z, seeds, talus_axis, talus_diag, tol, max_visits, di, dj, changed):  # pragma: no cover
     # ``changed`` (i_min, i_max, j_min, j_max) is widened to every cell whose height changed.
     # Cells are flat indices into ``zf``; only cells on the grid's edge need (i, j) (the mirror),
