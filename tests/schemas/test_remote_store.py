@@ -65,3 +65,29 @@ def test_a_store_with_a_running_writer_is_not_published(tmp_path, url):
     with StoreWriter.resume(local), pytest.raises(StoreError, match="writer"):
         publish_store(local, url)
     assert not fsspec.filesystem("memory").exists(url.removeprefix("memory://") + "/zarr.json")
+
+
+def test_the_command_line_writes_a_url_through_a_stage_and_checks_a_url(tmp_path, url, monkeypatch, capsys):
+    from wam.cli.main import main
+    from wam.schemas.store.remote import stage_path
+
+    monkeypatch.setenv("WAM_STAGE_DIR", str(tmp_path / "stage"))
+    args = ["generate", "minslope", "--out", url, "--episodes", "3", "--max-scoops", "3", "--seed", "2", "-q"]
+    assert main(args) == 0
+    stage = stage_path(url)
+    assert stage.is_relative_to(tmp_path / "stage") and stage.parts[-1] == "s.zarr"
+    _same(SampleStore.open(stage), SampleStore.open(url))
+    assert main(["validate", url]) == 0
+    assert f"{url}: valid (9 samples, 3 episodes" in capsys.readouterr().out
+    assert main(["validate", "--repair", url]) == 1
+    assert "--repair needs a local store" in capsys.readouterr().err
+    # A chunk lost at the URL: the check before training names the URL and the chunk.
+    fs = fsspec.filesystem("memory")
+    root = url.split("://", 1)[1]
+    fs.rm(next(k for k in fs.find(f"{root}/height") if "/c/" in k))
+    assert main(["train", "--data", url, "--out", str(tmp_path / "run"), "--device", "cpu", "-q"]) == 1
+    err = capsys.readouterr().err
+    assert f"error: {url}: " in err and "height" in err, err
+    assert main(["generate", "minslope", "--out", "nosuchscheme://b/x.zarr", "--episodes", "1", "-q"]) == 1
+    assert "nosuchscheme://b/x.zarr" in capsys.readouterr().err
+    assert not (tmp_path / "stage" / "nosuchscheme").exists()
