@@ -70,3 +70,43 @@ def test_dem_batches_on_a_local_cluster_write_the_local_store_byte_for_byte(tmp_
     assert validate_store(tmp_path / "dask.zarr") == []
     assert SampleStore.open(tmp_path / "dask.zarr").read("episode").tolist() == [0, 1]
     assert _files(tmp_path / "here.zarr") == _files(tmp_path / "dask.zarr")
+
+
+@pytest.mark.slow
+def test_mpm_batches_on_a_local_cluster_write_the_local_store_byte_for_byte(tmp_path):
+    pytest.importorskip("newton")
+    from wam.datagen.mpm.generate import generate_mpm
+    from wam.datagen.mpm.settings import COARSE
+
+    # Two batches of one coarse pile (0.4 m particles on an 8 m section), one scoop each.
+    kw = dict(episodes=2, scoops=1, device="cpu", settings=COARSE.with_(spacing_m=0.4), envs=1, seed=5,
+              section_m=8.0, log=lambda _m: None, progress=False)
+    here = generate_mpm(tmp_path / "here.zarr", **kw)
+    dask = generate_mpm(tmp_path / "dask.zarr", scheduler="local:2", **kw)
+    assert here["samples"] == dask["samples"] == 2
+    assert not (tmp_path / "dask.zarr.ckpt").exists()
+    assert _files(tmp_path / "here.zarr") == _files(tmp_path / "dask.zarr")
+
+
+@pytest.mark.gpu
+def test_dem_batches_run_on_a_gpu_worker(tmp_path):
+    pytest.importorskip("warp")
+    from wam.datagen.dem.generate import generate_dem
+    from wam.datagen.warp_env import init_warp
+    from wam.schemas.store import SampleStore
+    from wam.schemas.validate import validate_store
+
+    init_warp()
+    import warp as wp
+
+    if wp.get_cuda_device_count() == 0:
+        pytest.skip("needs CUDA")
+    # local:1 on CUDA: one worker declaring GPU=1 takes the two batches one after the other.
+    out = tmp_path / "gpu.zarr"
+    summary = generate_dem(out, episodes=2, scoops=2, device="cuda", radius_m=0.2, envs=1, seed=3,
+                           section_m=8.0, settle_s=1.0, scheduler="local:1", log=lambda _m: None,
+                           progress=False)
+    assert summary["samples"] == 4 and validate_store(out) == []
+    store = SampleStore.open(out)
+    assert store.read("episode").tolist() == [0, 0, 1, 1]
+    assert store.provenance["simulator"]["device"].startswith("cuda")
