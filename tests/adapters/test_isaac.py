@@ -60,6 +60,26 @@ def test_generate_dem_store_is_valid_and_keeps_the_draft(dem_run):
     assert len(draft) == 2 and all(d["peak_n"] > 0 and len(d["series_n"]) > 10 for d in draft)
 
 
+def test_a_store_of_another_dem_generator_version_is_never_resumed(dem_run, tmp_path):
+    import shutil
+
+    from wam.datagen.dem.generate import GENERATOR_VERSION, generate_dem
+    from wam.schemas.store import SampleStore
+    from wam.schemas.store.attributes import decode_attrs, encode_attrs
+
+    assert SampleStore.open(dem_run / "dem.zarr").provenance["generator_version"] == GENERATOR_VERSION
+    old = tmp_path / "old.zarr"
+    shutil.copytree(dem_run / "dem.zarr", old)
+    meta = json.loads((old / "zarr.json").read_text())
+    attrs = decode_attrs(meta["attributes"])
+    del attrs["provenance"]["generator_version"]  # a store from before the version (top-surface maps)
+    meta["attributes"] = encode_attrs(attrs)
+    (old / "zarr.json").write_text(json.dumps(meta))
+    with pytest.raises(InputError, match="generator version 1"):
+        generate_dem(old, episodes=2, scoops=2, radius_m=0.3, section_m=8.0, seed=2, progress=False)
+    assert len(SampleStore.open(old)) == 2
+
+
 def test_usd_round_trip_reproduces_the_dem_store(dem_run, tmp_path):
     from wam.cli.main import main
     from wam.schemas.store import SampleStore

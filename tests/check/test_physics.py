@@ -69,14 +69,20 @@ def test_mpm_rows_run_on_the_cpu():
 
 def test_dem_rows_run_on_the_cpu():
     pytest.importorskip("warp")
-    rows = {r.check: r for r in run_checks(domain="dem", size="small")}
+    table = run_checks(domain="dem", size="small")
+    rows = {r.check: r for r in table}
     assert rows["sphere conservation per scoop"].passed, rows["sphere conservation per scoop"]
     # A dry-sand heap poured at the calibration radius stands within 2 degrees of 34, at rest; the
     # settled bed's solid fraction lies in the bulk range.
     assert rows["repose angle at rest (poured heap)"].passed, rows["repose angle at rest (poured heap)"]
     assert rows["packing fraction of a settled bed"].passed, rows["packing fraction of a settled bed"]
+    # The bank-volume map (the samples') drops by the loaded volume in every scoop, and so do the
+    # samples on the whole workspace.
     closure = rows["label closure: map drop / loaded volume"]
-    assert 0.5 < closure.value < 1.5, closure  # measured and reported (docs/physics.md states the gap)
+    assert closure.passed and abs(closure.value - 1.0) <= 0.05, closure
+    samples = {r.case.split(", ")[-1]: r for r in table
+               if r.check == "label closure: sample delta_h / loaded volume"}
+    assert samples["global60 samples"].passed, samples["global60 samples"]
 
 
 def test_chrono_style_gravel_cone_comes_to_rest_at_its_angle():

@@ -1,4 +1,5 @@
-"""Loaded volume from particles: what sits inside the bucket at the end of a scoop."""
+"""Loaded volume from particles (what sits inside the bucket at the end of a scoop) and the height
+map that shares its measure (the bank volume of spheres)."""
 
 from __future__ import annotations
 
@@ -6,8 +7,30 @@ import numpy as np
 
 from wam.errors import InputError
 from wam.geometry.bucket import Bucket, BucketPose
+from wam.geometry.grid import GridSpec, HeightGrid
+from wam.geometry.raster import rasterize_mass
 
-__all__ = ["loaded_mask", "loaded_volume_m3"]
+__all__ = ["bank_volume_map", "loaded_mask", "loaded_volume_m3"]
+
+
+def bank_volume_map(points: np.ndarray, radii_m: np.ndarray | float, grid_spec: GridSpec | HeightGrid, *,
+                    packing_fraction: float) -> HeightGrid:
+    """Bank-volume heights of spheres on a grid (empty cells are ground) [m].
+
+    Each sphere stands for the cube it fills in a bed of ``packing_fraction``: its solid volume over
+    the packing fraction, shared among the cells under that cube's plan square (side
+    ``(V_solid / phi)^(1/3)``), a cell's height being its volume over its area. So the map holds the
+    bulk volume :func:`loaded_volume_m3` gives a load, and a scoop's map drop is its loaded volume
+    plus whatever left the grid, however the bed's packing changes (a loosened cut, a rough top).
+    Spheres whose centre lies outside the grid are not on it.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    r = np.broadcast_to(np.asarray(radii_m, dtype=np.float64), (len(pts),))
+    if not 0 < packing_fraction <= 1:
+        raise InputError(f"bank_volume_map: packing_fraction must be in (0, 1], got {packing_fraction}")
+    solid = 4.0 / 3.0 * np.pi * r**3
+    return rasterize_mass(pts, grid_spec, particle_volume_m3=solid, packing_fraction=packing_fraction,
+                          footprint_m=np.cbrt(solid / packing_fraction), empty_is_ground=True)
 
 
 def loaded_mask(points: np.ndarray, bucket: Bucket, pose: BucketPose) -> np.ndarray:

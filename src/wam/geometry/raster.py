@@ -120,18 +120,18 @@ def rasterize_mass(points: np.ndarray, grid_spec: GridSpec | HeightGrid, *,
                    particle_volume_m3: np.ndarray | float | None = None,
                    packing_fraction: float | None = None,
                    masses_kg: np.ndarray | None = None, bulk_density_kg_m3: float | None = None,
-                   footprint_m: float = 0.0, min_points: int = 1,
+                   footprint_m: np.ndarray | float = 0.0, min_points: int = 1,
                    empty_is_ground: bool = False) -> HeightGrid:
     """Mass-based heights ``sum(V_solid) / (phi A_cell)`` or ``sum(m) / (rho_bulk A_cell)`` [m].
 
     Give either ``particle_volume_m3`` (solid volume per particle, scalar or ``(P,)``) with
     ``packing_fraction`` phi, or ``masses_kg`` with ``bulk_density_kg_m3``. Only the plan position of
     each particle matters: the material is taken to stand in columns on z = 0. With ``footprint_m``
-    > 0 each particle's volume is shared among the cells its plan square of that side overlaps, in
-    proportion to the overlap (an MPM particle is a cube of the lattice spacing: its column volume
-    then moves smoothly as it moves instead of jumping a whole cell); else it goes to the cell of its
-    centre. A particle is on the grid when its centre is; a square overhanging the grid's edge is
-    moved back inside it. The bulk volume of the particles on the grid is conserved exactly
+    > 0 (scalar or ``(P,)``) each particle's volume is shared among the cells its plan square of that
+    side overlaps, in proportion to the overlap (an MPM particle is a cube of the lattice spacing: its
+    column volume then moves smoothly as it moves instead of jumping a whole cell); else it goes to
+    the cell of its centre. A particle is on the grid when its centre is; a square overhanging the
+    grid's edge is moved back inside it. The bulk volume of the particles on the grid is conserved exactly
     (``sum(h) A_cell``) in valid cells.
     """
     spec = GridSpec.of(grid_spec)
@@ -149,8 +149,9 @@ def rasterize_mass(points: np.ndarray, grid_spec: GridSpec | HeightGrid, *,
             raise InputError(f"{what}: bulk_density_kg_m3 must be positive, got {bulk_density_kg_m3}")
         bulk = _per_point(masses_kg, len(pts), "masses_kg", what) / bulk_density_kg_m3
     flat, inside = _bin(pts, spec, what)
-    if footprint_m > 0:
-        volume, counts = _spread_squares(pts[inside], bulk[inside], spec, footprint_m)
+    side = _per_point(footprint_m, len(pts), "footprint_m", what)
+    if np.any(side > 0):
+        volume, counts = _spread_squares(pts[inside], bulk[inside], spec, side[inside])
     else:
         volume = np.bincount(flat, weights=bulk[inside], minlength=spec.nx * spec.ny)
         counts = np.bincount(flat, minlength=spec.nx * spec.ny)
@@ -159,18 +160,19 @@ def rasterize_mass(points: np.ndarray, grid_spec: GridSpec | HeightGrid, *,
 
 
 def _spread_squares(pts: np.ndarray, bulk: np.ndarray, spec: GridSpec,
-                    side_m: float) -> tuple[np.ndarray, np.ndarray]:
+                    side_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per-cell sums of ``bulk`` shared by the overlap of each point's plan square (side ``side_m``)
     with the cells, and the number of squares touching each cell (flat arrays). The points lie on the
     grid; a square reaching over its edge is moved back inside (squares wider than the grid are cut)."""
     res = spec.resolution_m
     half = 0.5 * side_m
-    width = side_m / res
+    # A point without a footprint is a square too narrow to leave its cell.
+    width = np.maximum(side_m, 1e-9 * res) / res
     # Lower square edges in cell units, kept so that the square lies inside the grid.
-    lo_x = np.clip((pts[:, 0] - half - spec.x0_m) / res, 0.0, max(spec.nx - width, 0.0))
-    lo_y = np.clip((pts[:, 1] - half - spec.y0_m) / res, 0.0, max(spec.ny - width, 0.0))
+    lo_x = np.clip((pts[:, 0] - half - spec.x0_m) / res, 0.0, np.maximum(spec.nx - width, 0.0))
+    lo_y = np.clip((pts[:, 1] - half - spec.y0_m) / res, 0.0, np.maximum(spec.ny - width, 0.0))
     i0, j0 = np.floor(lo_x).astype(np.int64), np.floor(lo_y).astype(np.int64)
-    span = int(np.ceil(side_m / res)) + 1
+    span = int(np.ceil(float(side_m.max(initial=0.0)) / res)) + 1
     volume = np.zeros(spec.nx * spec.ny)
     counts = np.zeros(spec.nx * spec.ny, np.int64)
     for di in range(span):

@@ -4,8 +4,11 @@ Scoops are found in the bucket's motion: its samples are split at still stretche
 ``min_dwell_s``; a motion is a scoop when its lip passes ``min_cut_depth_m`` below the pre-scoop
 surface (others, such as the bucket moving back to the next start, are skipped). Per scoop:
 
-* the pre-scoop map is the top surface (``z + r``) of the particles at the last particle sample at or
-  before the motion's start, without those already loaded;
+* the pre-scoop map is the bank volume of the particles (each one's solid volume over the packing
+  fraction, spread over the plan square of the cube it fills at that packing:
+  :func:`wam.geometry.particles.bank_volume_map`, the measure of the loaded volume, so a scoop's map
+  drop is its load plus what left the grid) at the last particle sample at or before the motion's
+  start, without those already loaded;
 * the load is the set of particles inside the bucket (cavity plus 2:1 heap) at the last particle
   sample at or before the motion's end (the end of the lift), with the bucket's pose there; its bulk
   volume is the particles' solid volume over the packing fraction; they count as removed from then on;
@@ -29,9 +32,8 @@ import numpy as np
 from wam.adapters.core import make_sample
 from wam.errors import InputError, StoreError
 from wam.geometry.bucket import DEFAULT_BUCKET, Bucket, BucketPose
-from wam.geometry.grid import GridSpec, HeightGrid
-from wam.geometry.particles import loaded_mask, loaded_volume_m3
-from wam.geometry.raster import rasterize_top_surface
+from wam.geometry.grid import GridSpec
+from wam.geometry.particles import bank_volume_map, loaded_mask, loaded_volume_m3
 from wam.geometry.roi import roi_spec
 from wam.geometry.trajectory import BucketTrajectory
 
@@ -86,13 +88,6 @@ def _grid(data: StageData, profile: IsaacProfile) -> GridSpec:
     return GridSpec(int(nx), int(ny), float(x0), float(y0), res)
 
 
-def _surface(points: np.ndarray, radii: np.ndarray, spec: GridSpec) -> HeightGrid:
-    x1, y1 = spec.x0_m + spec.nx * spec.resolution_m, spec.y0_m + spec.ny * spec.resolution_m
-    inside = ((points[:, 0] >= spec.x0_m) & (points[:, 0] < x1) & (points[:, 1] >= spec.y0_m)
-              & (points[:, 1] < y1))
-    return rasterize_top_surface(points[inside], radii[inside], spec, empty_is_ground=True)
-
-
 def _at_or_before(times: np.ndarray, t: float) -> int:
     k = int(np.searchsorted(times, t + 1e-9, side="right")) - 1
     return max(k, 0)
@@ -113,7 +108,7 @@ def stage_samples(data: StageData, profile: IsaacProfile, *, episode: int,
     for m, (a, b) in enumerate(runs):
         t_a, t_b = data.bucket_t_s[a], data.bucket_t_s[b]
         k_pre = _at_or_before(data.particle_t_s, t_a)
-        pre = _surface(data.particles[k_pre][~removed], r[~removed], spec)
+        pre = bank_volume_map(data.particles[k_pre][~removed], r[~removed], spec, packing_fraction=phi)
         lip, rot = data.bucket_lip[a:b + 1], data.bucket_rot[a:b + 1]
         heading, pitch, roll = _hpr(rot)
         i, j = pre.index_of(lip[:, 0], lip[:, 1])
@@ -137,7 +132,7 @@ def stage_samples(data: StageData, profile: IsaacProfile, *, episode: int,
         removed |= inside
         t_next = data.bucket_t_s[runs[m + 1][0]] if m + 1 < len(runs) else data.particle_t_s[-1]
         k_post = _at_or_before(data.particle_t_s, t_next)
-        post = _surface(data.particles[k_post][~removed], r[~removed], spec)
+        post = bank_volume_map(data.particles[k_post][~removed], r[~removed], spec, packing_fraction=phi)
         phase = np.zeros(b - a + 1, np.uint8)
         f0, f1 = int(below[0]), int(below[-1])
         phase[f0:f1 + 1] = 1

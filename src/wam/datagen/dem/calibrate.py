@@ -13,7 +13,7 @@ runs out, which the table says). Then
   cylinder of each heap (radius 0.3 of the flank's foot, from 3 radii above the ground to 3 radii
   below the surface there), and in the interior of a settled 3 m x 3 m box filled 2 m high between
   walls; the box's solid volume over the volume under its top-surface map (``z + r`` per 0.2 m
-  cell) is the fraction the scoop maps see.
+  cell) is the fraction a scanner's map of the bed sees.
 """
 
 from __future__ import annotations
@@ -29,7 +29,15 @@ from wam.geometry.grid import GridSpec, HeightGrid
 
 from .materials import DEM_PRESETS, DemMaterial
 
-__all__ = ["bulk_packing", "calibrate", "main", "measure", "solid_fraction"]
+__all__ = ["CALIBRATION_HEAPS", "CALIBRATION_RADIUS_M", "CALIBRATION_SPHERES", "bulk_packing", "calibrate",
+           "main", "measure", "solid_fraction"]
+
+# The calibration of docs/dem.md (and of ``wam check physics``): heaps of 600 spheres of radius
+# 0.15 m, seeds 0 .. n - 1 per preset. Moist sand's heaps scatter most (33-42 degrees: cohesion
+# clumps the spheres), so it is averaged over twelve.
+CALIBRATION_RADIUS_M = 0.15
+CALIBRATION_SPHERES = 600
+CALIBRATION_HEAPS = {"dry_sand": 6, "gravel": 6, "iron_ore_fines": 6, "moist_sand": 12}
 
 
 def solid_fraction(points: np.ndarray, radii: np.ndarray, samples: np.ndarray) -> float:
@@ -59,17 +67,17 @@ def bulk_packing(material: DemMaterial, *, radius_m: float, device: str = "cpu",
     Returns ``interior``, the solid fraction of the bed away from its boundaries (two radii from the
     walls and the ground, three below the lowest top surface, where a wall orders the spheres into
     layers), and ``map``, the solid volume over the volume under the top-surface map (``z + r`` per
-    0.2 m cell), the fraction the pre- and post-scoop maps see.
+    0.2 m cell), the fraction a scanner's map of the bed sees.
     """
     from .scene import DemScene
-    from .scoop import surface
+    from .scoop import particle_surface
 
     r = radius_m
     box = HeightGrid(np.full((15, 15), 2.0), 0.0, 0.0, 0.2)
     scene = DemScene([box], material=material, radius_m=r, device=device, seed=seed, walls=True)
     scene.settle(max_time_s=4.0, speed_m_s=0.02)
-    top = surface(scene, 0, box)
     pts, rad = scene.positions(0), scene.radii(0)
+    top = particle_surface(pts, rad, box)
     solid = float((4.0 / 3.0 * math.pi * rad**3).sum())
     z_top = float(np.percentile(np.nan_to_num(top.z), 10))  # a cell by a wall may hold no centre
     samples = _lattice(np.array([2.0 * r, 2.0 * r, 2.0 * r]), np.array([3.0 - 2.0 * r, 3.0 - 2.0 * r,
@@ -161,9 +169,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m wam.datagen.dem.calibrate", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--presets", nargs="*", default=list(DEM_PRESETS), help="preset names")
-    parser.add_argument("--radius", type=float, default=0.1, help="mean sphere radius [m]")
-    parser.add_argument("--spheres", type=int, default=4000, help="spheres poured per heap")
-    parser.add_argument("--heaps", type=int, default=4, help="heaps per preset (seeds 0, 1, ...), averaged")
+    parser.add_argument("--radius", type=float, default=CALIBRATION_RADIUS_M, help="mean sphere radius [m]")
+    parser.add_argument("--spheres", type=int, default=CALIBRATION_SPHERES, help="spheres poured per heap")
+    parser.add_argument("--heaps", type=int, default=None,
+                        help="heaps per preset (seeds 0, 1, ...), averaged (default: the calibration's, "
+                             "6, moist sand 12)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--rest-speed", type=float, default=0.02, help="at rest: every sphere slower [m/s]")
     parser.add_argument("--max-time", type=float, default=12.0, help="longest slump [s]")
@@ -178,7 +188,8 @@ def main(argv: list[str] | None = None) -> int:
         changes = {k: v for k, v in (("friction", args.friction), ("rolling_friction", args.rolling))
                    if v is not None}
         mat = mat.with_(**changes)
-        row = calibrate(mat, radius_m=args.radius, spheres=args.spheres, heaps=args.heaps, device=args.device,
+        heaps = args.heaps if args.heaps is not None else CALIBRATION_HEAPS[name]
+        row = calibrate(mat, radius_m=args.radius, spheres=args.spheres, heaps=heaps, device=args.device,
                         rest_speed_m_s=args.rest_speed, max_time_s=args.max_time)
         each = ", ".join(f"{a:.1f}" for a in row["repose_each_deg"])
         print(f"| {name} | {row['nominal_deg']:.0f} | {row['repose_deg']:.1f} | {each} "

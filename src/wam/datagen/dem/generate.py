@@ -7,7 +7,8 @@ of ``envs`` piles simulated together; an episode is appended to the store (atomi
 scoops are done, so a killed run resumes at the first batch not yet stored, and the same seed gives
 the same store. With ``usd_out`` every episode is also written as a USD stage
 (:func:`wam.adapters.isaac.write_episode_stage`) that ``wam convert isaac`` turns back into the same
-samples.
+samples. The provenance records :data:`GENERATOR_VERSION`; a store written by another version is never
+resumed.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from wam.adapters.isaac.write import write_episode_stage
 from wam.datagen.minslope.materials import MATERIALS
 from wam.datagen.particle_paths import LEVEL_CROWD_STYLE
 from wam.datagen.particle_piles import choose_action, episode_specs, pile_section, trim_approach
+from wam.datagen.versions import refuse_other_version
 from wam.geometry.bucket import DEFAULT_BUCKET, Bucket
 from wam.geometry.grid import GridSpec
 from wam.geometry.roi import roi_spec
@@ -35,9 +37,13 @@ from .materials import dem_material
 from .scene import RADIUS_SPREAD, DemScene
 from .scoop import run_scoops, surface
 
-__all__ = ["DEM_TAU_H_M", "generate_dem"]
+__all__ = ["DEM_TAU_H_M", "GENERATOR_VERSION", "generate_dem"]
 
 DEM_TAU_H_M = 0.1  # changed-region threshold [m]: a sphere's radius at the GPU setting
+# Version of the DEM samples' maps and labels (2: bank-volume maps at the label's packing fraction,
+# whose drop closes on the loaded volume, instead of top-surface maps; stores written before have
+# none and count as 1).
+GENERATOR_VERSION = 2
 
 
 def _provenance(*, seed: int, scoops: int, envs: int, device: str, section_m: float, radius_m: float,
@@ -46,6 +52,7 @@ def _provenance(*, seed: int, scoops: int, envs: int, device: str, section_m: fl
 
     return {
         "generator": "wam.datagen.dem",
+        "generator_version": GENERATOR_VERSION,
         "config": {"radius_m": radius_m, "radius_spread": RADIUS_SPREAD, "scoops_per_episode": scoops,
                    "section_m": section_m, "settle_s": settle_s, "path_style": asdict(LEVEL_CROWD_STYLE),
                    "materials": {k: dem_material(k).to_dict() for k in MATERIALS}},
@@ -67,6 +74,8 @@ def generate_dem(out: str | Path, *, episodes: int, scoops: int, device: str = "
     from tqdm import tqdm
 
     out = Path(out)
+    refuse_other_version(out, generator="wam.datagen.dem", version=GENERATOR_VERSION, name="DEM",
+                         changed="different maps")
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     show = sys.stderr.isatty() if progress is None else progress
     writer = StoreWriter(out, domain="dem", roi_cells=roi_spec(roi).cells,
@@ -138,6 +147,6 @@ def generate_dem(out: str | Path, *, episodes: int, scoops: int, device: str = "
 
 
 def _map_volume_drop(pre, post) -> float:
-    """Volume the top-surface map lost in a scoop [m^3] (the closure check of the loaded volume)."""
+    """Volume the map lost in a scoop [m^3] (the closure check of the loaded volume)."""
     d = np.nan_to_num(np.asarray(pre.z, float) - np.asarray(post.z, float))
     return float(d.sum() * pre.resolution_m**2)

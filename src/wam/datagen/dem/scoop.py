@@ -1,7 +1,8 @@
 """One scoop in the DEM scene, the MPM domain's protocol, every pile at once.
 
-1. the pre-scoop map is the top surface of the settled spheres (``z + r`` per cell, the shared
-   rasteriser);
+1. the pre-scoop map is the settled spheres' bank volume (:func:`surface`: each sphere's solid
+   volume over the preset's packing fraction, spread over the plan square of the cube it fills at
+   that packing; :func:`wam.geometry.particles.bank_volume_map`);
 2. each bucket follows its :class:`~wam.geometry.trajectory.BucketTrajectory`: the poses at every
    step's start and the velocities to the next step's pose (lip velocity and angular velocity, so
    the contact sees ``v + omega x r``) are uploaded once, and the kernels run without a host round
@@ -10,6 +11,12 @@
    heap, :func:`wam.geometry.particles.loaded_mask`); its bulk volume is their solid volume over
    the packing fraction; they leave the simulation and that bucket parks;
 4. the piles settle and the post-scoop map is rasterised the same way.
+
+The map and the load share one measure, the bulk volume at the preset's packing fraction, so a
+scoop's map drop is its loaded volume plus the spheres that left the section. The top surface
+(:func:`particle_surface`, ``z + r``, what a scanner sees) is not the samples' map: the bucket
+loosens the bed it cuts and the next scoop takes the loose material away, so the top surface's
+drop strays 10-30 % from the load scoop by scoop (``wam check physics``, docs/dem.md).
 
 The draft force (the particles' force on the bucket, summed over contacts) is kept per step.
 """
@@ -25,7 +32,7 @@ import numpy as np
 from wam.datagen.particle_piles import pose_at
 from wam.geometry.bucket import rotation_matrices
 from wam.geometry.grid import GridSpec, HeightGrid
-from wam.geometry.particles import loaded_mask, loaded_volume_m3
+from wam.geometry.particles import bank_volume_map, loaded_mask, loaded_volume_m3
 from wam.geometry.raster import rasterize_top_surface
 from wam.geometry.trajectory import BucketTrajectory
 
@@ -45,8 +52,9 @@ def particle_surface(points: np.ndarray, radii: np.ndarray, grid: GridSpec | Hei
 
 
 def surface(scene: DemScene, env: int, grid: GridSpec | HeightGrid) -> HeightGrid:
-    """Top-surface height map of one pile's active spheres on ``grid``."""
-    return particle_surface(scene.positions(env), scene.radii(env), grid)
+    """Bank-volume height map of one pile's active spheres on ``grid`` (the samples' map) [m]."""
+    return bank_volume_map(scene.positions(env), scene.radii(env), grid,
+                           packing_fraction=scene.materials[env].packing_fraction)
 
 
 def schedule(trajectory: BucketTrajectory, *, dt_s: float, steps: int) -> tuple[np.ndarray, ...]:
@@ -76,7 +84,7 @@ class DemScoopOutcome:
     """What one scoop did to one pile.
 
     Attributes:
-        pre, post: Top-surface maps before and after (settled) [m].
+        pre, post: Bank-volume maps before and after (settled) [m].
         trajectory: The path the bucket followed.
         loaded_volume_m3: Bulk volume of the load at the end of the lift [m^3].
         removed_particles: Spheres taken out with the load.
