@@ -5,8 +5,8 @@ see :mod:`wam.check.physics`.
 Repose: heaps poured in batches of nine spheres and settled until every sphere is slower than
 0.02 m/s (:func:`wam.datagen.dem.calibrate.measure`), as many heaps of the same seeds as the
 calibration averages (:data:`wam.datagen.dem.calibrate.CALIBRATION_HEAPS`); the mean passes within 2
-degrees of the preset's nominal angle, every heap at rest. Packing: a 3 m x 3 m box filled 2 m high between
-walls and settled; the solid fraction sampled away from its boundaries
+degrees of the preset's nominal angle, every heap at rest. Packing: a 3 m x 3 m box filled 2 m high
+between walls and settled; the solid fraction sampled away from its boundaries
 (:func:`wam.datagen.dem.calibrate.bulk_packing`) against the bulk range 0.55-0.64. Scoops: one pile
 section of the generator's first episode with the generator's action choice; every sphere is either
 still in the pile or in the load, and the section's bank-volume map (the samples') drops by the

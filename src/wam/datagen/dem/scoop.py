@@ -16,7 +16,7 @@ The map and the load share one measure, the bulk volume at the preset's packing 
 scoop's map drop is its loaded volume plus the spheres that left the section. The top surface
 (:func:`particle_surface`, ``z + r``, what a scanner sees) is not the samples' map: the bucket
 loosens the bed it cuts and the next scoop takes the loose material away, so the top surface's
-drop strays 10-30 % from the load scoop by scoop (``wam check physics``, docs/dem.md).
+drop is 0.4-1.2 of the load, scoop by scoop (``wam check physics``, docs/dem.md).
 
 The draft force (the particles' force on the bucket, summed over contacts) is kept per step.
 """
