@@ -254,3 +254,29 @@ def test_full_face_cut_loads_a_plausible_fraction_of_capacity(bench_face):
     for oc in (crowd, follow):
         assert oc.active_after == oc.active_before - oc.removed_particles
         assert oc.mass_after_kg == pytest.approx(oc.mass_before_kg - oc.removed_particles * m, rel=1e-5)
+
+
+def test_slump_study_options_reach_newton():
+    """The calibration's ``--set`` options land in Newton's config and per-particle attributes."""
+    from dataclasses import replace
+
+    from wam.datagen.mpm.calibrate import _main, _options
+    from wam.datagen.mpm.scene import MpmScene
+    from wam.datagen.mpm.settings import COARSE
+
+    material, settings = _options(["hardening=5", "viscosity_pa_s=1e4", "integration_scheme=gimp",
+                                   "critical_fraction=0.5", "max_iterations=30"])
+    assert material == {"hardening": 5.0, "viscosity_pa_s": 1.0e4}
+    assert settings == {"integration_scheme": "gimp", "critical_fraction": 0.5, "max_iterations": 30}
+    cfg = COARSE.with_(spacing_m=SPACING, **settings).newton_config()
+    assert (cfg.integration_scheme, cfg.critical_fraction, cfg.max_iterations) == ("gimp", 0.5, 30)
+    scene = MpmScene([_face(nx=8, ny=6)], material=replace(MPM_PRESETS["dry_sand"], **material),
+                     settings=COARSE.with_(spacing_m=SPACING), seed=0)
+    np.testing.assert_array_equal(np.unique(scene.model.mpm.hardening.numpy()), [5.0])
+    np.testing.assert_array_equal(np.unique(scene.model.mpm.viscosity.numpy()), [1.0e4])
+    for bad, why in (["foo=1"], "expected NAME=VALUE"), (["max_iterations=2.5"], "not an integer"):
+        with pytest.raises(InputError, match=why):
+            _options(bad)
+        with pytest.raises(SystemExit) as stop:
+            _main(["--set", bad[0]])
+        assert stop.value.code == 2

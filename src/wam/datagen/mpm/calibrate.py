@@ -66,9 +66,44 @@ def measure_repose_angle(material: MpmMaterial, *, settings: SolverSettings = CO
                              speed < rest_speed_m_s, speed, flank_deg)
 
 
+# Options of the slump study (docs/mpm.md, "Slumping to the preset's angle"): ``--set NAME=VALUE``
+# sets an MpmMaterial field (per-particle Newton attributes) or a SolverSettings field.
+_MATERIAL_OPTIONS = ("friction", "viscosity_pa_s", "dilatancy", "hardening", "young_modulus_pa",
+                     "numerical_cohesion_pa", "ground_friction")
+_SETTINGS_OPTIONS = ("voxel_factor", "dt_s", "max_iterations", "strain_basis", "velocity_basis",
+                     "transfer_scheme", "integration_scheme", "critical_fraction", "solver", "air_drag")
+
+
+def _options(pairs: list[str]) -> tuple[dict, dict]:
+    """``NAME=VALUE`` pairs split into material and settings changes (values typed by the field)."""
+    from dataclasses import fields
+
+    from wam.errors import InputError
+
+    from .settings import SolverSettings
+
+    types = {f.name: f.type for f in (*fields(MpmMaterial), *fields(SolverSettings))}
+    material, settings = {}, {}
+    for pair in pairs:
+        name, sep, text = pair.partition("=")
+        if not sep or name not in (*_MATERIAL_OPTIONS, *_SETTINGS_OPTIONS):
+            raise InputError(f"--set {pair!r}: expected NAME=VALUE with NAME one of "
+                             f"{', '.join((*_MATERIAL_OPTIONS, *_SETTINGS_OPTIONS))}")
+        kind = types[name]
+        try:
+            value = text if kind == "str" else int(text) if kind == "int" else float(text)
+        except ValueError:
+            raise InputError(f"--set {pair!r}: {text!r} is not "
+                             f"{'an integer' if kind == 'int' else 'a number'}") from None
+        (material if name in _MATERIAL_OPTIONS else settings)[name] = value
+    return material, settings
+
+
 def _main(argv=None) -> int:
     import argparse
     from dataclasses import replace
+
+    from wam.errors import WamError
 
     from .materials import MPM_PRESETS
 
@@ -81,15 +116,22 @@ def _main(argv=None) -> int:
     ap.add_argument("--spacing", type=float, default=COARSE.spacing_m, help="particle spacing [m]")
     ap.add_argument("--flank", type=float, default=45.0, help="flank angle the cone is built with [deg]")
     ap.add_argument("--settle-s", type=float, default=8.0, help="longest simulated slump [s]")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="change a material or solver option, e.g. viscosity_pa_s=1e4, "
+                         "integration_scheme=gimp, critical_fraction=0.5 (repeatable)")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
-    settings = COARSE.with_(spacing_m=args.spacing)
+    try:
+        material_changes, settings_changes = _options(args.set)
+    except WamError as err:
+        ap.exit(2, f"wam: {err}\n")
+    settings = COARSE.with_(spacing_m=args.spacing, **settings_changes)
     if args.presets:
-        runs = list(MPM_PRESETS.values())
+        runs = [replace(m, **material_changes) for m in MPM_PRESETS.values()]
     else:
-        base = MPM_PRESETS[args.material]
-        runs = [replace(base, friction=float(mu)) for mu in args.frictions]
+        base = replace(MPM_PRESETS[args.material], **material_changes)
+        runs = [replace(base, friction=float(mu)) for mu in args.frictions] or [base]
     for mat in runs:
         m = measure_repose_angle(mat, settings=settings, flank_deg=args.flank, settle_s=args.settle_s,
                                  device=args.device, seed=args.seed)

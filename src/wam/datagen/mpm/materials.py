@@ -161,6 +161,10 @@ class MpmMaterial:
         viscosity_pa_s: Newton ``mpm:viscosity`` [Pa s]: a shear stress proportional to the strain
             rate on top of the yield stress (a Bingham term: rate-dependent strength, no effect at rest).
         dilatancy: Newton ``mpm:dilatancy`` (0-1): share of the plastic shear rate that opens volume.
+        hardening: Newton ``mpm:hardening``: when positive, the cohesion and the compressive cap
+            are scaled by ``sinh(-hardening * ln Jp)`` of the plastic volume ratio ``Jp``: zero at
+            the starting packing (no strength until the material compacts), growing as it compacts;
+            0 leaves both constant.
     """
 
     name: str
@@ -176,6 +180,7 @@ class MpmMaterial:
     numerical_cohesion_pa: float = 100.0
     viscosity_pa_s: float = 0.0
     dilatancy: float = 0.0
+    hardening: float = 0.0
 
     def __post_init__(self):
         if not (self.bulk_density_kg_m3 > 0 and 0 < self.packing_fraction <= 1 and self.friction >= 0):
@@ -205,6 +210,7 @@ class MpmMaterial:
             "yield_pressure": 1.0e12,
             "viscosity": float(self.viscosity_pa_s),
             "dilatancy": float(self.dilatancy),
+            "hardening": float(self.hardening),
         }
 
     def with_repose(self, repose_angle_deg: float) -> MpmMaterial:

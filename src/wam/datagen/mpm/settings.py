@@ -23,6 +23,10 @@ class SolverSettings:
         velocity_basis: Newton velocity basis (``"Q1"`` trilinear).
         transfer_scheme: ``"apic"`` or ``"pic"`` particle-grid transfer; PIC's numerical dissipation
             lets a granular slump come to rest (APIC keeps it sliding).
+        integration_scheme: Newton particle-grid integration: ``"pic"`` (each particle a point) or
+            ``"gimp"`` (each particle's cube integrated over the voxels it overlaps; docs/mpm.md).
+        critical_fraction: Newton ``critical_fraction``: a voxel filled below this solid fraction
+            compacts without carrying pressure (0: off, Newton's default).
         solver: Newton rheology solver name.
         air_drag: Newton's numerical background-air drag.
         collider_velocity_mode: ``"forward"``: the bucket velocity is written with its pose.
@@ -47,6 +51,8 @@ class SolverSettings:
     collider_basis: str = "S2"
     velocity_basis: str = "Q1"
     transfer_scheme: str = "pic"
+    integration_scheme: str = "pic"
+    critical_fraction: float = 0.0
     solver: str = "gs"
     air_drag: float = 1.0
     collider_velocity_mode: str = "forward"
@@ -76,6 +82,8 @@ class SolverSettings:
         cfg.collider_basis = self.collider_basis
         cfg.velocity_basis = self.velocity_basis
         cfg.transfer_scheme = self.transfer_scheme
+        cfg.integration_scheme = self.integration_scheme
+        cfg.critical_fraction = float(self.critical_fraction)
         cfg.solver = self.solver
         cfg.air_drag = float(self.air_drag)
         cfg.collider_velocity_mode = self.collider_velocity_mode
