@@ -103,16 +103,24 @@ class IcpResult:
 
 
 def voxel_means(points: np.ndarray, voxel_m: float) -> np.ndarray:
-    """One point per occupied voxel (the mean of its points): evens out the density of near and far scans."""
+    """One point per occupied voxel (the mean of its points), in voxel key order: evens out the
+    density of near and far scans."""
     if voxel_m <= 0 or not len(points):
         return points
     ijk = np.floor(points / voxel_m).astype(np.int64)
     ijk -= ijk.min(axis=0)
     span = ijk.max(axis=0) + 1
     key = (ijk[:, 0] * span[1] + ijk[:, 1]) * span[2] + ijk[:, 2]
+    cells = int(span[0] * span[1] * span[2])
+    # bincount sums in point order like np.add.at (the same floats), several times faster. A window's
+    # voxels fit a dense table (24 m x 24 m x 10 m at 0.3 m: 0.2 M), which spares sorting the keys.
+    if cells <= max(4 * len(key), 1 << 20):
+        counts = np.bincount(key, minlength=cells)
+        occupied = np.flatnonzero(counts)
+        sums = [np.bincount(key, weights=points[:, k], minlength=cells)[occupied] for k in range(3)]
+        return np.stack(sums, axis=1) / counts[occupied, None]
     _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
     inv = inv.reshape(-1)
-    # bincount sums in point order like np.add.at (the same floats), several times faster.
     out = np.stack([np.bincount(inv, weights=points[:, k], minlength=counts.size) for k in range(3)], axis=1)
     return out / counts[:, None]
 
@@ -123,16 +131,19 @@ def _cloud(points: np.ndarray, voxel_m: float):
     return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(voxel_means(points, voxel_m)))
 
 
-def _plane_residual(source, target, transform: np.ndarray, clip_m: float) -> float:
-    """RMS point-to-plane distance of ``source`` moved by ``transform`` to ``target`` (with normals),
-    each distance clipped at ``clip_m`` (a point without a near neighbour counts as ``clip_m``)."""
-    from scipy.spatial import cKDTree
-
+def _plane_residual(source, target, transform: np.ndarray, clip_m: float, tree) -> float:
+    """RMS point-to-plane distance of ``source`` moved by ``transform`` to ``target`` (with normals,
+    its points in the KD-tree ``tree``), each distance clipped at ``clip_m`` (a point without a near
+    neighbour counts as ``clip_m``)."""
     tgt, normals = np.asarray(target.points), np.asarray(target.normals)
     pts = np.asarray(source.points) @ transform[:3, :3].T + transform[:3, 3]
-    dist, idx = cKDTree(tgt).query(pts)
-    r = np.abs(np.einsum("ij,ij->i", pts - tgt[idx], normals[idx]))
-    r = np.where(dist > clip_m, clip_m, np.minimum(r, clip_m))
+    # Neighbours past the clip count as the clip whoever they are: the search stops short of them
+    # (a bound a little past the clip keeps every neighbour the clip keeps).
+    dist, idx = tree.query(pts, distance_upper_bound=1.01 * clip_m)
+    near = dist <= clip_m
+    r = np.full(len(pts), clip_m)
+    i = idx[near]
+    r[near] = np.minimum(np.abs(np.einsum("ij,ij->i", pts[near] - tgt[i], normals[i])), clip_m)
     return float(np.sqrt(np.mean(r**2)))
 
 
@@ -199,8 +210,11 @@ def align_post_to_pre(
     t_tip = np.asarray(result.transformation)
     shift = float(np.linalg.norm(t_tip[:3, 3]))
     turn = float(np.arccos(np.clip((np.trace(t_tip[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)))
-    before = _plane_residual(source, target, ident, max_distance_m)
-    after = _plane_residual(source, target, t_tip, max_distance_m)
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(np.asarray(target.points))
+    before = _plane_residual(source, target, ident, max_distance_m, tree)
+    after = _plane_residual(source, target, t_tip, max_distance_m, tree)
     fit = dict(fitness=float(result.fitness), rmse_m=float(result.inlier_rmse),
                residual_before_m=before, residual_after_m=after)
     if result.fitness < 0.3 or shift > max_shift_m or turn > max_turn_rad:
