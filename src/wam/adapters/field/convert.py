@@ -511,6 +511,7 @@ class _Converter:
         longest = max((w[1] - w[0] for w in windows), default=0.0)
         ext = self.extrinsics
         last_stamp: dict[str, int] = {}
+        boxes_t, boxes = None, []
         done = 0
         bar = progress_bar(
             total=len(pending),
@@ -560,7 +561,9 @@ class _Converter:
                 lidar = lidars[topic]
                 fields = ("x", "y", "z") + ((lidar.time_field,) if lidar.time_field else ())
                 pts = read_points(msg, fields, source=where)
-                rng = np.linalg.norm(pts[:, :3], axis=1)
+                # np.linalg.norm's sum of squares, without its slow reduction over the short axis.
+                x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
+                rng = np.sqrt(x * x + y * y + z * z)
                 pts = pts[(rng >= MIN_RANGE_M) & (rng <= p.heightmap.max_range_m)]
                 if not len(pts):
                     for _, _, k, _ in hits:
@@ -573,18 +576,22 @@ class _Converter:
                 world_all = points_to_world(
                     pts[:, :3], t_pts, clock.pose_xyz_rot, extrinsic_rot=e.rot, extrinsic_xyz=e.xyz
                 )
-                boxes = _bucket_boxes(self.kin, clock, ts, p.heightmap.self_filter_margin_m)
+                if ts != boxes_t:  # the LiDARs of one trigger share a stamp, and the bucket's box
+                    boxes_t = ts
+                    boxes = _bucket_boxes(self.kin, clock, ts, p.heightmap.self_filter_margin_m)
+                # Off the bucket: one test per cloud, however many events' windows it falls in.
+                free = ~inside_boxes(world_all, boxes)
+                wx, wy = world_all[:, 0], world_all[:, 1]
                 for _, _, k, which in hits:
                     item = pending[k]
                     sp = item.spec
-                    in_window = (
-                        (world_all[:, 0] >= sp.x0_m)
-                        & (world_all[:, 0] < sp.x0_m + sp.nx * sp.resolution_m)
-                        & (world_all[:, 1] >= sp.y0_m)
-                        & (world_all[:, 1] < sp.y0_m + sp.ny * sp.resolution_m)
-                    )
-                    world = world_all[in_window]
-                    world = world[~inside_boxes(world, boxes)]
+                    world = world_all[
+                        free
+                        & (wx >= sp.x0_m)
+                        & (wx < sp.x0_m + sp.nx * sp.resolution_m)
+                        & (wy >= sp.y0_m)
+                        & (wy < sp.y0_m + sp.ny * sp.resolution_m)
+                    ]
                     if which == "pre":
                         item.pre.append(world)
                         item.pre_by_lidar.setdefault(frames[topic], []).append(world)

@@ -64,8 +64,9 @@ def inside_boxes(points: np.ndarray, boxes: list[tuple[np.ndarray, np.ndarray, n
     """Mask of points ``(P, 3)`` inside any oriented box ``(centre, rotation box-to-world, half sizes)``."""
     mask = np.zeros(len(points), dtype=bool)
     for centre, rot, half in boxes:
-        local = (points - centre) @ rot
-        mask |= np.all(np.abs(local) <= half, axis=1)
+        local = np.abs((points - centre) @ rot)
+        # Column by column: a reduction over the short axis is several times slower.
+        mask |= (local[:, 0] <= half[0]) & (local[:, 1] <= half[1]) & (local[:, 2] <= half[2])
     return mask
 
 

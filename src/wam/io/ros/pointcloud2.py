@@ -98,16 +98,23 @@ def read_points(
     # when there is row padding).
     rows = np.lib.stride_tricks.as_strided(data, shape=(h, w * step), strides=(row_step, 1), writeable=False)
     pts = np.ascontiguousarray(rows).reshape(-1).view(dtype)
-    out = np.empty((h * w, len(fields)), dtype=np.float64)
-    for k, name in enumerate(fields):
-        col = pts[name]
+    cols = [pts[name] for name in fields]
+    for name, col in zip(fields, cols, strict=True):
         if col.ndim != 1:
             raise InputError(
                 f"{source}PointCloud2 field {name!r} has count {col.shape[1]}, expected a scalar"
             )
-        out[:, k] = col
+    # Finite rows picked on the message's own columns, before the float64 copy (a column at a time:
+    # a reduction over a short axis is several times slower).
+    keep = None
     if skip_nans:
-        out = out[np.isfinite(out).all(axis=1)]
+        for col in cols:
+            if col.dtype.kind == "f":
+                keep = np.isfinite(col) if keep is None else keep & np.isfinite(col)
+    n = h * w if keep is None else int(np.count_nonzero(keep))
+    out = np.empty((n, len(fields)), dtype=np.float64)
+    for k, col in enumerate(cols):
+        out[:, k] = col if keep is None else col[keep]
     return out
 
 
