@@ -11,6 +11,7 @@ says the domain has a known floor at z = 0.
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 from wam.errors import InputError
@@ -194,14 +195,40 @@ def rasterize_points_max(points: np.ndarray, grid_spec: GridSpec | HeightGrid, *
                                  empty_is_ground=empty_is_ground)
 
 
+@nb.njit(cache=True)
+def _cell_sums(points, x0, y0, res, nx, ny):  # pragma: no cover - numba
+    """Per-cell sums of z and point counts (flat, in point order: np.bincount's floats) of the points
+    on the grid, and the number of points that are not finite (those are left out)."""
+    total = np.zeros(nx * ny)
+    counts = np.zeros(nx * ny, np.int64)
+    bad = 0
+    for p in range(points.shape[0]):
+        x, y, z = points[p, 0], points[p, 1], points[p, 2]
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
+            bad += 1
+            continue
+        i = np.int64(np.floor((x - x0) / res))
+        j = np.int64(np.floor((y - y0) / res))
+        if 0 <= i < nx and 0 <= j < ny:
+            c = i * ny + j
+            total[c] += z
+            counts[c] += 1
+    return total, counts, bad
+
+
 def rasterize_points_mean(points: np.ndarray, grid_spec: GridSpec | HeightGrid, *, min_points: int = 1,
                           empty_is_ground: bool = False) -> HeightGrid:
     """Per-cell mean z of a point cloud (LiDAR) [m]; cells with fewer than ``min_points`` are NaN."""
     spec = GridSpec.of(grid_spec)
-    flat, inside = _bin(points, spec, "rasterize_points_mean")
-    z = np.asarray(points, dtype=np.float64)[inside, 2]
-    total = np.bincount(flat, weights=z, minlength=spec.nx * spec.ny)
-    counts = np.bincount(flat, minlength=spec.nx * spec.ny)
+    what = "rasterize_points_mean"
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise InputError(f"{what}: points must have shape (P, 3), got {pts.shape}")
+    # One pass over the points (a LiDAR map holds ~10^5 to 10^6 per grid): binning, sums, counts.
+    total, counts, bad = _cell_sums(np.ascontiguousarray(pts), float(spec.x0_m), float(spec.y0_m),
+                                    float(spec.resolution_m), int(spec.nx), int(spec.ny))
+    if bad:
+        raise InputError(f"{what}: {bad} points are not finite")
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = total / counts
     return _finish(mean, counts, spec, min_points=min_points, empty_is_ground=empty_is_ground)

@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from wam.geometry.grid import GridSpec, HeightGrid
@@ -103,25 +104,59 @@ class IcpResult:
     residual_after_m: float = float("nan")
 
 
+@nb.njit(cache=True)
+def _voxel_keys(points, voxel_m):  # pragma: no cover - numba
+    """Voxel of every point as one key (``np.floor(p / voxel_m)`` offset to the cloud's lowest voxel,
+    row-major over the occupied span) and the number of keys of that span."""
+    n = points.shape[0]
+    ijk = np.empty((n, 3), np.int64)
+    lo = np.full(3, np.iinfo(np.int64).max)
+    hi = np.full(3, np.iinfo(np.int64).min)
+    for i in range(n):
+        for k in range(3):
+            v = np.int64(np.floor(points[i, k] / voxel_m))
+            ijk[i, k] = v
+            lo[k] = min(lo[k], v)
+            hi[k] = max(hi[k], v)
+    span = hi - lo + 1
+    key = np.empty(n, np.int64)
+    for i in range(n):
+        key[i] = ((ijk[i, 0] - lo[0]) * span[1] + (ijk[i, 1] - lo[1])) * span[2] + (ijk[i, 2] - lo[2])
+    return key, span[0] * span[1] * span[2]
+
+
+@nb.njit(cache=True)
+def _dense_means(points, key, cells):  # pragma: no cover - numba
+    """Mean point per occupied key in key order; sums in point order (the floats of np.bincount)."""
+    counts = np.zeros(cells, np.int64)
+    sums = np.zeros((cells, 3))
+    for i in range(points.shape[0]):
+        c = key[i]
+        counts[c] += 1
+        for k in range(3):
+            sums[c, k] += points[i, k]
+    occupied = np.flatnonzero(counts)
+    out = np.empty((occupied.size, 3))
+    for m in range(occupied.size):
+        c = occupied[m]
+        for k in range(3):
+            out[m, k] = sums[c, k] / counts[c]
+    return out
+
+
 def voxel_means(points: np.ndarray, voxel_m: float) -> np.ndarray:
     """One point per occupied voxel (the mean of its points), in voxel key order: evens out the
     density of near and far scans."""
     if voxel_m <= 0 or not len(points):
         return points
-    ijk = np.floor(points / voxel_m).astype(np.int64)
-    ijk -= ijk.min(axis=0)
-    span = ijk.max(axis=0) + 1
-    key = (ijk[:, 0] * span[1] + ijk[:, 1]) * span[2] + ijk[:, 2]
-    cells = int(span[0] * span[1] * span[2])
-    # bincount sums in point order like np.add.at (the same floats), several times faster. A window's
-    # voxels fit a dense table (24 m x 24 m x 10 m at 0.3 m: 0.2 M), which spares sorting the keys.
+    key, cells = _voxel_keys(np.ascontiguousarray(points, dtype=np.float64), float(voxel_m))
+    # A window's voxels fit a dense table (24 m x 24 m x 10 m at 0.3 m: 0.2 M), which spares sorting
+    # the keys; a cloud spread far wider takes the sort.
     if cells <= max(4 * len(key), 1 << 20):
-        counts = np.bincount(key, minlength=cells)
-        occupied = np.flatnonzero(counts)
-        sums = [np.bincount(key, weights=points[:, k], minlength=cells)[occupied] for k in range(3)]
-        return np.stack(sums, axis=1) / counts[occupied, None]
+        return _dense_means(np.ascontiguousarray(points, dtype=np.float64), key, cells)
     _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
     inv = inv.reshape(-1)
+    # bincount sums in point order like np.add.at (the same floats), several times faster.
     out = np.stack([np.bincount(inv, weights=points[:, k], minlength=counts.size) for k in range(3)], axis=1)
     return out / counts[:, None]
 
