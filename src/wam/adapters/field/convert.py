@@ -176,6 +176,7 @@ class LogClock:
         roll, pitch, yaw = matrix_to_rpy(p.rot)
         self.rpy = np.stack([np.unwrap(roll), np.unwrap(pitch), np.unwrap(yaw)], axis=1)
         self.j = streams.joints
+        self._last: tuple[float, tuple] | None = None
 
     @staticmethod
     def _span(series: np.ndarray, t: np.ndarray) -> slice:
@@ -185,13 +186,23 @@ class LogClock:
         return slice(a, b)
 
     def pose(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Positions ``(N, 3)``, rotations ``(N, 3, 3)`` and roll/pitch/yaw ``(N, 3)`` at ``t_s``."""
+        """Positions ``(N, 3)``, rotations ``(N, 3, 3)`` and roll/pitch/yaw ``(N, 3)`` at ``t_s``
+        (arrays the caller does not modify)."""
         t = np.atleast_1d(t_s)
+        # A cloud's stamp is asked for twice (its transform, the bucket's box), and the LiDARs of one
+        # trigger share it: keep the last single-time pose.
+        single = t.size == 1
+        last = self._last
+        if single and last is not None and last[0] == t[0]:
+            return last[1]
         w = self._span(self.t, t)
         tt, xyz_w, rpy_w = self.t[w], self.xyz[w], self.rpy[w]
         xyz = np.stack([np.interp(t, tt, xyz_w[:, k]) for k in range(3)], axis=1)
         rpy = np.stack([np.interp(t, tt, rpy_w[:, k]) for k in range(3)], axis=1)
-        return xyz, rotation_matrices(rpy[:, 2], rpy[:, 1], rpy[:, 0]), rpy
+        out = xyz, rotation_matrices(rpy[:, 2], rpy[:, 1], rpy[:, 0]), rpy
+        if single:
+            self._last = (float(t[0]), out)
+        return out
 
     def pose_xyz_rot(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Positions and rotations at ``t_s`` (the ``pose_at`` of :func:`points_to_world`)."""
