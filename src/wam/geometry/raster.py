@@ -195,7 +195,7 @@ def rasterize_points_max(points: np.ndarray, grid_spec: GridSpec | HeightGrid, *
                                  empty_is_ground=empty_is_ground)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _cell_sums(points, x0, y0, res, nx, ny):  # pragma: no cover - numba
     """Per-cell sums of z and point counts (flat, in point order: np.bincount's floats) of the points
     on the grid, and the number of points that are not finite (those are left out)."""

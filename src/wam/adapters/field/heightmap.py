@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
+from llvmlite import ir
+from numba.extending import intrinsic
 
 from wam.geometry.grid import GridSpec, HeightGrid
 from wam.geometry.raster import rasterize_points_mean
@@ -104,7 +106,44 @@ class IcpResult:
     residual_after_m: float = float("nan")
 
 
-@nb.njit(cache=True)
+@intrinsic
+def _fma(typingctx, a, b, c):  # pragma: no cover - numba
+    """``a * b + c`` rounded once (the fused multiply-add of the BLAS kernels)."""
+    sig = nb.types.float64(nb.types.float64, nb.types.float64, nb.types.float64)
+
+    def codegen(context, builder, signature, args):
+        d = ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
+        return builder.call(fn, args)
+
+    return sig, codegen
+
+
+@nb.njit(cache=True, nogil=True)
+def _tip_points_outside(points, origin, rot, x_min, x_max, half_w):  # pragma: no cover - numba
+    """``(points - origin) @ rot`` of the points outside the rectangle ``x_min < x < x_max, |y| <
+    half_w`` of that frame, in point order. Each coordinate is rounded as numpy's matmul rounds it
+    (OpenBLAS: the first product, then one fused multiply-add per further term), so the ICP sees the
+    floats it saw when this was two matmuls and a mask."""
+    n = points.shape[0]
+    out = np.empty((n, 3))
+    m = 0
+    for i in range(n):
+        d0 = points[i, 0] - origin[0]
+        d1 = points[i, 1] - origin[1]
+        d2 = points[i, 2] - origin[2]
+        x = _fma(d2, rot[2, 0], _fma(d1, rot[1, 0], d0 * rot[0, 0]))
+        y = _fma(d2, rot[2, 1], _fma(d1, rot[1, 1], d0 * rot[0, 1]))
+        if x > x_min and x < x_max and abs(y) < half_w:
+            continue
+        out[m, 0] = x
+        out[m, 1] = y
+        out[m, 2] = _fma(d2, rot[2, 2], _fma(d1, rot[1, 2], d0 * rot[0, 2]))
+        m += 1
+    return out[:m]
+
+
+@nb.njit(cache=True, nogil=True)
 def _voxel_keys(points, voxel_m):  # pragma: no cover - numba
     """Voxel of every point as one key (``np.floor(p / voxel_m)`` offset to the cloud's lowest voxel,
     row-major over the occupied span) and the number of keys of that span."""
@@ -125,7 +164,7 @@ def _voxel_keys(points, voxel_m):  # pragma: no cover - numba
     return key, span[0] * span[1] * span[2]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _dense_means(points, key, cells):  # pragma: no cover - numba
     """Mean point per occupied key in key order; sums in point order (the floats of np.bincount)."""
     counts = np.zeros(cells, np.int64)
@@ -217,15 +256,12 @@ def align_post_to_pre(
     rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # tip frame -> world
     origin = np.array([origin_xy[0], origin_xy[1], 0.0])
 
-    def to_tip(p):
-        return (p - origin) @ rot
+    def static(p):  # the points outside the keep-out rectangle, in the tip frame
+        x_min, x_max, half_w = map(float, keep_out)
+        pts = np.ascontiguousarray(p, dtype=np.float64)
+        return _tip_points_outside(pts, origin, rot, x_min, x_max, half_w)
 
-    def static(p):
-        x_min, x_max, half_w = keep_out
-        return ~((p[:, 0] > x_min) & (p[:, 0] < x_max) & (np.abs(p[:, 1]) < half_w))
-
-    pre_t, post_t = to_tip(pre_world), to_tip(post_world)
-    pre_s, post_s = pre_t[static(pre_t)], post_t[static(post_t)]
+    pre_s, post_s = static(pre_world), static(post_world)
     ident = np.eye(4)
     if len(pre_s) < 100 or len(post_s) < 100:
         return IcpResult(ident, 0.0, float("nan"), False, "too few points outside the swept area for ICP")
