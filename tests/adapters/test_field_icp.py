@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from wam.adapters.field.heightmap import align_post_to_pre, apply_transform
+from wam.adapters.field.heightmap import _tip_points_outside, align_post_to_pre, apply_transform, voxel_means
 
 
 def terrain(rng, shift=(0.0, 0.0, 0.0)):
@@ -38,3 +38,36 @@ def test_an_offset_post_cloud_is_corrected_and_its_residual_drops():
     # The correction takes the post cloud back onto the pre cloud: the shift's remainder is small.
     moved = apply_transform(post[:1000], icp.transform)
     assert np.linalg.norm((moved - post[:1000]).mean(axis=0) + shift) < 0.05
+
+
+def _reference_voxel_means(points, voxel_m):
+    """The sorted-key formulation: np.unique over voxel keys, sums with np.add.at in point order."""
+    ijk = np.floor(points / voxel_m).astype(np.int64)
+    ijk -= ijk.min(axis=0)
+    span = ijk.max(axis=0) + 1
+    key = (ijk[:, 0] * span[1] + ijk[:, 1]) * span[2] + ijk[:, 2]
+    uniq, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
+    sums = np.zeros((uniq.size, 3))
+    np.add.at(sums, inv.reshape(-1), points)
+    return sums / counts[:, None]
+
+
+def test_voxel_means_are_the_floats_of_the_sorted_key_means():
+    rng = np.random.default_rng(2)
+    window = terrain(rng)  # a dense table of voxels
+    spread = rng.uniform(-5e3, 5e3, (500, 3))  # a span too wide for one: the sorted path
+    for pts in (window, spread, window[:1]):
+        np.testing.assert_array_equal(voxel_means(pts, 0.3), _reference_voxel_means(pts, 0.3))
+
+
+def test_tip_frame_points_are_those_of_the_matmul_and_mask():
+    rng = np.random.default_rng(3)
+    pts = terrain(rng) + np.array([351.7, -82.3, 4.1])
+    origin, heading = np.array([352.1, -81.6, 0.0]), 0.7
+    c, s = np.cos(heading), np.sin(heading)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    tip = (pts - origin) @ rot
+    outside = ~((tip[:, 0] > -1.0) & (tip[:, 0] < 2.0) & (np.abs(tip[:, 1]) < 1.5))
+    got = _tip_points_outside(pts, origin, rot, -1.0, 2.0, 1.5)
+    # The same floats as numpy's matmul (the ICP's input, so the converted stores stay the same).
+    np.testing.assert_array_equal(got, tip[outside])

@@ -141,3 +141,21 @@ def test_bad_input_is_one_clear_error():
         rasterize_top_surface(np.array([[np.nan, 0, 0]]), 0.01, SPEC)
     with pytest.raises(InputError, match="radii"):
         rasterize_top_surface(np.zeros((3, 3)), np.ones(2), SPEC)
+
+
+def test_lidar_mean_is_the_bincount_mean_of_the_points_on_the_grid():
+    rng = np.random.default_rng(4)
+    spec = GridSpec.covering(-3.0, 3.0, -2.0, 2.0, resolution_m=0.2)
+    pts = np.c_[rng.uniform(-4.0, 4.0, (20_000, 2)), rng.normal(1.0, 0.5, 20_000)]  # some off the grid
+    i = np.floor((pts[:, 0] - spec.x0_m) / spec.resolution_m).astype(np.int64)
+    j = np.floor((pts[:, 1] - spec.y0_m) / spec.resolution_m).astype(np.int64)
+    on = (i >= 0) & (i < spec.nx) & (j >= 0) & (j < spec.ny)
+    flat = i[on] * spec.ny + j[on]
+    total = np.bincount(flat, weights=pts[on, 2], minlength=spec.nx * spec.ny)
+    counts = np.bincount(flat, minlength=spec.nx * spec.ny)
+    want = np.where(counts >= 3, total / np.maximum(counts, 1), np.nan).reshape(spec.shape)
+    np.testing.assert_array_equal(rasterize_points_mean(pts, spec, min_points=3).z, want)
+    with pytest.raises(InputError, match="1 points are not finite"):
+        rasterize_points_mean(np.vstack([pts, [[0.0, np.nan, 1.0]]]), spec)
+    with pytest.raises(InputError, match=r"shape \(P, 3\)"):
+        rasterize_points_mean(pts[:, :2], spec)
