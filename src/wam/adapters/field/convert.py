@@ -36,8 +36,8 @@ from wam.adapters.field.heightmap import (
     align_post_to_pre,
     apply_transform,
     grid_points,
-    inside_boxes,
     points_to_world,
+    window_masks,
     window_spec,
 )
 from wam.adapters.field.profile import LogProfile, load_profile
@@ -590,19 +590,15 @@ class _Converter:
                 if ts != boxes_t:  # the LiDARs of one trigger share a stamp, and the bucket's box
                     boxes_t = ts
                     boxes = _bucket_boxes(self.kin, clock, ts, p.heightmap.self_filter_margin_m)
-                # Off the bucket: one test per cloud, however many events' windows it falls in.
-                free = ~inside_boxes(world_all, boxes)
-                wx, wy = world_all[:, 0], world_all[:, 1]
-                for _, _, k, which in hits:
+                # Off the bucket and inside the window of each event the cloud is a keyframe of.
+                specs = [pending[k].spec for _, _, k, _ in hits]
+                keep = window_masks(world_all, boxes, [
+                    (sp.x0_m, sp.x0_m + sp.nx * sp.resolution_m, sp.y0_m, sp.y0_m + sp.ny * sp.resolution_m)
+                    for sp in specs
+                ])
+                for (_, _, k, which), in_window in zip(hits, keep, strict=True):
                     item = pending[k]
-                    sp = item.spec
-                    world = world_all[
-                        free
-                        & (wx >= sp.x0_m)
-                        & (wx < sp.x0_m + sp.nx * sp.resolution_m)
-                        & (wy >= sp.y0_m)
-                        & (wy < sp.y0_m + sp.ny * sp.resolution_m)
-                    ]
+                    world = world_all[in_window]
                     if which == "pre":
                         item.pre.append(world)
                         item.pre_by_lidar.setdefault(frames[topic], []).append(world)

@@ -24,7 +24,7 @@ from numba.extending import intrinsic
 from wam.geometry.grid import GridSpec, HeightGrid
 from wam.geometry.raster import rasterize_points_mean
 
-__all__ = ["IcpResult", "align_post_to_pre", "grid_points", "inside_boxes", "points_to_world", "window_spec"]
+__all__ = ["IcpResult", "align_post_to_pre", "grid_points", "points_to_world", "window_masks", "window_spec"]
 
 # Per-point times of a sweep are grouped to this step so the pose is interpolated once per group
 # (500 poses for a 0.1 s sweep) [s]: at 3 m/s and 20 deg/s the grouping moves a point 12 m away at
@@ -63,14 +63,19 @@ def points_to_world(
     return np.einsum("nij,nj->ni", rot[inv], base) + xyz[inv]
 
 
-def inside_boxes(points: np.ndarray, boxes: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> np.ndarray:
-    """Mask of points ``(P, 3)`` inside any oriented box ``(centre, rotation box-to-world, half sizes)``."""
-    mask = np.zeros(len(points), dtype=bool)
-    for centre, rot, half in boxes:
-        local = np.abs((points - centre) @ rot)
-        # Column by column: a reduction over the short axis is several times slower.
-        mask |= (local[:, 0] <= half[0]) & (local[:, 1] <= half[1]) & (local[:, 2] <= half[2])
-    return mask
+def window_masks(
+    points: np.ndarray,
+    boxes: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    windows: np.ndarray,
+) -> np.ndarray:
+    """Masks ``(H, P)`` of the world points ``(P, 3)`` outside every oriented box ``(centre, rotation
+    box-to-world, half sizes)`` and inside each plan window ``(x_min, x_max, y_min, y_max)`` of
+    ``windows`` ``(H, 4)`` (``x_min <= x < x_max``, the same for y)."""
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    centres = np.array([b[0] for b in boxes], dtype=np.float64).reshape(-1, 3)
+    rots = np.array([b[1] for b in boxes], dtype=np.float64).reshape(-1, 3, 3)
+    halves = np.array([b[2] for b in boxes], dtype=np.float64).reshape(-1, 3)
+    return _window_masks(pts, centres, rots, halves, np.asarray(windows, dtype=np.float64).reshape(-1, 4))
 
 
 def window_spec(centre_xy: np.ndarray, *, extent_m: float, resolution_m: float) -> GridSpec:
@@ -141,6 +146,31 @@ def _tip_points_outside(points, origin, rot, x_min, x_max, half_w):  # pragma: n
         out[m, 2] = _fma(d2, rot[2, 2], _fma(d1, rot[1, 2], d0 * rot[0, 2]))
         m += 1
     return out[:m]
+
+
+@nb.njit(cache=True, nogil=True)
+def _window_masks(points, centres, rots, halves, windows):  # pragma: no cover - numba
+    """One pass of :func:`window_masks`; a point's box coordinates ``(p - centre) @ rot`` are
+    rounded as numpy's matmul rounds them (see :func:`_tip_points_outside`)."""
+    n = points.shape[0]
+    keep = np.zeros((windows.shape[0], n), np.bool_)
+    for i in range(n):
+        x, y, z = points[i, 0], points[i, 1], points[i, 2]
+        free = True
+        for b in range(centres.shape[0]):
+            d0, d1, d2 = x - centres[b, 0], y - centres[b, 1], z - centres[b, 2]
+            r, h = rots[b], halves[b]
+            if (
+                abs(_fma(d2, r[2, 0], _fma(d1, r[1, 0], d0 * r[0, 0]))) <= h[0]
+                and abs(_fma(d2, r[2, 1], _fma(d1, r[1, 1], d0 * r[0, 1]))) <= h[1]
+                and abs(_fma(d2, r[2, 2], _fma(d1, r[1, 2], d0 * r[0, 2]))) <= h[2]
+            ):
+                free = False
+                break
+        if free:
+            for w in range(windows.shape[0]):
+                keep[w, i] = windows[w, 0] <= x < windows[w, 1] and windows[w, 2] <= y < windows[w, 3]
+    return keep
 
 
 @nb.njit(cache=True, nogil=True)
