@@ -36,7 +36,9 @@ from wam.adapters.field.heightmap import (
     align_post_to_pre,
     apply_transform,
     grid_points,
+    keyframe_points,
     points_to_world,
+    sensor_pose,
     window_masks,
     window_spec,
 )
@@ -572,30 +574,39 @@ class _Converter:
                 lidar = lidars[topic]
                 fields = ("x", "y", "z") + ((lidar.time_field,) if lidar.time_field else ())
                 pts = read_points(msg, fields, source=where)
-                # np.linalg.norm's sum of squares, without its slow reduction over the short axis.
-                x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
-                rng = np.sqrt(x * x + y * y + z * z)
-                pts = pts[(rng >= MIN_RANGE_M) & (rng <= p.heightmap.max_range_m)]
-                if not len(pts):
-                    for _, _, k, _ in hits:
-                        pending[k].empty.append(f"{topic} at t={stamp * 1e-9:.3f} s")
-                    continue
                 ts = stamp * 1e-9
-                e = ext[frames[topic]]
-                # A sweep with per-point time is de-skewed: each point with the pose at its own time.
-                t_pts = ts + pts[:, 3] * lidar.time_scale_s if lidar.time_field else ts
-                world_all = points_to_world(
-                    pts[:, :3], t_pts, clock.pose_xyz_rot, extrinsic_rot=e.rot, extrinsic_xyz=e.xyz
-                )
                 if ts != boxes_t:  # the LiDARs of one trigger share a stamp, and the bucket's box
                     boxes_t = ts
                     boxes = _bucket_boxes(self.kin, clock, ts, p.heightmap.self_filter_margin_m)
+                e = ext[frames[topic]]
                 # Off the bucket and inside the window of each event the cloud is a keyframe of.
-                specs = [pending[k].spec for _, _, k, _ in hits]
-                keep = window_masks(world_all, boxes, [
+                plan = [
                     (sp.x0_m, sp.x0_m + sp.nx * sp.resolution_m, sp.y0_m, sp.y0_m + sp.ny * sp.resolution_m)
-                    for sp in specs
-                ])
+                    for sp in (pending[k].spec for _, _, k, _ in hits)
+                ]
+                if lidar.time_field:
+                    # np.linalg.norm's sum of squares, without its slow reduction over the short axis.
+                    x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
+                    rng = np.sqrt(x * x + y * y + z * z)
+                    pts = pts[(rng >= MIN_RANGE_M) & (rng <= p.heightmap.max_range_m)]
+                    # A sweep with per-point time is de-skewed: each point with the pose at its own time.
+                    world_all = points_to_world(
+                        pts[:, :3], ts + pts[:, 3] * lidar.time_scale_s, clock.pose_xyz_rot,
+                        extrinsic_rot=e.rot, extrinsic_xyz=e.xyz,
+                    )
+                    keep = window_masks(world_all, boxes, plan)
+                else:
+                    r_sw, offset = sensor_pose(
+                        ts, clock.pose_xyz_rot, extrinsic_rot=e.rot, extrinsic_xyz=e.xyz
+                    )
+                    world_all, keep = keyframe_points(
+                        pts, r_sw, offset, min_range_m=MIN_RANGE_M, max_range_m=p.heightmap.max_range_m,
+                        boxes=boxes, windows=plan,
+                    )
+                if not len(world_all):
+                    for _, _, k, _ in hits:
+                        pending[k].empty.append(f"{topic} at t={stamp * 1e-9:.3f} s")
+                    continue
                 for (_, _, k, which), in_window in zip(hits, keep, strict=True):
                     item = pending[k]
                     world = world_all[in_window]

@@ -24,7 +24,16 @@ from numba.extending import intrinsic
 from wam.geometry.grid import GridSpec, HeightGrid
 from wam.geometry.raster import rasterize_points_mean
 
-__all__ = ["IcpResult", "align_post_to_pre", "grid_points", "points_to_world", "window_masks", "window_spec"]
+__all__ = [
+    "IcpResult",
+    "align_post_to_pre",
+    "grid_points",
+    "keyframe_points",
+    "points_to_world",
+    "sensor_pose",
+    "window_masks",
+    "window_spec",
+]
 
 # Per-point times of a sweep are grouped to this step so the pose is interpolated once per group
 # (500 poses for a 0.1 s sweep) [s]: at 3 m/s and 20 deg/s the grouping moves a point 12 m away at
@@ -51,16 +60,57 @@ def points_to_world(
     """
     t = np.asarray(t_s, dtype=np.float64)
     if t.ndim == 0 or not t.size or np.ptp(t) < SWEEP_TIME_STEP_S:
-        xyz, rot = pose_at(np.array([float(t) if t.ndim == 0 else float(t.mean()) if t.size else 0.0]))
-        # One rotation and offset sensor -> world (contiguous: matmul's fast path).
-        r_sw = np.ascontiguousarray((rot[0] @ extrinsic_rot).T)
-        return points @ r_sw + (rot[0] @ extrinsic_xyz + xyz[0])
+        t_one = float(t) if t.ndim == 0 else float(t.mean()) if t.size else 0.0
+        r_sw, offset = sensor_pose(t_one, pose_at, extrinsic_rot=extrinsic_rot, extrinsic_xyz=extrinsic_xyz)
+        return points @ r_sw + offset
     base = points @ np.ascontiguousarray(extrinsic_rot.T) + extrinsic_xyz
     t0 = float(t.min())
     groups, inv = np.unique(np.round((t - t0) / SWEEP_TIME_STEP_S).astype(np.int64), return_inverse=True)
     xyz, rot = pose_at(t0 + groups * SWEEP_TIME_STEP_S)
     inv = inv.reshape(-1)
     return np.einsum("nij,nj->ni", rot[inv], base) + xyz[inv]
+
+
+def sensor_pose(
+    t_s: float,
+    pose_at: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    *,
+    extrinsic_rot: np.ndarray,
+    extrinsic_xyz: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The one rotation and offset sensor -> world at ``t_s``: ``p_w = p @ r_sw + offset`` (``r_sw``
+    contiguous: matmul's fast path)."""
+    xyz, rot = pose_at(np.array([t_s]))
+    return np.ascontiguousarray((rot[0] @ extrinsic_rot).T), rot[0] @ extrinsic_xyz + xyz[0]
+
+
+def keyframe_points(
+    points: np.ndarray,
+    r_sw: np.ndarray,
+    offset: np.ndarray,
+    *,
+    min_range_m: float,
+    max_range_m: float,
+    boxes: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    windows: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One pass over a cloud taken at one pose (:func:`sensor_pose`): its sensor points ``(N, 3)`` in
+    range ``[min_range_m, max_range_m]`` moved to the world ``(M, 3)``, and the masks ``(H, M)`` of
+    :func:`window_masks`. The floats are those of ``np.linalg.norm``, ``p @ r_sw + offset`` and
+    :func:`window_masks` one after the other."""
+    centres, rots, halves = _box_arrays(boxes)
+    return _keyframe_points(
+        np.ascontiguousarray(points, dtype=np.float64), float(min_range_m), float(max_range_m),
+        np.ascontiguousarray(r_sw, dtype=np.float64), np.asarray(offset, dtype=np.float64),
+        centres, rots, halves, np.asarray(windows, dtype=np.float64).reshape(-1, 4),
+    )
+
+
+def _box_arrays(boxes):
+    centres = np.array([b[0] for b in boxes], dtype=np.float64).reshape(-1, 3)
+    rots = np.array([b[1] for b in boxes], dtype=np.float64).reshape(-1, 3, 3)
+    halves = np.array([b[2] for b in boxes], dtype=np.float64).reshape(-1, 3)
+    return centres, rots, halves
 
 
 def window_masks(
@@ -72,9 +122,7 @@ def window_masks(
     box-to-world, half sizes)`` and inside each plan window ``(x_min, x_max, y_min, y_max)`` of
     ``windows`` ``(H, 4)`` (``x_min <= x < x_max``, the same for y)."""
     pts = np.ascontiguousarray(points, dtype=np.float64)
-    centres = np.array([b[0] for b in boxes], dtype=np.float64).reshape(-1, 3)
-    rots = np.array([b[1] for b in boxes], dtype=np.float64).reshape(-1, 3, 3)
-    halves = np.array([b[2] for b in boxes], dtype=np.float64).reshape(-1, 3)
+    centres, rots, halves = _box_arrays(boxes)
     return _window_masks(pts, centres, rots, halves, np.asarray(windows, dtype=np.float64).reshape(-1, 4))
 
 
@@ -148,29 +196,50 @@ def _tip_points_outside(points, origin, rot, x_min, x_max, half_w):  # pragma: n
     return out[:m]
 
 
+@nb.njit(cache=True, nogil=True, inline="always")
+def _mark_windows(x, y, z, centres, rots, halves, windows, keep, i):  # pragma: no cover - numba
+    """``keep[:, i]``: the point is outside every box and inside each window. A point's box
+    coordinates ``(p - centre) @ rot`` are rounded as numpy's matmul rounds them (see
+    :func:`_tip_points_outside`)."""
+    for b in range(centres.shape[0]):
+        d0, d1, d2 = x - centres[b, 0], y - centres[b, 1], z - centres[b, 2]
+        r, h = rots[b], halves[b]
+        if (
+            abs(_fma(d2, r[2, 0], _fma(d1, r[1, 0], d0 * r[0, 0]))) <= h[0]
+            and abs(_fma(d2, r[2, 1], _fma(d1, r[1, 1], d0 * r[0, 1]))) <= h[1]
+            and abs(_fma(d2, r[2, 2], _fma(d1, r[1, 2], d0 * r[0, 2]))) <= h[2]
+        ):
+            return
+    for w in range(windows.shape[0]):
+        keep[w, i] = windows[w, 0] <= x < windows[w, 1] and windows[w, 2] <= y < windows[w, 3]
+
+
 @nb.njit(cache=True, nogil=True)
 def _window_masks(points, centres, rots, halves, windows):  # pragma: no cover - numba
-    """One pass of :func:`window_masks`; a point's box coordinates ``(p - centre) @ rot`` are
-    rounded as numpy's matmul rounds them (see :func:`_tip_points_outside`)."""
+    keep = np.zeros((windows.shape[0], points.shape[0]), np.bool_)
+    for i in range(points.shape[0]):
+        _mark_windows(points[i, 0], points[i, 1], points[i, 2], centres, rots, halves, windows, keep, i)
+    return keep
+
+
+@nb.njit(cache=True, nogil=True)
+def _keyframe_points(points, min_r, max_r, r_sw, off, centres, rots, halves, windows):  # pragma: no cover
     n = points.shape[0]
+    world = np.empty((n, 3))
     keep = np.zeros((windows.shape[0], n), np.bool_)
+    m = 0
     for i in range(n):
         x, y, z = points[i, 0], points[i, 1], points[i, 2]
-        free = True
-        for b in range(centres.shape[0]):
-            d0, d1, d2 = x - centres[b, 0], y - centres[b, 1], z - centres[b, 2]
-            r, h = rots[b], halves[b]
-            if (
-                abs(_fma(d2, r[2, 0], _fma(d1, r[1, 0], d0 * r[0, 0]))) <= h[0]
-                and abs(_fma(d2, r[2, 1], _fma(d1, r[1, 1], d0 * r[0, 1]))) <= h[1]
-                and abs(_fma(d2, r[2, 2], _fma(d1, r[1, 2], d0 * r[0, 2]))) <= h[2]
-            ):
-                free = False
-                break
-        if free:
-            for w in range(windows.shape[0]):
-                keep[w, i] = windows[w, 0] <= x < windows[w, 1] and windows[w, 2] <= y < windows[w, 3]
-    return keep
+        r = np.sqrt(x * x + y * y + z * z)
+        if not (r >= min_r and r <= max_r):
+            continue
+        wx = _fma(z, r_sw[2, 0], _fma(y, r_sw[1, 0], x * r_sw[0, 0])) + off[0]
+        wy = _fma(z, r_sw[2, 1], _fma(y, r_sw[1, 1], x * r_sw[0, 1])) + off[1]
+        wz = _fma(z, r_sw[2, 2], _fma(y, r_sw[1, 2], x * r_sw[0, 2])) + off[2]
+        world[m, 0], world[m, 1], world[m, 2] = wx, wy, wz
+        _mark_windows(wx, wy, wz, centres, rots, halves, windows, keep, m)
+        m += 1
+    return world[:m], keep[:, :m]
 
 
 @nb.njit(cache=True, nogil=True)
