@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from wam.adapters.field.heightmap import _tip_points_outside, align_post_to_pre, apply_transform, voxel_means
+from wam.adapters.field.heightmap import (
+    _tip_points_outside,
+    align_post_to_pre,
+    apply_transform,
+    keyframe_points,
+    voxel_means,
+    window_masks,
+)
 
 
 def terrain(rng, shift=(0.0, 0.0, 0.0)):
@@ -71,3 +78,29 @@ def test_tip_frame_points_are_those_of_the_matmul_and_mask():
     got = _tip_points_outside(pts, origin, rot, -1.0, 2.0, 1.5)
     # The same floats as numpy's matmul (the ICP's input, so the converted stores stay the same).
     np.testing.assert_array_equal(got, tip[outside])
+
+
+def test_keyframe_points_are_those_of_the_numpy_steps():
+    rng = np.random.default_rng(5)
+    sensor = rng.normal(0.0, 15.0, (30_000, 3))
+    yaw, pitch = 0.9, 0.05
+    r_sw = np.ascontiguousarray(
+        (np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+         @ np.array([[np.cos(pitch), 0, np.sin(pitch)], [0, 1, 0], [-np.sin(pitch), 0, np.cos(pitch)]])).T
+    )
+    offset = np.array([5123.4, -311.9, 2.2])
+    box = (offset + np.array([3.0, 1.0, 0.5]), r_sw.T.copy(), np.array([4.0, 3.0, 3.0]))
+    windows = np.array([[5110.0, 5134.0, -320.0, -296.0], [5100.0, 5124.0, -330.0, -306.0]])
+    world, keep = keyframe_points(sensor, r_sw, offset, min_range_m=0.5, max_range_m=40.0, boxes=[box],
+                                  windows=windows)
+    # The numpy steps the converter took before this one pass.
+    rng_m = np.linalg.norm(sensor, axis=1)
+    want = sensor[(rng_m >= 0.5) & (rng_m <= 40.0)] @ r_sw + offset
+    local = np.abs((want - box[0]) @ box[1])
+    free = ~np.all(local <= box[2], axis=1)
+    np.testing.assert_array_equal(world, want)
+    assert 0 < (~free).sum() < len(want)
+    for (x0, x1, y0, y1), mask in zip(windows, keep, strict=True):
+        inside = (want[:, 0] >= x0) & (want[:, 0] < x1) & (want[:, 1] >= y0) & (want[:, 1] < y1)
+        np.testing.assert_array_equal(mask, free & inside)
+    np.testing.assert_array_equal(window_masks(world, [box], windows), keep)
