@@ -74,7 +74,11 @@ def run(args: argparse.Namespace) -> int:
             f"1,000 events: {1000 / rate:.0f} s (target <= 300 s)"
         )
         # CPU time of this process (all its threads): the figure that a busy machine disturbs least.
-        print(f"cpu time: {cpu:.1f} s ({cpu / max(n, 1):.2f} s/event, {args.workers} worker(s))")
+        per_event = cpu / max(n, 1)
+        print(
+            f"cpu time: {cpu:.1f} s ({per_event:.3f} s/event, {args.workers} worker(s)); 1,000 events: "
+            f"{1000 * per_event:.0f} CPU-s (target <= 300 s on one core)"
+        )
         try:
             m = recovery_metrics(bag, store)
             print(
