@@ -103,3 +103,43 @@ def test_not_a_bag(tmp_path):
     junk.write_bytes(b"this is not an mcap file at all")
     with pytest.raises(InputError, match=r"junk\.mcap"):
         BagReader(junk)
+
+
+def test_small_topics_read_through_the_mcap_index_are_those_of_the_chunks(tmp_path, rng):
+    from wam.io.ros.mcap_index import indexed_messages
+    from wam.io.ros.mcap_salvage import mcap_files
+
+    path = tmp_path / "bag"
+    big = rng.normal(size=(20_000, 3)).astype(np.float32)
+    with BagWriter(path) as w:
+        T = w.types
+        for k in range(40):  # ~10 MB of clouds: many chunks, each mixing the topics
+            t = k * 50_000_000
+            w.write("/lidar/front/points", t, make_pointcloud2(
+                {"x": big[:, 0], "y": big[:, 1], "z": big[:, 2]}, frame_id="lidar_front", stamp_ns=t))
+            for j in range(3):  # two of them at the same receive time: ties keep the record order
+                js = T["sensor_msgs/msg/JointState"](
+                    header=T["std_msgs/msg/Header"](stamp=time_msg(t + j), frame_id=""), name=["boom"],
+                    position=np.array([k + 0.1 * j]), velocity=np.zeros(0), effort=np.zeros(0))
+                w.write("/loader/joint_states", t + min(j, 1), js)
+        w.write("/loader/scoop_volume", 450_000_000, T["std_msgs/msg/Float64"](data=2.5))
+    topics = ["/loader/joint_states", "/loader/scoop_volume"]
+    with BagReader(path) as bag:
+        want = {t: [] for t in topics}
+        for topic, t_ns, data in bag.raw(topics):
+            want[topic].append((t_ns, bytes(data)))
+        got = indexed_messages(mcap_files(path), topics)
+        assert got == want and len(got["/loader/joint_states"]) == 120
+        bag.prefetch(topics)
+        js_type = ["sensor_msgs/msg/JointState"]
+        positions = [m.position[0] for _, m in bag.messages("/loader/joint_states", js_type)]
+    assert positions == sorted(positions)
+    # A bag the index cannot serve (sqlite3) is read chunk by chunk, to the same messages.
+    db = tmp_path / "db"
+    with BagReader(path) as bag, BagWriter(db, storage="sqlite3") as w:
+        for topic, t_ns, data in bag.raw(bag.topics):
+            w.write(topic, t_ns, bag.decode(topic, t_ns, data))
+    with BagReader(db) as bag:
+        bag.prefetch(topics)
+        assert [t for t, _ in bag.messages("/loader/joint_states", ["sensor_msgs/msg/JointState"])] == [
+            t for t, _ in want["/loader/joint_states"]]
