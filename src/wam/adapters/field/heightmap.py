@@ -197,28 +197,31 @@ def _tip_points_outside(points, origin, rot, x_min, x_max, half_w):  # pragma: n
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def _mark_windows(x, y, z, centres, rots, halves, windows, keep, i):  # pragma: no cover - numba
-    """``keep[:, i]``: the point is outside every box and inside each window. A point's box
-    coordinates ``(p - centre) @ rot`` are rounded as numpy's matmul rounds them (see
-    :func:`_tip_points_outside`)."""
+def _off_boxes(x, y, z, centres, rots, halves):  # pragma: no cover - numba
+    """The point is outside every box. Its box coordinates ``(p - centre) @ rot`` are rounded as
+    numpy's matmul rounds them (see :func:`_tip_points_outside`)."""
     for b in range(centres.shape[0]):
         d0, d1, d2 = x - centres[b, 0], y - centres[b, 1], z - centres[b, 2]
-        r, h = rots[b], halves[b]
         if (
-            abs(_fma(d2, r[2, 0], _fma(d1, r[1, 0], d0 * r[0, 0]))) <= h[0]
-            and abs(_fma(d2, r[2, 1], _fma(d1, r[1, 1], d0 * r[0, 1]))) <= h[1]
-            and abs(_fma(d2, r[2, 2], _fma(d1, r[1, 2], d0 * r[0, 2]))) <= h[2]
+            abs(_fma(d2, rots[b, 2, 0], _fma(d1, rots[b, 1, 0], d0 * rots[b, 0, 0]))) <= halves[b, 0]
+            and abs(_fma(d2, rots[b, 2, 1], _fma(d1, rots[b, 1, 1], d0 * rots[b, 0, 1]))) <= halves[b, 1]
+            and abs(_fma(d2, rots[b, 2, 2], _fma(d1, rots[b, 1, 2], d0 * rots[b, 0, 2]))) <= halves[b, 2]
         ):
-            return
-    for w in range(windows.shape[0]):
-        keep[w, i] = windows[w, 0] <= x < windows[w, 1] and windows[w, 2] <= y < windows[w, 3]
+            return False
+    return True
 
 
 @nb.njit(cache=True, nogil=True)
 def _window_masks(points, centres, rots, halves, windows):  # pragma: no cover - numba
     keep = np.zeros((windows.shape[0], points.shape[0]), np.bool_)
     for i in range(points.shape[0]):
-        _mark_windows(points[i, 0], points[i, 1], points[i, 2], centres, rots, halves, windows, keep, i)
+        x, y, z = points[i, 0], points[i, 1], points[i, 2]
+        if _off_boxes(x, y, z, centres, rots, halves):
+            # The window tests as bitwise ands: numba compiles chained comparisons joined by `and`
+            # to a loop ten times slower.
+            for w in range(windows.shape[0]):
+                x0, x1, y0, y1 = windows[w, 0], windows[w, 1], windows[w, 2], windows[w, 3]
+                keep[w, i] = (x >= x0) & (x < x1) & (y >= y0) & (y < y1)
     return keep
 
 
@@ -237,7 +240,10 @@ def _keyframe_points(points, min_r, max_r, r_sw, off, centres, rots, halves, win
         wy = _fma(z, r_sw[2, 1], _fma(y, r_sw[1, 1], x * r_sw[0, 1])) + off[1]
         wz = _fma(z, r_sw[2, 2], _fma(y, r_sw[1, 2], x * r_sw[0, 2])) + off[2]
         world[m, 0], world[m, 1], world[m, 2] = wx, wy, wz
-        _mark_windows(wx, wy, wz, centres, rots, halves, windows, keep, m)
+        if _off_boxes(wx, wy, wz, centres, rots, halves):
+            for w in range(windows.shape[0]):
+                x0, x1, y0, y1 = windows[w, 0], windows[w, 1], windows[w, 2], windows[w, 3]
+                keep[w, m] = (wx >= x0) & (wx < x1) & (wy >= y0) & (wy < y1)
         m += 1
     return world[:m], keep[:, :m]
 
