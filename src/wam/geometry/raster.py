@@ -209,7 +209,7 @@ def _cell_sums(points, x0, y0, res, nx, ny):  # pragma: no cover - numba
             continue
         i = np.int64(np.floor((x - x0) / res))
         j = np.int64(np.floor((y - y0) / res))
-        if 0 <= i < nx and 0 <= j < ny:
+        if (i >= 0) & (i < nx) & (j >= 0) & (j < ny):  # bitwise: numba's and-chains are slow
             c = i * ny + j
             total[c] += z
             counts[c] += 1

@@ -187,7 +187,7 @@ def _tip_points_outside(points, origin, rot, x_min, x_max, half_w):  # pragma: n
         d2 = points[i, 2] - origin[2]
         x = _fma(d2, rot[2, 0], _fma(d1, rot[1, 0], d0 * rot[0, 0]))
         y = _fma(d2, rot[2, 1], _fma(d1, rot[1, 1], d0 * rot[0, 1]))
-        if x > x_min and x < x_max and abs(y) < half_w:
+        if (x > x_min) & (x < x_max) & (abs(y) < half_w):
             continue
         out[m, 0] = x
         out[m, 1] = y
