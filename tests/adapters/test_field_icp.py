@@ -76,7 +76,7 @@ def test_tip_frame_points_are_those_of_the_matmul_and_mask():
     tip = (pts - origin) @ rot
     outside = ~((tip[:, 0] > -1.0) & (tip[:, 0] < 2.0) & (np.abs(tip[:, 1]) < 1.5))
     got = _tip_points_outside(pts, origin, rot, -1.0, 2.0, 1.5)
-    # The same floats as numpy's matmul (the ICP's input, so the converted stores stay the same).
+    # The same floats as numpy's matmul (the ICP's input: a log converts to the same bytes).
     np.testing.assert_array_equal(got, tip[outside])
 
 
@@ -93,7 +93,7 @@ def test_keyframe_points_are_those_of_the_numpy_steps():
     windows = np.array([[5110.0, 5134.0, -320.0, -296.0], [5100.0, 5124.0, -330.0, -306.0]])
     world, keep = keyframe_points(sensor, r_sw, offset, min_range_m=0.5, max_range_m=40.0, boxes=[box],
                                   windows=windows)
-    # The numpy steps the converter took before this one pass.
+    # The same steps in numpy.
     rng_m = np.linalg.norm(sensor, axis=1)
     want = sensor[(rng_m >= 0.5) & (rng_m <= 40.0)] @ r_sw + offset
     local = np.abs((want - box[0]) @ box[1])

@@ -176,8 +176,8 @@ def _fma(typingctx, a, b, c):  # pragma: no cover - numba
 def _tip_points_outside(points, origin, rot, x_min, x_max, half_w):  # pragma: no cover - numba
     """``(points - origin) @ rot`` of the points outside the rectangle ``x_min < x < x_max, |y| <
     half_w`` of that frame, in point order. Each coordinate is rounded as numpy's matmul rounds it
-    (OpenBLAS: the first product, then one fused multiply-add per further term), so the ICP sees the
-    floats it saw when this was two matmuls and a mask."""
+    (OpenBLAS: the first product, then one fused multiply-add per further term): the ICP's input is
+    the same floats as numpy's ``(points - origin) @ rot`` and mask."""
     n = points.shape[0]
     out = np.empty((n, 3))
     m = 0
