@@ -36,8 +36,10 @@ from wam.adapters.field.heightmap import (
     align_post_to_pre,
     apply_transform,
     grid_points,
-    inside_boxes,
+    keyframe_points,
     points_to_world,
+    sensor_pose,
+    window_masks,
     window_spec,
 )
 from wam.adapters.field.profile import LogProfile, load_profile
@@ -176,6 +178,7 @@ class LogClock:
         roll, pitch, yaw = matrix_to_rpy(p.rot)
         self.rpy = np.stack([np.unwrap(roll), np.unwrap(pitch), np.unwrap(yaw)], axis=1)
         self.j = streams.joints
+        self._last: tuple[float, tuple] | None = None
 
     @staticmethod
     def _span(series: np.ndarray, t: np.ndarray) -> slice:
@@ -185,13 +188,23 @@ class LogClock:
         return slice(a, b)
 
     def pose(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Positions ``(N, 3)``, rotations ``(N, 3, 3)`` and roll/pitch/yaw ``(N, 3)`` at ``t_s``."""
+        """Positions ``(N, 3)``, rotations ``(N, 3, 3)`` and roll/pitch/yaw ``(N, 3)`` at ``t_s``
+        (arrays the caller does not modify)."""
         t = np.atleast_1d(t_s)
+        # A cloud's stamp is asked for twice (its transform, the bucket's box), and the LiDARs of one
+        # trigger share it: keep the last single-time pose.
+        single = t.size == 1
+        last = self._last
+        if single and last is not None and last[0] == t[0]:
+            return last[1]
         w = self._span(self.t, t)
         tt, xyz_w, rpy_w = self.t[w], self.xyz[w], self.rpy[w]
         xyz = np.stack([np.interp(t, tt, xyz_w[:, k]) for k in range(3)], axis=1)
         rpy = np.stack([np.interp(t, tt, rpy_w[:, k]) for k in range(3)], axis=1)
-        return xyz, rotation_matrices(rpy[:, 2], rpy[:, 1], rpy[:, 0]), rpy
+        out = xyz, rotation_matrices(rpy[:, 2], rpy[:, 1], rpy[:, 0]), rpy
+        if single:
+            self._last = (float(t[0]), out)
+        return out
 
     def pose_xyz_rot(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Positions and rotations at ``t_s`` (the ``pose_at`` of :func:`points_to_world`)."""
@@ -511,6 +524,7 @@ class _Converter:
         longest = max((w[1] - w[0] for w in windows), default=0.0)
         ext = self.extrinsics
         last_stamp: dict[str, int] = {}
+        boxes_t, boxes = None, []
         done = 0
         bar = progress_bar(
             total=len(pending),
@@ -560,31 +574,42 @@ class _Converter:
                 lidar = lidars[topic]
                 fields = ("x", "y", "z") + ((lidar.time_field,) if lidar.time_field else ())
                 pts = read_points(msg, fields, source=where)
-                rng = np.linalg.norm(pts[:, :3], axis=1)
-                pts = pts[(rng >= MIN_RANGE_M) & (rng <= p.heightmap.max_range_m)]
-                if not len(pts):
+                ts = stamp * 1e-9
+                if ts != boxes_t:  # the LiDARs of one trigger share a stamp, and the bucket's box
+                    boxes_t = ts
+                    boxes = _bucket_boxes(self.kin, clock, ts, p.heightmap.self_filter_margin_m)
+                e = ext[frames[topic]]
+                # Off the bucket and inside the window of each event the cloud is a keyframe of.
+                plan = [
+                    (sp.x0_m, sp.x0_m + sp.nx * sp.resolution_m, sp.y0_m, sp.y0_m + sp.ny * sp.resolution_m)
+                    for sp in (pending[k].spec for _, _, k, _ in hits)
+                ]
+                if lidar.time_field:
+                    # np.linalg.norm's sum of squares, without its slow reduction over the short axis.
+                    x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
+                    rng = np.sqrt(x * x + y * y + z * z)
+                    pts = pts[(rng >= MIN_RANGE_M) & (rng <= p.heightmap.max_range_m)]
+                    # A sweep with per-point time is de-skewed: each point with the pose at its own time.
+                    world_all = points_to_world(
+                        pts[:, :3], ts + pts[:, 3] * lidar.time_scale_s, clock.pose_xyz_rot,
+                        extrinsic_rot=e.rot, extrinsic_xyz=e.xyz,
+                    )
+                    keep = window_masks(world_all, boxes, plan)
+                else:
+                    r_sw, offset = sensor_pose(
+                        ts, clock.pose_xyz_rot, extrinsic_rot=e.rot, extrinsic_xyz=e.xyz
+                    )
+                    world_all, keep = keyframe_points(
+                        pts, r_sw, offset, min_range_m=MIN_RANGE_M, max_range_m=p.heightmap.max_range_m,
+                        boxes=boxes, windows=plan,
+                    )
+                if not len(world_all):
                     for _, _, k, _ in hits:
                         pending[k].empty.append(f"{topic} at t={stamp * 1e-9:.3f} s")
                     continue
-                ts = stamp * 1e-9
-                e = ext[frames[topic]]
-                # A sweep with per-point time is de-skewed: each point with the pose at its own time.
-                t_pts = ts + pts[:, 3] * lidar.time_scale_s if lidar.time_field else ts
-                world_all = points_to_world(
-                    pts[:, :3], t_pts, clock.pose_xyz_rot, extrinsic_rot=e.rot, extrinsic_xyz=e.xyz
-                )
-                boxes = _bucket_boxes(self.kin, clock, ts, p.heightmap.self_filter_margin_m)
-                for _, _, k, which in hits:
+                for (_, _, k, which), in_window in zip(hits, keep, strict=True):
                     item = pending[k]
-                    sp = item.spec
-                    in_window = (
-                        (world_all[:, 0] >= sp.x0_m)
-                        & (world_all[:, 0] < sp.x0_m + sp.nx * sp.resolution_m)
-                        & (world_all[:, 1] >= sp.y0_m)
-                        & (world_all[:, 1] < sp.y0_m + sp.ny * sp.resolution_m)
-                    )
                     world = world_all[in_window]
-                    world = world[~inside_boxes(world, boxes)]
                     if which == "pre":
                         item.pre.append(world)
                         item.pre_by_lidar.setdefault(frames[topic], []).append(world)

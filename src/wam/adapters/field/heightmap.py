@@ -16,12 +16,24 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
+from llvmlite import ir
+from numba.extending import intrinsic
 
 from wam.geometry.grid import GridSpec, HeightGrid
 from wam.geometry.raster import rasterize_points_mean
 
-__all__ = ["IcpResult", "align_post_to_pre", "grid_points", "inside_boxes", "points_to_world", "window_spec"]
+__all__ = [
+    "IcpResult",
+    "align_post_to_pre",
+    "grid_points",
+    "keyframe_points",
+    "points_to_world",
+    "sensor_pose",
+    "window_masks",
+    "window_spec",
+]
 
 # Per-point times of a sweep are grouped to this step so the pose is interpolated once per group
 # (500 poses for a 0.1 s sweep) [s]: at 3 m/s and 20 deg/s the grouping moves a point 12 m away at
@@ -48,10 +60,9 @@ def points_to_world(
     """
     t = np.asarray(t_s, dtype=np.float64)
     if t.ndim == 0 or not t.size or np.ptp(t) < SWEEP_TIME_STEP_S:
-        xyz, rot = pose_at(np.array([float(t) if t.ndim == 0 else float(t.mean()) if t.size else 0.0]))
-        # One rotation and offset sensor -> world (contiguous: matmul's fast path).
-        r_sw = np.ascontiguousarray((rot[0] @ extrinsic_rot).T)
-        return points @ r_sw + (rot[0] @ extrinsic_xyz + xyz[0])
+        t_one = float(t) if t.ndim == 0 else float(t.mean()) if t.size else 0.0
+        r_sw, offset = sensor_pose(t_one, pose_at, extrinsic_rot=extrinsic_rot, extrinsic_xyz=extrinsic_xyz)
+        return points @ r_sw + offset
     base = points @ np.ascontiguousarray(extrinsic_rot.T) + extrinsic_xyz
     t0 = float(t.min())
     groups, inv = np.unique(np.round((t - t0) / SWEEP_TIME_STEP_S).astype(np.int64), return_inverse=True)
@@ -60,13 +71,59 @@ def points_to_world(
     return np.einsum("nij,nj->ni", rot[inv], base) + xyz[inv]
 
 
-def inside_boxes(points: np.ndarray, boxes: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> np.ndarray:
-    """Mask of points ``(P, 3)`` inside any oriented box ``(centre, rotation box-to-world, half sizes)``."""
-    mask = np.zeros(len(points), dtype=bool)
-    for centre, rot, half in boxes:
-        local = (points - centre) @ rot
-        mask |= np.all(np.abs(local) <= half, axis=1)
-    return mask
+def sensor_pose(
+    t_s: float,
+    pose_at: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    *,
+    extrinsic_rot: np.ndarray,
+    extrinsic_xyz: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The one rotation and offset sensor -> world at ``t_s``: ``p_w = p @ r_sw + offset`` (``r_sw``
+    contiguous: matmul's fast path)."""
+    xyz, rot = pose_at(np.array([t_s]))
+    return np.ascontiguousarray((rot[0] @ extrinsic_rot).T), rot[0] @ extrinsic_xyz + xyz[0]
+
+
+def keyframe_points(
+    points: np.ndarray,
+    r_sw: np.ndarray,
+    offset: np.ndarray,
+    *,
+    min_range_m: float,
+    max_range_m: float,
+    boxes: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    windows: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One pass over a cloud taken at one pose (:func:`sensor_pose`): its sensor points ``(N, 3)`` in
+    range ``[min_range_m, max_range_m]`` moved to the world ``(M, 3)``, and the masks ``(H, M)`` of
+    :func:`window_masks`. The floats are those of ``np.linalg.norm``, ``p @ r_sw + offset`` and
+    :func:`window_masks` one after the other."""
+    centres, rots, halves = _box_arrays(boxes)
+    return _keyframe_points(
+        np.ascontiguousarray(points, dtype=np.float64), float(min_range_m), float(max_range_m),
+        np.ascontiguousarray(r_sw, dtype=np.float64), np.asarray(offset, dtype=np.float64),
+        centres, rots, halves, np.asarray(windows, dtype=np.float64).reshape(-1, 4),
+    )
+
+
+def _box_arrays(boxes):
+    centres = np.array([b[0] for b in boxes], dtype=np.float64).reshape(-1, 3)
+    rots = np.array([b[1] for b in boxes], dtype=np.float64).reshape(-1, 3, 3)
+    halves = np.array([b[2] for b in boxes], dtype=np.float64).reshape(-1, 3)
+    return centres, rots, halves
+
+
+def window_masks(
+    points: np.ndarray,
+    boxes: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    windows: np.ndarray,
+) -> np.ndarray:
+    """Masks ``(H, P)`` of the world points ``(P, 3)`` outside every oriented box ``(centre, rotation
+    box-to-world, half sizes)`` and inside each plan window ``(x_min, x_max, y_min, y_max)`` of
+    ``windows`` ``(H, 4)`` (``x_min <= x < x_max``, the same for y)."""
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    centres, rots, halves = _box_arrays(boxes)
+    return _window_masks(pts, centres, rots, halves, np.asarray(windows, dtype=np.float64).reshape(-1, 4))
 
 
 def window_spec(centre_xy: np.ndarray, *, extent_m: float, resolution_m: float) -> GridSpec:
@@ -102,14 +159,145 @@ class IcpResult:
     residual_after_m: float = float("nan")
 
 
+@intrinsic
+def _fma(typingctx, a, b, c):  # pragma: no cover - numba
+    """``a * b + c`` rounded once (the fused multiply-add of the BLAS kernels)."""
+    sig = nb.types.float64(nb.types.float64, nb.types.float64, nb.types.float64)
+
+    def codegen(context, builder, signature, args):
+        d = ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
+        return builder.call(fn, args)
+
+    return sig, codegen
+
+
+@nb.njit(cache=True, nogil=True)
+def _tip_points_outside(points, origin, rot, x_min, x_max, half_w):  # pragma: no cover - numba
+    """``(points - origin) @ rot`` of the points outside the rectangle ``x_min < x < x_max, |y| <
+    half_w`` of that frame, in point order. Each coordinate is rounded as numpy's matmul rounds it
+    (OpenBLAS: the first product, then one fused multiply-add per further term): the ICP's input is
+    the same floats as numpy's ``(points - origin) @ rot`` and mask."""
+    n = points.shape[0]
+    out = np.empty((n, 3))
+    m = 0
+    for i in range(n):
+        d0 = points[i, 0] - origin[0]
+        d1 = points[i, 1] - origin[1]
+        d2 = points[i, 2] - origin[2]
+        x = _fma(d2, rot[2, 0], _fma(d1, rot[1, 0], d0 * rot[0, 0]))
+        y = _fma(d2, rot[2, 1], _fma(d1, rot[1, 1], d0 * rot[0, 1]))
+        if (x > x_min) & (x < x_max) & (abs(y) < half_w):
+            continue
+        out[m, 0] = x
+        out[m, 1] = y
+        out[m, 2] = _fma(d2, rot[2, 2], _fma(d1, rot[1, 2], d0 * rot[0, 2]))
+        m += 1
+    return out[:m]
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _off_boxes(x, y, z, centres, rots, halves):  # pragma: no cover - numba
+    """The point is outside every box. Its box coordinates ``(p - centre) @ rot`` are rounded as
+    numpy's matmul rounds them (see :func:`_tip_points_outside`)."""
+    for b in range(centres.shape[0]):
+        d0, d1, d2 = x - centres[b, 0], y - centres[b, 1], z - centres[b, 2]
+        if (
+            abs(_fma(d2, rots[b, 2, 0], _fma(d1, rots[b, 1, 0], d0 * rots[b, 0, 0]))) <= halves[b, 0]
+            and abs(_fma(d2, rots[b, 2, 1], _fma(d1, rots[b, 1, 1], d0 * rots[b, 0, 1]))) <= halves[b, 1]
+            and abs(_fma(d2, rots[b, 2, 2], _fma(d1, rots[b, 1, 2], d0 * rots[b, 0, 2]))) <= halves[b, 2]
+        ):
+            return False
+    return True
+
+
+@nb.njit(cache=True, nogil=True)
+def _window_masks(points, centres, rots, halves, windows):  # pragma: no cover - numba
+    keep = np.zeros((windows.shape[0], points.shape[0]), np.bool_)
+    for i in range(points.shape[0]):
+        x, y, z = points[i, 0], points[i, 1], points[i, 2]
+        if _off_boxes(x, y, z, centres, rots, halves):
+            # The window tests as bitwise ands: numba compiles chained comparisons joined by `and`
+            # to a loop ten times slower.
+            for w in range(windows.shape[0]):
+                x0, x1, y0, y1 = windows[w, 0], windows[w, 1], windows[w, 2], windows[w, 3]
+                keep[w, i] = (x >= x0) & (x < x1) & (y >= y0) & (y < y1)
+    return keep
+
+
+@nb.njit(cache=True, nogil=True)
+def _keyframe_points(points, min_r, max_r, r_sw, off, centres, rots, halves, windows):  # pragma: no cover
+    n = points.shape[0]
+    world = np.empty((n, 3))
+    keep = np.zeros((windows.shape[0], n), np.bool_)
+    m = 0
+    for i in range(n):
+        x, y, z = points[i, 0], points[i, 1], points[i, 2]
+        r = np.sqrt(x * x + y * y + z * z)
+        if not (r >= min_r and r <= max_r):
+            continue
+        wx = _fma(z, r_sw[2, 0], _fma(y, r_sw[1, 0], x * r_sw[0, 0])) + off[0]
+        wy = _fma(z, r_sw[2, 1], _fma(y, r_sw[1, 1], x * r_sw[0, 1])) + off[1]
+        wz = _fma(z, r_sw[2, 2], _fma(y, r_sw[1, 2], x * r_sw[0, 2])) + off[2]
+        world[m, 0], world[m, 1], world[m, 2] = wx, wy, wz
+        if _off_boxes(wx, wy, wz, centres, rots, halves):
+            for w in range(windows.shape[0]):
+                x0, x1, y0, y1 = windows[w, 0], windows[w, 1], windows[w, 2], windows[w, 3]
+                keep[w, m] = (wx >= x0) & (wx < x1) & (wy >= y0) & (wy < y1)
+        m += 1
+    return world[:m], keep[:, :m]
+
+
+@nb.njit(cache=True, nogil=True)
+def _voxel_keys(points, voxel_m):  # pragma: no cover - numba
+    """Voxel of every point as one key (``np.floor(p / voxel_m)`` offset to the cloud's lowest voxel,
+    row-major over the occupied span) and the number of keys of that span."""
+    n = points.shape[0]
+    ijk = np.empty((n, 3), np.int64)
+    lo = np.full(3, np.iinfo(np.int64).max)
+    hi = np.full(3, np.iinfo(np.int64).min)
+    for i in range(n):
+        for k in range(3):
+            v = np.int64(np.floor(points[i, k] / voxel_m))
+            ijk[i, k] = v
+            lo[k] = min(lo[k], v)
+            hi[k] = max(hi[k], v)
+    span = hi - lo + 1
+    key = np.empty(n, np.int64)
+    for i in range(n):
+        key[i] = ((ijk[i, 0] - lo[0]) * span[1] + (ijk[i, 1] - lo[1])) * span[2] + (ijk[i, 2] - lo[2])
+    return key, span[0] * span[1] * span[2]
+
+
+@nb.njit(cache=True, nogil=True)
+def _dense_means(points, key, cells):  # pragma: no cover - numba
+    """Mean point per occupied key in key order; sums in point order (the floats of np.bincount)."""
+    counts = np.zeros(cells, np.int64)
+    sums = np.zeros((cells, 3))
+    for i in range(points.shape[0]):
+        c = key[i]
+        counts[c] += 1
+        for k in range(3):
+            sums[c, k] += points[i, k]
+    occupied = np.flatnonzero(counts)
+    out = np.empty((occupied.size, 3))
+    for m in range(occupied.size):
+        c = occupied[m]
+        for k in range(3):
+            out[m, k] = sums[c, k] / counts[c]
+    return out
+
+
 def voxel_means(points: np.ndarray, voxel_m: float) -> np.ndarray:
-    """One point per occupied voxel (the mean of its points): evens out the density of near and far scans."""
+    """One point per occupied voxel (the mean of its points), in voxel key order: evens out the
+    density of near and far scans."""
     if voxel_m <= 0 or not len(points):
         return points
-    ijk = np.floor(points / voxel_m).astype(np.int64)
-    ijk -= ijk.min(axis=0)
-    span = ijk.max(axis=0) + 1
-    key = (ijk[:, 0] * span[1] + ijk[:, 1]) * span[2] + ijk[:, 2]
+    key, cells = _voxel_keys(np.ascontiguousarray(points, dtype=np.float64), float(voxel_m))
+    # A window's voxels fit a dense table (24 m x 24 m x 10 m at 0.3 m: 0.2 M), which spares sorting
+    # the keys; a cloud spread far wider takes the sort.
+    if cells <= max(4 * len(key), 1 << 20):
+        return _dense_means(np.ascontiguousarray(points, dtype=np.float64), key, cells)
     _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
     inv = inv.reshape(-1)
     # bincount sums in point order like np.add.at (the same floats), several times faster.
@@ -123,16 +311,19 @@ def _cloud(points: np.ndarray, voxel_m: float):
     return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(voxel_means(points, voxel_m)))
 
 
-def _plane_residual(source, target, transform: np.ndarray, clip_m: float) -> float:
-    """RMS point-to-plane distance of ``source`` moved by ``transform`` to ``target`` (with normals),
-    each distance clipped at ``clip_m`` (a point without a near neighbour counts as ``clip_m``)."""
-    from scipy.spatial import cKDTree
-
+def _plane_residual(source, target, transform: np.ndarray, clip_m: float, tree) -> float:
+    """RMS point-to-plane distance of ``source`` moved by ``transform`` to ``target`` (with normals,
+    its points in the KD-tree ``tree``), each distance clipped at ``clip_m`` (a point without a near
+    neighbour counts as ``clip_m``)."""
     tgt, normals = np.asarray(target.points), np.asarray(target.normals)
     pts = np.asarray(source.points) @ transform[:3, :3].T + transform[:3, 3]
-    dist, idx = cKDTree(tgt).query(pts)
-    r = np.abs(np.einsum("ij,ij->i", pts - tgt[idx], normals[idx]))
-    r = np.where(dist > clip_m, clip_m, np.minimum(r, clip_m))
+    # Neighbours past the clip count as the clip whoever they are: the search stops short of them
+    # (a bound a little past the clip keeps every neighbour the clip keeps).
+    dist, idx = tree.query(pts, distance_upper_bound=1.01 * clip_m)
+    near = dist <= clip_m
+    r = np.full(len(pts), clip_m)
+    i = idx[near]
+    r[near] = np.minimum(np.abs(np.einsum("ij,ij->i", pts[near] - tgt[i], normals[i])), clip_m)
     return float(np.sqrt(np.mean(r**2)))
 
 
@@ -170,15 +361,12 @@ def align_post_to_pre(
     rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # tip frame -> world
     origin = np.array([origin_xy[0], origin_xy[1], 0.0])
 
-    def to_tip(p):
-        return (p - origin) @ rot
+    def static(p):  # the points outside the keep-out rectangle, in the tip frame
+        x_min, x_max, half_w = map(float, keep_out)
+        pts = np.ascontiguousarray(p, dtype=np.float64)
+        return _tip_points_outside(pts, origin, rot, x_min, x_max, half_w)
 
-    def static(p):
-        x_min, x_max, half_w = keep_out
-        return ~((p[:, 0] > x_min) & (p[:, 0] < x_max) & (np.abs(p[:, 1]) < half_w))
-
-    pre_t, post_t = to_tip(pre_world), to_tip(post_world)
-    pre_s, post_s = pre_t[static(pre_t)], post_t[static(post_t)]
+    pre_s, post_s = static(pre_world), static(post_world)
     ident = np.eye(4)
     if len(pre_s) < 100 or len(post_s) < 100:
         return IcpResult(ident, 0.0, float("nan"), False, "too few points outside the swept area for ICP")
@@ -199,8 +387,11 @@ def align_post_to_pre(
     t_tip = np.asarray(result.transformation)
     shift = float(np.linalg.norm(t_tip[:3, 3]))
     turn = float(np.arccos(np.clip((np.trace(t_tip[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)))
-    before = _plane_residual(source, target, ident, max_distance_m)
-    after = _plane_residual(source, target, t_tip, max_distance_m)
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(np.asarray(target.points))
+    before = _plane_residual(source, target, ident, max_distance_m, tree)
+    after = _plane_residual(source, target, t_tip, max_distance_m, tree)
     fit = dict(fitness=float(result.fitness), rmse_m=float(result.inlier_rmse),
                residual_before_m=before, residual_after_m=after)
     if result.fitness < 0.3 or shift > max_shift_m or turn > max_turn_rad:
