@@ -22,16 +22,12 @@ from wam.io.ros.mcap_salvage import MCAP_MAGIC
 
 __all__ = ["indexed_messages"]
 
-_FOOTER, _CHANNEL, _MESSAGE, _MESSAGE_INDEX = 0x02, 0x04, 0x05, 0x07
-_CHUNK_INDEX, _STATISTICS = 0x08, 0x0B
+_FOOTER, _CHANNEL, _MESSAGE, _MESSAGE_INDEX, _CHUNK_INDEX = 0x02, 0x04, 0x05, 0x07, 0x08
 _U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
 _FOOTER_REC = struct.Struct("<BQQQI")  # opcode, length, summary start, summary offset start, CRC
 _CHUNK_INDEX_HEAD = struct.Struct("<QQQQ")  # message start/end time, chunk start offset, chunk length
 _MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, length, channel id, sequence, log time, publish time
 _INDEX_ENTRY = struct.Struct("<QQ")  # log time, offset in the chunk's records
-# Statistics record: message count, schema, channel, attachment, metadata and chunk counts, message
-# start and end time; then the message count per channel.
-_STATISTICS_HEAD = struct.Struct("<QHIIIIQQ")
 
 
 def _string(buf: bytes, pos: int) -> tuple[str, int]:
@@ -56,7 +52,6 @@ def _file_messages(fh: BinaryIO, topics: set[str]) -> dict[str, list[tuple[int, 
     if summary is None:
         return None
     channels: dict[int, str] = {}
-    counts: dict[int, int] | None = None  # messages per channel (the statistics record)
     chunks = []  # (chunk start offset, records start in the file, message index offsets)
     pos = 0
     while pos + 9 <= len(summary):
@@ -68,13 +63,6 @@ def _file_messages(fh: BinaryIO, topics: set[str]) -> dict[str, list[tuple[int, 
             topic, _ = _string(summary, body + 4)
             if topic in topics:
                 channels[cid] = topic
-        elif op == _STATISTICS:
-            at = body + _STATISTICS_HEAD.size
-            (map_len,) = _U32.unpack_from(summary, at)
-            counts = {}
-            for k in range(at + 4, at + 4 + map_len, 10):
-                (cid,) = _U16.unpack_from(summary, k)
-                counts[cid] = _U64.unpack_from(summary, k + 2)[0]
         elif op == _CHUNK_INDEX:
             _, _, start, _ = _CHUNK_INDEX_HEAD.unpack_from(summary, body)
             at = body + _CHUNK_INDEX_HEAD.size
@@ -92,8 +80,7 @@ def _file_messages(fh: BinaryIO, topics: set[str]) -> dict[str, list[tuple[int, 
     if not chunks:
         return None
     wanted = sorted(channels)
-    found: list[tuple[int, int, int, int]] = []  # log time, chunk start, offset, channel id
-    listed = dict.fromkeys(wanted, 0)
+    found: list[tuple[int, int, int, str]] = []  # log time, chunk start, offset, topic
     for start, _, offsets in chunks:
         for cid in wanted:
             if cid not in offsets:
@@ -103,25 +90,22 @@ def _file_messages(fh: BinaryIO, topics: set[str]) -> dict[str, list[tuple[int, 
             if len(head) < 15 or head[0] != _MESSAGE_INDEX or _U16.unpack_from(head, 9)[0] != cid:
                 return None
             (n,) = _U32.unpack_from(head, 11)
-            for t, off in _INDEX_ENTRY.iter_unpack(fh.read(n)):
-                found.append((t, start, off, cid))
-                listed[cid] += 1
-    # A writer may leave out message indexes: the index serves only where it lists every message.
-    if counts is None or any(listed[cid] != counts.get(cid, 0) for cid in wanted):
-        return None
+            entries = fh.read(n)
+            for t, off in _INDEX_ENTRY.iter_unpack(entries):
+                found.append((t, start, off, channels[cid]))
     records = {start: data for start, data, _ in chunks}
     found.sort(key=lambda m: m[:3])
     out: dict[str, list[tuple[int, bytes]]] = {t: [] for t in topics}
-    for t, start, off, cid in found:
+    for t, start, off, topic in found:
         fh.seek(records[start] + off)
         head = fh.read(_MSG_HEAD.size)
         if len(head) < _MSG_HEAD.size:
             return None
-        op, length, channel, _, log_time, _ = _MSG_HEAD.unpack(head)
+        op, length, _, _, log_time, _ = _MSG_HEAD.unpack(head)
         data = fh.read(length - (_MSG_HEAD.size - 9))
-        if op != _MESSAGE or channel != cid or log_time != t or len(data) != length - (_MSG_HEAD.size - 9):
+        if op != _MESSAGE or log_time != t or len(data) != length - (_MSG_HEAD.size - 9):
             return None
-        out[channels[cid]].append((log_time, data))
+        out[topic].append((log_time, data))
     return out
 
 
