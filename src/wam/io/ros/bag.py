@@ -17,7 +17,6 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from wam.errors import InputError
-from wam.io.ros.mcap_index import indexed_messages
 from wam.io.ros.mcap_salvage import SalvageError, SalvageReader, SalvageReport, is_unfinished_mcap, mcap_files
 
 __all__ = ["STORAGES", "BagReader", "BagWriter", "stamp_ns", "time_msg", "typestore"]
@@ -189,29 +188,10 @@ class BagReader:
         per topic; reading them together reads the bag once.
         """
         wanted = [t for t in dict.fromkeys(topics) if t in self.topics and t not in self._prefetched]
-        got = self._indexed(wanted) if wanted else None
-        if got is None:
-            got = {t: [] for t in wanted}
-            for topic, t_ns, data in self.raw(wanted):
-                got[topic].append((t_ns, data))
+        got: dict[str, list[tuple[int, bytes]]] = {t: [] for t in wanted}
+        for topic, t_ns, data in self.raw(wanted):
+            got[topic].append((t_ns, data))
         self._prefetched.update(got)
-
-    def _indexed(self, topics: list[str]) -> dict[str, list[tuple[int, bytes]]] | None:
-        """``topics`` read through the MCAP index (:mod:`wam.io.ros.mcap_index`) without the other
-        topics' bytes, or None: a salvaged, sqlite3 or per-message compressed bag reads its chunks."""
-        if self.salvaged or isinstance(self._reader, SalvageReader) or self.path.suffix == ".db3":
-            return None
-        meta = self.path / "metadata.yaml"
-        if self.path.is_dir():
-            try:
-                import yaml
-
-                info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
-            except Exception:
-                return None
-            if info.get("storage_identifier") != "mcap" or info.get("compression_mode"):
-                return None
-        return indexed_messages(mcap_files(self.path), topics)
 
     def decode(self, topic: str, t_ns: int, data: bytes) -> Any:
         """Deserialize one message of ``topic``; a message that does not parse is corrupt input."""
