@@ -9,12 +9,15 @@ import pytest
 
 from wam.datagen.minslope.materials import MATERIALS
 from wam.datagen.mpm.materials import (
+    FINE_REST_FLOOR_TOLERANCE_DEG,
     MPM_PRESETS,
     REPOSE_CALIBRATION,
     REPOSE_CALIBRATION_BY_COHESION,
+    REPOSE_CALIBRATION_BY_SPACING,
     REST_FLOOR_TOLERANCE_DEG,
     friction_for_repose,
     mpm_material,
+    repose_calibration,
     repose_for_friction,
 )
 from wam.datagen.mpm.scene import particles_from_heights
@@ -82,6 +85,36 @@ def test_material_map_and_calibration_table():
     assert wet.newton_parameters()["yield_stress"] == pytest.approx(math.sqrt(2) * (3000.0 + 100.0))
     with pytest.raises(InputError, match="unknown MPM material"):
         mpm_material("butter")
+
+
+def test_presets_take_the_friction_calibrated_at_their_particle_spacing():
+    """At 0.1 m (the GPU store's FINE) the grid holds a pile at another angle for the same friction, so
+    the presets there take the friction of the 0.1 m tables; at 0.2 m they are the presets as defined."""
+    fine = REPOSE_CALIBRATION_BY_SPACING[0.1]
+    for table in fine.values():
+        mu, angles = np.array(table).T
+        assert np.all(np.diff(mu) > 0) and np.all(np.diff(angles) > 0)
+    assert repose_calibration(0.2) == REPOSE_CALIBRATION_BY_COHESION
+    for name, mat in MPM_PRESETS.items():
+        assert mpm_material(name, spacing_m=0.2) == mat
+        at_fine = mpm_material(name, spacing_m=0.1)
+        assert at_fine == mpm_material(MATERIALS[name], spacing_m=0.1)  # name or MinSlope material
+        floor = fine[mat.cohesion_pa][0][1]
+        back = repose_for_friction(at_fine.friction, cohesion_pa=mat.cohesion_pa, spacing_m=0.1)
+        assert back == pytest.approx(max(mat.repose_angle_deg, floor), abs=1e-6)
+        assert mat.repose_angle_deg >= floor - FINE_REST_FLOOR_TOLERANCE_DEG
+    # Every material is calibrated at 0.1 m; all but dry sand (on the step at both spacings) move.
+    assert set(fine) == set(REPOSE_CALIBRATION_BY_COHESION)
+    assert {n for n in MPM_PRESETS if mpm_material(n, spacing_m=0.1).friction != MPM_PRESETS[n].friction} \
+        == set(MPM_PRESETS) - {"dry_sand"}
+    # An MpmMaterial keeps its (explicit) friction unless an angle is asked for.
+    sand = MPM_PRESETS["dry_sand"]
+    assert mpm_material(sand, spacing_m=0.1) is sand
+    assert mpm_material(sand, spacing_m=0.1, repose_angle_deg=34.0) == mpm_material("dry_sand", spacing_m=0.1)
+    # A spacing without tables uses the 0.2 m ones; the messages name the table used.
+    assert friction_for_repose(37.0, spacing_m=0.15) == friction_for_repose(37.0)
+    with pytest.raises(InputError, match=r"REPOSE_CALIBRATION_BY_SPACING\[0.1\]\[0\]"):
+        friction_for_repose(70.0, spacing_m=0.1)
 
 
 @pytest.fixture(scope="module")

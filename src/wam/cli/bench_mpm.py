@@ -32,7 +32,8 @@ def run(args: argparse.Namespace) -> int:
     settings = solver_settings(args, device)
     specs = episode_specs(args.envs, seed=args.seed)
     sections = [pile_section(s, section_m=args.section) for s in specs]
-    scene = MpmScene([g for g, _ in sections], material=[mpm_material(s.material) for s in specs],
+    materials = [mpm_material(s.material, spacing_m=settings.spacing_m) for s in specs]
+    scene = MpmScene([g for g, _ in sections], material=materials,
                      settings=settings, bucket=DEFAULT_BUCKET, device=device, seed=args.seed, walls=True)
     # Warm-up (kernel compilation, first grid allocation) is not timed.
     scene.step(2)

@@ -105,14 +105,15 @@ def _main(argv=None) -> int:
 
     from wam.errors import WamError
 
-    from .materials import MPM_PRESETS
+    from .materials import MPM_PRESETS, mpm_material
 
     ap = argparse.ArgumentParser(prog="python -m wam.datagen.mpm.calibrate",
                                  description="settled repose angle of slumped cones (docs/mpm.md)")
     ap.add_argument("frictions", nargs="*", type=float, help="Newton frictions to measure (the table)")
     ap.add_argument("--material", default="dry_sand", choices=sorted(MPM_PRESETS),
                     help="preset whose density and cohesion the table uses")
-    ap.add_argument("--presets", action="store_true", help="measure every preset as used instead")
+    ap.add_argument("--presets", action="store_true",
+                    help="measure every preset as used at --spacing (its friction at that spacing) instead")
     ap.add_argument("--spacing", type=float, default=COARSE.spacing_m, help="particle spacing [m]")
     ap.add_argument("--flank", type=float, default=45.0, help="flank angle the cone is built with [deg]")
     ap.add_argument("--settle-s", type=float, default=8.0, help="longest simulated slump [s]")
@@ -128,7 +129,8 @@ def _main(argv=None) -> int:
         ap.exit(2, f"wam: {err}\n")
     settings = COARSE.with_(spacing_m=args.spacing, **settings_changes)
     if args.presets:
-        runs = [replace(m, **material_changes) for m in MPM_PRESETS.values()]
+        runs = [replace(mpm_material(name, spacing_m=args.spacing), **material_changes)
+                for name in MPM_PRESETS]
     else:
         base = replace(MPM_PRESETS[args.material], **material_changes)
         runs = [replace(base, friction=float(mu)) for mu in args.frictions] or [base]

@@ -44,7 +44,7 @@ from wam.geometry.roi import roi_spec
 from wam.schemas.atomic_store import atomic_write, atomic_write_text
 from wam.schemas.store import EpisodeReorderBuffer, StoreWriter
 
-from .materials import REPOSE_CALIBRATION_BY_COHESION, mpm_material
+from .materials import mpm_material, repose_calibration
 from .scene import WALL_BELOW_GROUND_M, MpmScene
 from .scoop import below_ground_mask, run_scoops, surface
 from .settings import COARSE, SolverSettings
@@ -52,8 +52,9 @@ from .settings import COARSE, SolverSettings
 __all__ = ["GENERATOR_VERSION", "generate_mpm"]
 
 # Version of the MPM samples' physics and labels (2: bank-volume maps, whose drop closes on the loaded
-# volume, instead of top-surface maps; stores written before have none and count as 1).
-GENERATOR_VERSION = 2
+# volume, instead of top-surface maps; stores written before have none and count as 1; 3: the
+# presets take the friction calibrated at the store's particle spacing, 0.1 m on the GPU).
+GENERATOR_VERSION = 3
 
 
 def _provenance(settings: SolverSettings, *, seed: int, scoops: int, envs: int, device: str,
@@ -64,9 +65,10 @@ def _provenance(settings: SolverSettings, *, seed: int, scoops: int, envs: int, 
         "config": {"settings": settings.to_dict(), "scoops_per_episode": scoops, "section_m": section_m,
                    "approach_lead_s": APPROACH_LEAD_S, "wall_below_ground_m": WALL_BELOW_GROUND_M,
                    "repose_calibration": {str(c): [list(r) for r in t]
-                                          for c, t in REPOSE_CALIBRATION_BY_COHESION.items()},
+                                          for c, t in repose_calibration(settings.spacing_m).items()},
                    "path_style": asdict(LEVEL_CROWD_STYLE),
-                   "materials": {k: mpm_material(m).to_dict() for k, m in MATERIALS.items()}},
+                   "materials": {k: mpm_material(m, spacing_m=settings.spacing_m).to_dict()
+                                 for k, m in MATERIALS.items()}},
         "seed": int(seed),
         "simulator": {"name": "newton.solvers.SolverImplicitMPM", **versions(), "device": device,
                       "envs": envs},
@@ -220,7 +222,8 @@ def _run_batch(task: _BatchTask) -> tuple[list[tuple[EpisodeSpec, dict[str, np.n
     batch, bucket = task.specs, task.bucket
     ids = [s.episode for s in batch]
     sections = [pile_section(s, section_m=task.section_m, bucket=bucket) for s in batch]
-    scene = MpmScene([g for g, _ in sections], material=[mpm_material(s.material) for s in batch],
+    materials = [mpm_material(s.material, spacing_m=task.settings.spacing_m) for s in batch]
+    scene = MpmScene([g for g, _ in sections], material=materials,
                      settings=task.settings, bucket=bucket, device=task.device, seed=task.seed + ids[0],
                      walls=True)
     particles = [scene.envs[e].count for e in range(len(batch))]

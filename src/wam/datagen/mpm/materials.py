@@ -7,7 +7,9 @@ cone of particles steeper than any repose angle slumps on a rough ground until i
 its flank angle is read off its top surface (:func:`wam.datagen.mpm.calibrate.measure_repose_angle`). The
 measured table is :data:`REPOSE_CALIBRATION` (cohesionless); cohesion holds a pile steeper, so the
 cohesive presets have their own tables, measured with their cohesion as simulated
-(:data:`REPOSE_CALIBRATION_BY_COHESION`); :func:`friction_for_repose` interpolates them.
+(:data:`REPOSE_CALIBRATION_BY_COHESION`, at 0.2 m particles); the grid of 0.1 m particles holds a
+pile at another angle, so it has its own tables (:data:`REPOSE_CALIBRATION_BY_SPACING`);
+:func:`friction_for_repose` interpolates them.
 
 Cohesion c [Pa] enters as ``yield_stress = sqrt(2) * c``: in simple shear the Frobenius norm of
 the deviatoric stress is ``sqrt(2) * tau``, and Mohr-Coulomb gives ``tau = c`` at zero pressure.
@@ -24,13 +26,17 @@ import numpy as np
 from wam.errors import InputError
 
 __all__ = [
+    "CALIBRATION_SPACING_M",
+    "FINE_REST_FLOOR_TOLERANCE_DEG",
     "MPM_PRESETS",
     "REPOSE_CALIBRATION",
     "REPOSE_CALIBRATION_BY_COHESION",
+    "REPOSE_CALIBRATION_BY_SPACING",
     "REST_FLOOR_TOLERANCE_DEG",
     "MpmMaterial",
     "friction_for_repose",
     "mpm_material",
+    "repose_calibration",
     "repose_for_friction",
 ]
 
@@ -89,8 +95,69 @@ REPOSE_CALIBRATION_BY_COHESION: dict[float, tuple[tuple[float, float], ...]] = {
 }
 
 
-def _table(cohesion_pa: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    rows = REPOSE_CALIBRATION_BY_COHESION[cohesion_pa]
+# The same protocol at rest at 0.1 m particles (FINE: 0.2 m voxels, 28292 particles), seed 0, 2-core CPU
+# (docs/mpm.md). Cohesionless (dry sand's density): the step from creeping to locked lies between
+# friction 0.6925 (37.7 deg, 0.053 m/s at 8 s) and 0.695 as at 0.2 m, but the finer grid locks the cone
+# 2 degrees steeper (0.69: 37.6 deg, 0.685: 34.2, 0.68: 30.2, 0.66: 26.8, none at rest), so no friction
+# holds a cohesionless pile at rest below 38.9 deg at 0.1 m (FINE_REST_FLOOR_TOLERANCE_DEG).
+FINE_REPOSE_CALIBRATION: tuple[tuple[float, float], ...] = (
+    (0.695, 38.9),
+    (0.700, 39.4),
+    (0.710, 41.8),
+    (0.720, 42.2),
+)
+# Iron-ore fines' 500 Pa at 0.1 m: cohesion holds the finer cone *less* steep than at 0.2 m (0.58: 32.3
+# deg, 37.4 at 0.2 m); every cone at rest within 2.1 s.
+FINE_IRON_ORE_FINES_CALIBRATION: tuple[tuple[float, float], ...] = (
+    (0.540, 25.0),
+    (0.580, 32.3),
+    (0.595, 37.3),
+    (0.600, 38.3),
+    (0.620, 41.4),
+    (0.660, 42.9),
+)
+# Moist sand's 3000 Pa at 0.1 m, at rest from 45 degrees (0.2 m keeps its earlier 50-degree table);
+# every cone at rest within 1.6 s.
+FINE_MOIST_SAND_CALIBRATION: tuple[tuple[float, float], ...] = (
+    (0.076, 32.0),
+    (0.120, 36.1),
+    (0.150, 38.6),
+    (0.200, 41.6),
+)
+# At 0.1 m dry sand (34 deg) takes the lowest friction at rest, 0.695, and stands 4.9 degrees steep.
+FINE_REST_FLOOR_TOLERANCE_DEG = 5.0
+
+# Calibration tables per particle spacing [m], each per cohesion [Pa]: the tables above are measured at
+# 0.2 m (COARSE); at 0.1 m (FINE) the finer grid holds a pile at another angle for the same friction,
+# so its own measured tables replace them there. A spacing without tables (or a cohesion without a
+# table at a spacing) uses the 0.2 m tables, not calibrated there.
+CALIBRATION_SPACING_M = 0.2  # the particle spacing of REPOSE_CALIBRATION_BY_COHESION [m]
+_Table = tuple[tuple[float, float], ...]
+REPOSE_CALIBRATION_BY_SPACING: dict[float, dict[float, _Table]] = {
+    CALIBRATION_SPACING_M: REPOSE_CALIBRATION_BY_COHESION,
+    0.1: {0.0: FINE_REPOSE_CALIBRATION, 500.0: FINE_IRON_ORE_FINES_CALIBRATION,
+          3000.0: FINE_MOIST_SAND_CALIBRATION},
+}
+# How far below a table's lowest angle at rest an angle may be and take that row's friction, per spacing.
+_REST_FLOOR_TOLERANCE_BY_SPACING = {CALIBRATION_SPACING_M: REST_FLOOR_TOLERANCE_DEG,
+                                    0.1: FINE_REST_FLOOR_TOLERANCE_DEG}
+
+
+def repose_calibration(spacing_m: float = CALIBRATION_SPACING_M) -> dict[float, _Table]:
+    """The calibration table per cohesion [Pa] used at particle spacing ``spacing_m`` [m]."""
+    return {**REPOSE_CALIBRATION_BY_COHESION,
+            **REPOSE_CALIBRATION_BY_SPACING.get(round(float(spacing_m), 6), {})}
+
+
+def _table_name(cohesion_pa: float, spacing_m: float) -> str:
+    key = round(float(spacing_m), 6)
+    if key != CALIBRATION_SPACING_M and cohesion_pa in REPOSE_CALIBRATION_BY_SPACING.get(key, {}):
+        return f"REPOSE_CALIBRATION_BY_SPACING[{key:g}][{cohesion_pa:.0f}]"
+    return "REPOSE_CALIBRATION" if cohesion_pa == 0 else f"REPOSE_CALIBRATION_BY_COHESION[{cohesion_pa:.0f}]"
+
+
+def _table(cohesion_pa: float, spacing_m: float) -> tuple[np.ndarray, np.ndarray]:
+    rows = repose_calibration(spacing_m)[cohesion_pa]
     mu = np.array([m for m, _ in rows])
     angle = np.array([a for _, a in rows])
     return mu, angle
@@ -110,35 +177,40 @@ def _bracket(cohesion_pa: float) -> tuple[float, float, float]:
     return lo, hi, 0.0 if hi == lo else (cohesion_pa - lo) / (hi - lo)
 
 
-def _friction_one(repose_angle_deg: float, cohesion_pa: float) -> float:
-    mu, angle = _table(cohesion_pa)
-    if angle[0] - REST_FLOOR_TOLERANCE_DEG <= repose_angle_deg < angle[0]:
+def _friction_one(repose_angle_deg: float, cohesion_pa: float, spacing_m: float) -> float:
+    mu, angle = _table(cohesion_pa, spacing_m)
+    tolerance = _REST_FLOOR_TOLERANCE_BY_SPACING.get(round(float(spacing_m), 6), REST_FLOOR_TOLERANCE_DEG)
+    if angle[0] - tolerance <= repose_angle_deg < angle[0]:
         return float(mu[0])  # no measured friction holds the pile at rest lower (see the tables)
     if not angle[0] <= repose_angle_deg <= angle[-1]:
         raise InputError(
             f"repose angle {repose_angle_deg:.1f} deg is outside the calibrated range "
-            f"{angle[0]:.0f}-{angle[-1]:.0f} deg of wam.datagen.mpm.materials.REPOSE_CALIBRATION"
-            f"{'' if cohesion_pa == 0 else f'_BY_COHESION[{cohesion_pa:.0f}]'}"
+            f"{angle[0]:.0f}-{angle[-1]:.0f} deg of wam.datagen.mpm.materials."
+            f"{_table_name(cohesion_pa, spacing_m)}"
         )
     return float(np.interp(repose_angle_deg, angle, mu))
 
 
-def friction_for_repose(repose_angle_deg: float, *, cohesion_pa: float = 0.0) -> float:
+def friction_for_repose(repose_angle_deg: float, *, cohesion_pa: float = 0.0,
+                        spacing_m: float = CALIBRATION_SPACING_M) -> float:
     """Newton ``friction`` whose settled pile of cohesion ``cohesion_pa`` [Pa] stands at ``repose_angle_deg``.
 
-    Interpolated in the measured table of that cohesion; between two calibrated cohesions the two
-    tables' frictions are interpolated linearly in cohesion (not measured).
+    Interpolated in the measured table of that cohesion at particle spacing ``spacing_m`` [m]
+    (:data:`REPOSE_CALIBRATION_BY_SPACING`); between two calibrated cohesions the two tables'
+    frictions are interpolated linearly in cohesion (not measured).
     """
     lo, hi, w = _bracket(float(cohesion_pa))
-    f_lo = _friction_one(repose_angle_deg, lo)
-    return f_lo if w == 0.0 else (1.0 - w) * f_lo + w * _friction_one(repose_angle_deg, hi)
+    f_lo = _friction_one(repose_angle_deg, lo, spacing_m)
+    return f_lo if w == 0.0 else (1.0 - w) * f_lo + w * _friction_one(repose_angle_deg, hi, spacing_m)
 
 
-def repose_for_friction(friction: float, *, cohesion_pa: float = 0.0) -> float:
-    """Settled repose angle [deg] the calibration tables predict for a Newton ``friction`` and cohesion."""
+def repose_for_friction(friction: float, *, cohesion_pa: float = 0.0,
+                        spacing_m: float = CALIBRATION_SPACING_M) -> float:
+    """Settled repose angle [deg] the calibration tables predict for a Newton ``friction``, cohesion
+    [Pa] and particle spacing [m]."""
     lo, hi, w = _bracket(float(cohesion_pa))
-    a_lo = float(np.interp(friction, *_table(lo)))
-    return a_lo if w == 0.0 else (1.0 - w) * a_lo + w * float(np.interp(friction, *_table(hi)))
+    a_lo = float(np.interp(friction, *_table(lo, spacing_m)))
+    return a_lo if w == 0.0 else (1.0 - w) * a_lo + w * float(np.interp(friction, *_table(hi, spacing_m)))
 
 
 @dataclass(frozen=True)
@@ -213,8 +285,10 @@ class MpmMaterial:
             "hardening": float(self.hardening),
         }
 
-    def with_repose(self, repose_angle_deg: float) -> MpmMaterial:
-        mu = friction_for_repose(repose_angle_deg, cohesion_pa=self.cohesion_pa)
+    def with_repose(self, repose_angle_deg: float, *,
+                    spacing_m: float = CALIBRATION_SPACING_M) -> MpmMaterial:
+        """This material calibrated to ``repose_angle_deg`` at particle spacing ``spacing_m`` [m]."""
+        mu = friction_for_repose(repose_angle_deg, cohesion_pa=self.cohesion_pa, spacing_m=spacing_m)
         return replace(self, repose_angle_deg=repose_angle_deg, friction=mu)
 
     def to_dict(self) -> dict[str, Any]:
@@ -240,11 +314,15 @@ def _from_minslope() -> dict[str, MpmMaterial]:
 MPM_PRESETS: dict[str, MpmMaterial] = _from_minslope()
 
 
-def mpm_material(material: Any, *, repose_angle_deg: float | None = None) -> MpmMaterial:
+def mpm_material(material: Any, *, repose_angle_deg: float | None = None,
+                 spacing_m: float | None = None) -> MpmMaterial:
     """An :class:`MpmMaterial` from a preset name, an ``MpmMaterial``, or any wam material object.
 
-    A wam material (MinSlope's ``MATERIALS`` entries) is read by attribute: bulk density,
-    repose angle (falling back to the internal friction angle), cohesion, packing fraction.
+    With ``spacing_m`` [m], a preset or wam material takes the friction calibrated at that particle
+    spacing (:data:`REPOSE_CALIBRATION_BY_SPACING`; the presets' own frictions are the 0.2 m ones); an
+    ``MpmMaterial`` keeps its friction unless ``repose_angle_deg`` is given. A wam material
+    (MinSlope's ``MATERIALS`` entries) is read by attribute: bulk density, repose angle (falling back
+    to the internal friction angle), cohesion, packing fraction.
     """
     if isinstance(material, MpmMaterial):
         out = material
@@ -273,6 +351,7 @@ def mpm_material(material: Any, *, repose_angle_deg: float | None = None) -> Mpm
         packing = pick("packing_fraction", default=0.6)
         out = MpmMaterial(str(name), density, packing, repose,
                           friction_for_repose(repose, cohesion_pa=cohesion), cohesion)
-    if repose_angle_deg is not None:
-        out = out.with_repose(repose_angle_deg)
+    if repose_angle_deg is not None or (spacing_m is not None and not isinstance(material, MpmMaterial)):
+        out = out.with_repose(out.repose_angle_deg if repose_angle_deg is None else repose_angle_deg,
+                              spacing_m=CALIBRATION_SPACING_M if spacing_m is None else spacing_m)
     return out
