@@ -250,6 +250,29 @@ def test_settled_pile_slope_within_3_degrees_of_its_material(name):
         assert abs(m.angle_deg - target) <= 3.0, m
 
 
+# At 0.1 m no friction holds a cohesionless cone at rest below 38.9 deg: dry sand stands 4.9 deg steep.
+_NO_FINE_DRY_SAND = pytest.mark.xfail(reason="no friction holds dry sand at rest within 3 degrees at 0.1 m "
+                                      "(docs/mpm.md)", strict=False)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [pytest.param(n, marks=_NO_FINE_DRY_SAND) if n == "dry_sand" else n
+                                  for n in MATERIALS])
+def test_fine_settled_pile_slope_within_3_degrees_of_its_material(name):
+    """At 0.1 m particles (FINE, the GPU store) each preset as the generator uses it there (the 0.1 m
+    friction) comes to rest within 3 degrees of its material's angle, on a cone of a seed the 0.1 m
+    tables were not measured on."""
+    from wam.datagen.mpm.calibrate import measure_repose_angle
+    from wam.datagen.mpm.settings import FINE
+
+    mat = mpm_material(name, spacing_m=FINE.spacing_m)
+    m = measure_repose_angle(mat, settings=FINE, seed=12)
+    print(f"{name} at 0.1 m, seed 12: friction {mat.friction:.4f} -> {m.angle_deg:.1f} deg "
+          f"(material {mat.repose_angle_deg:.0f}), at rest {m.at_rest} after {m.settle_time_s:.1f} s")
+    assert m.at_rest, m
+    assert abs(m.angle_deg - mat.repose_angle_deg) <= 3.0, m
+
+
 @pytest.mark.slow
 def test_full_face_cut_loads_a_plausible_fraction_of_capacity(bench_face):
     """The longest, deepest cut into a 3 m face sweeps more than the rated capacity: along the MPM
