@@ -1,7 +1,7 @@
 """Stores on S3 from the command line: generate to, validate and train from an S3-compatible server.
 
-The server is moto's (``moto_server``, from the ``remote`` extra) on a free loopback port; the S3
-client is s3fs, pointed at it by ``AWS_ENDPOINT_URL``.
+The server is moto's (``moto_server``; ``pip install 'wam[remote]' 'moto[server]'``) on a free
+loopback port; the S3 client is s3fs, pointed at it by ``AWS_ENDPOINT_URL``.
 """
 
 from __future__ import annotations
