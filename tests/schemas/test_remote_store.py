@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import sys
 import uuid
 
 import numpy as np
 import pytest
 
-from wam.errors import StoreError
+from wam.errors import InputError, StoreError
 from wam.schemas.sample import ARRAYS
 from wam.schemas.store import SampleStore, StoreWriter, publish_store
 from wam.schemas.synthetic import write_synthetic_store
@@ -91,3 +92,11 @@ def test_the_command_line_writes_a_url_through_a_stage_and_checks_a_url(tmp_path
     assert main(["generate", "minslope", "--out", "nosuchscheme://b/x.zarr", "--episodes", "1", "-q"]) == 1
     assert "nosuchscheme://b/x.zarr" in capsys.readouterr().err
     assert not (tmp_path / "stage" / "nosuchscheme").exists()
+
+
+def test_an_s3_url_without_s3fs_says_which_extra_installs_it(monkeypatch):
+    monkeypatch.setitem(sys.modules, "s3fs", None)  # an import of s3fs now fails, as where it is absent
+    # and fsspec forgets a class an earlier test loaded
+    monkeypatch.delitem(sys.modules["fsspec.registry"]._registry, "s3", raising=False)
+    with pytest.raises(InputError, match=r"s3://bucket/s\.zarr: .*pip install 'wam\[remote\]'"):
+        SampleStore.open("s3://bucket/s.zarr")

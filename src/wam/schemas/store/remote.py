@@ -39,7 +39,11 @@ def _filesystem(url: str, storage_options: Mapping[str, Any] | None):
 
     try:
         return fsspec.core.url_to_fs(url, **dict(storage_options or {}))
-    except (ImportError, ValueError) as err:
+    except ImportError as err:
+        # fsspec names the missing package (s3fs, gcsfs, ...); wam's `remote` extra installs s3fs
+        raise InputError(f"{url}: this URL's filesystem needs a package that is not installed "
+                         f"(pip install 'wam[remote]' for s3://; {err})") from None
+    except ValueError as err:
         raise InputError(f"{url}: cannot open the filesystem of this URL ({err})") from None
 
 
