@@ -84,6 +84,11 @@ def test_resume_skips_complete_folders_and_committed_episodes(episode, tmp_path)
     again = generate_chrono_style(out, **kw)
     assert again["simulated_episodes"] == 0 and again["scoops_stored"] == 0
     assert len(SampleStore.open(store)) == 1
+    frames = tmp_path / "frames_of_a_stored_episode"
+    shutil.move(out / "episode_000000", frames)  # converted frames deleted: the store's episode stands
+    gone = generate_chrono_style(out, **kw)
+    assert gone["simulated_episodes"] == 0 and gone["scoops_stored"] == 0
+    shutil.move(frames, out / "episode_000000")
     convert_chrono(out, out=tmp_path / "direct", profile=out / "profile.yaml")
     a, b = _arrays(store), _arrays(tmp_path / "direct")
     for key in KEYS:

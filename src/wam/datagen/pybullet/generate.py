@@ -4,7 +4,9 @@ One process per episode simulates it and writes its run folder ``<out>/episode_N
 hidden sibling and renamed into place, so a folder exists only complete); with ``store`` the parent
 converts each finished folder with :mod:`wam.adapters.chrono` and appends it in episode order
 as folders complete, so the bytes do not depend on ``workers``. A killed
-run resumes: complete folders are not simulated again, committed episodes not converted again.
+run resumes: complete folders are not simulated again, committed episodes not converted again, and an
+episode the store holds is not simulated again even when its folders are gone (frames take ~15 MB a
+scoop in gpu-csv; they may be deleted once converted).
 Episodes, splits (pile-geometry disjoint) and materials are those of the MPM domain
 (:func:`wam.datagen.particle_piles.episode_specs`).
 """
@@ -98,8 +100,6 @@ def generate_chrono_style(out: str | Path | Sequence[str | Path], *, formats: st
         o.mkdir(parents=True, exist_ok=True)
         (o / PROFILE_NAME).write_text(yaml.safe_dump(run_profile(config, fmt), sort_keys=False))
     specs: list[EpisodeSpec] = episode_specs(episodes, seed=seed)
-    todo = [s for s in specs if not all(_folder(o, s.episode).exists() for o in outs)]
-    jobs = [(s, scoops, config, formats, [_folder(o, s.episode) for o in outs]) for s in todo]
     writer = None
     profile = load_profile(outs[0] / PROFILE_NAME)
     if store is not None:
@@ -110,6 +110,9 @@ def generate_chrono_style(out: str | Path | Sequence[str | Path], *, formats: st
         writer = store_writer(Path(store), profile, provenance=prov)
     # Episodes are converted in id order as their folders complete (any worker order, same bytes).
     done = set() if writer is None else writer.committed_episodes
+    todo = [s for s in specs
+            if s.episode not in done and not all(_folder(o, s.episode).exists() for o in outs)]
+    jobs = [(s, scoops, config, formats, [_folder(o, s.episode) for o in outs]) for s in todo]
     order = [] if writer is None else [s.episode for s in specs if s.episode not in done]
     ready = {s.episode for s in specs} - {s.episode for s in todo}
     t0 = time.perf_counter()
