@@ -198,3 +198,29 @@ def test_the_cli_releases_a_run_and_a_store_into_one_folder(released, module_sto
     assert set(read_manifest(str(out))) == {"wm", "samples"}
     assert main(["release", str(run), "--name", "Bad/Name", "--out", str(out)]) == 1
     assert "artefact name 'Bad/Name'" in capsys.readouterr().err
+
+
+
+def test_a_released_model_evaluates_by_name_and_its_fetched_copy_stays_as_released(
+        released, module_store, tmp_path, monkeypatch, capsys):
+    import shutil
+
+    run, _, _ = released
+    # The run as released from a machine whose training store this one does not have.
+    elsewhere = tmp_path / "elsewhere"
+    shutil.copytree(run, elsewhere)
+    config = json.loads((elsewhere / "config.json").read_text())
+    config["config"]["data"] = str(tmp_path / "not-here.zarr")
+    (elsewhere / "config.json").write_text(json.dumps(config))
+    release_world_model(elsewhere, name="tiny-unet", out=tmp_path / "release", data=module_store.path)
+    folder = fetch_artefact("tiny-unet", source=str(tmp_path / "release"))
+    files = sorted(p.name for p in folder.iterdir())
+    monkeypatch.chdir(tmp_path)
+    assert main(["evaluate", "tiny-unet", "--device", "cpu", "-q"]) == 1
+    assert "tiny-unet: a released model; the store it was trained on" in capsys.readouterr().err
+    assert main(["evaluate", "tiny-unet", "--data", str(module_store.path), "--device", "cpu", "-q"]) == 0
+    got = json.loads((tmp_path / "tiny-unet-metrics_test.json").read_text())
+    want = json.loads((run / "metrics_test.json").read_text())
+    assert got["terrain_mae_m"] == pytest.approx(want["terrain_mae_m"], rel=1e-5)
+    assert sorted(p.name for p in folder.iterdir()) == files
+    assert fetch_artefact("tiny-unet", source=str(tmp_path / "release")) == folder  # still intact

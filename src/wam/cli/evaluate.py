@@ -14,12 +14,14 @@ HELP = "evaluate a trained run on a store split (metrics JSON; --latency also ti
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("run_dir", metavar="RUN", help="run folder written by `wam train`")
+    parser.add_argument("run_dir", metavar="RUN",
+                        help="run folder written by `wam train`, or a released model's name (`wam fetch`)")
     parser.add_argument("--data", default=None, help="store (default: the one the run was trained on)")
     parser.add_argument("--split", default="test", choices=("test", "val", "train"), help="split to evaluate")
     options.add_device(parser)
     parser.add_argument("--batch-size", type=options.count(1), default=256, help="samples per forward pass")
-    parser.add_argument("--out", default=None, help="JSON path (default RUN/metrics_<split>.json)")
+    parser.add_argument("--out", default=None, help="JSON path (default RUN/metrics_<split>.json; for a "
+                        "released model ./NAME-metrics_<split>.json, its fetched copy stays as released)")
     parser.add_argument("--latency", action=argparse.BooleanOptionalAction, default=False,
                         help="also time batch-1 and batch-5 forwards (the tables' latency columns; on a CPU "
                         "this takes longer than the metrics); off by default")
@@ -32,29 +34,40 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from wam.errors import InputError
+    from wam.release.fetch import resolve_artefact
     from wam.schemas.validate import check_store
     from wam.train.checkpoint import check_run_folder
     from wam.train.config import TrainConfig
     from wam.train.evaluate import evaluate_run, metrics_path
 
-    run = check_run_folder(args.run_dir)  # before its config is read for the store's path
+    run = check_run_folder(resolve_artefact(args.run_dir))  # before its config is read for the store's path
+    released = run != Path(args.run_dir)
+    data = args.data or TrainConfig.load(run / "config.json")[0].data
+    if released and args.data is None and "://" not in data and not Path(data).exists():
+        raise InputError(f"{args.run_dir}: a released model; the store it was trained on ({data}) is not "
+                         "on this machine: name a store with --data")
+    out = args.out or (Path(f"{args.run_dir}-metrics_{args.split}.json") if released
+                       else metrics_path(run, args.split))
     if not args.skip_checks:
-        check_store(args.data or TrainConfig.load(run / "config.json")[0].data, for_training=False)
+        check_store(data, for_training=False)
 
-    record = evaluate_run(args.run_dir, data=args.data, split=args.split, device=args.device,
-                          batch_size=args.batch_size, out=args.out, latency=args.latency)
+    record = evaluate_run(run, data=data, split=args.split, device=args.device,
+                          batch_size=args.batch_size, out=out, latency=args.latency)
     say = (lambda _s: None) if args.quiet else print
     keys = ("model", "inputs", "domain", "split", "split_n", "terrain_mae_m", "changed_mae_m", "changed_iou",
             "volume_mae_m3", "latency_b1_ms", "latency_b5_ms", "device")
     say(json.dumps({k: record.get(k) for k in keys}, indent=2))
-    say(f"wrote {args.out or metrics_path(args.run_dir, args.split)}")
+    say(f"wrote {out}")
     if args.png:
         from wam.schemas.store import SampleStore
         from wam.train.device import get_device
         from wam.train.picture import draw_predictions
 
-        store = SampleStore.open(args.data or record["store"])
-        drawn = draw_predictions(args.run_dir, store, args.split, args.png, samples=args.samples,
+        store = SampleStore.open(data)
+        drawn = draw_predictions(run, store, args.split, args.png, samples=args.samples,
                                  device=get_device(args.device))
         say(f"wrote {args.png} (samples {drawn})")
     return 0
