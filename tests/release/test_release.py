@@ -224,3 +224,42 @@ def test_a_released_model_evaluates_by_name_and_its_fetched_copy_stays_as_releas
     assert got["terrain_mae_m"] == pytest.approx(want["terrain_mae_m"], rel=1e-5)
     assert sorted(p.name for p in folder.iterdir()) == files
     assert fetch_artefact("tiny-unet", source=str(tmp_path / "release")) == folder  # still intact
+
+
+@pytest.fixture
+def http_release(released, tmp_path):
+    """The release folder served over HTTP on loopback, as from a web server or a CDN."""
+    import functools
+    import shutil
+    import threading
+    from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
+
+    pytest.importorskip("aiohttp")  # fsspec's http filesystem
+    root = tmp_path / "site"
+    shutil.copytree(released[1], root)
+
+    class Quiet(SimpleHTTPRequestHandler):
+        def log_message(self, *args):
+            pass
+
+    server = ThreadingHTTPServer(("127.0.0.1", 0), functools.partial(Quiet, directory=str(root)))
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    yield f"http://127.0.0.1:{server.server_address[1]}", root
+    server.shutdown()
+    server.server_close()
+
+
+def test_a_release_on_a_web_server_fetches_like_the_folder(released, http_release, module_store):
+    run, _, _ = released
+    url, root = http_release
+    folder = fetch_artefact("tiny-unet", source=url)
+    for rec in json.loads((folder / ENTRY).read_text())["files"]:
+        assert _sha256(folder / rec["path"]) == _sha256(root / "tiny-unet" / rec["path"]) == rec["sha256"]
+    want = WorldModel.load(run).predict(_inputs(module_store))
+    got = WorldModel.load("tiny-unet").predict(_inputs(module_store))
+    np.testing.assert_array_equal(got[0], want[0])
+    (root / "tiny-unet" / "norm.json").unlink()  # a release published in part
+    with pytest.raises(ArtefactError, match=r"tiny-unet: norm\.json is missing at http://127\.0\.0\.1:\d+; "
+                                            r"the release there is incomplete"):
+        fetch_artefact("tiny-unet", source=url, force=True)
+    assert WorldModel.load("tiny-unet").predict(_inputs(module_store))[1].shape == want[1].shape  # kept

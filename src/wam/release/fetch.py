@@ -1,7 +1,7 @@
 """``wam fetch``: copy a released artefact from a release folder at any fsspec URL into the local cache.
 
 The source is ``source`` (``wam fetch --from``), else the ``WAM_ARTEFACTS_URL`` environment variable: a
-local folder, ``file://``, ``https://`` (needs ``aiohttp``), ``s3://`` (``s3fs``), ``hf://``
+local folder, ``file://``, ``https://`` (aiohttp, in the train extra), ``s3://`` (``s3fs``), ``hf://``
 (``huggingface_hub``) or any other URL fsspec opens. The cache is ``cache``, else ``WAM_CACHE``, else
 ``~/.cache/wam``; an artefact lands in ``<cache>/artefacts/<name>/``. Every file is checked against the
 manifest's size and SHA-256 while it is copied; the copy is built in a hidden sibling folder and renamed
