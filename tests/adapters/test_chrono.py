@@ -254,3 +254,25 @@ def test_cli_prints_the_error_on_one_line(runs, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert code != 0 and "frame gap" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "s").exists()
+
+
+def test_a_tilt_during_the_cut_is_cut_and_the_curl_is_the_spell_that_turns_most():
+    from wam.adapters.chrono.events import label_phases
+    from wam.geometry.trajectory import PHASE_APPROACH, PHASE_CURL, PHASE_CUT, PHASE_LIFT
+
+    profile = load_profile()
+    t = np.arange(60) * 0.1
+    lip = np.zeros((60, 3))
+    lip[:, 0] = np.minimum(t, 3.0)  # drives in, then stands while it curls and lifts
+    lip[10:, 2] = -0.3  # under the flat surface (z = 0) from frame 10: the cut
+    pitch = np.zeros(60)
+    pitch[20:22] = -math.radians(2.0)  # a small nose-up wobble in the cut, and back
+    curl = np.linspace(0.0, -math.radians(50.0), 16)
+    pitch[30:46] = curl
+    pitch[46:] = curl[-1]
+    lip[46:, 2] = -0.3 + 0.15 * (t[46:] - t[45]) * 10  # the lift
+    phase, reason = label_phases(lip, pitch, t, lambda xy: np.zeros(len(xy)), profile)
+    assert reason == "" and phase is not None
+    assert (phase[:10] == PHASE_APPROACH).all()
+    assert (phase[10:30] == PHASE_CUT).all()  # the wobble stays in the cut
+    assert (phase[30:45] == PHASE_CURL).all() and (phase[47:] == PHASE_LIFT).all()

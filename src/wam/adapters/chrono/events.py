@@ -5,8 +5,9 @@ makes one scoop: the longest stretch of continuous motion (moves of more than ``
 two frames are relocations, not motion). The last frame of the spell before is the pre-scoop frame,
 the last frame of the spell after the post-scoop frame. Within the stretch: *approach* until the lip
 first goes ``cut_depth_m`` under the pre-scoop surface, *cut* until the bucket curls (nose up faster
-than ``curl_rate``), *curl* while it does, *lift* after; the stretch ends the scoop, and its last
-frame is where the load is counted. A stretch missing a stage is skipped with the stage it lacks.
+than ``curl_rate``; of several such spells, the one that turns it most), *curl* while it does, *lift*
+after; the stretch ends the scoop, and its last frame is where the load is counted. A stretch missing
+a stage is skipped with the stage it lacks.
 """
 
 from __future__ import annotations
@@ -88,13 +89,12 @@ def label_phases(lip_xyz: np.ndarray, pitch_rad: np.ndarray, t_s: np.ndarray,
     curling = np.flatnonzero(-rate[c0:] > profile.curl_rate_radps) + c0
     if not curling.size:
         return None, "no curl: the bucket never tilts nose up after the cut"
-    k0 = int(curling[0])
-    # The curl lasts while the nose-up rate holds (one slow frame inside it does not end it).
-    k1 = k0
-    for k in curling[1:]:
-        if k - k1 > 2:
-            break
-        k1 = int(k)
+    # A curl lasts while the nose-up rate holds (one slow frame inside it does not end it). The
+    # bucket may also tilt a little during the cut (an attack-angle correction, a wobble): the curl
+    # is the spell that turns it most, and what comes before it is cut.
+    spells = np.split(curling, np.flatnonzero(np.diff(curling) > 2) + 1)
+    k0, k1 = max(((int(sp[0]), int(sp[-1])) for sp in spells),
+                 key=lambda k: pitch_rad[k[0]] - pitch_rad[k[1]])
     curl = pitch_rad[k0] - pitch_rad[k1]
     if curl < profile.min_curl_rad:
         return None, f"no curl: the bucket tilts {np.degrees(curl):.1f} deg, less than the profile's minimum"
