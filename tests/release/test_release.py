@@ -263,3 +263,12 @@ def test_a_release_on_a_web_server_fetches_like_the_folder(released, http_releas
                                             r"the release there is incomplete"):
         fetch_artefact("tiny-unet", source=url, force=True)
     assert WorldModel.load("tiny-unet").predict(_inputs(module_store))[1].shape == want[1].shape  # kept
+
+
+def test_an_s3_source_without_s3fs_says_which_extra_installs_it(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "s3fs", None)  # an import of s3fs now fails, as where it is absent
+    monkeypatch.delitem(sys.modules["fsspec.registry"]._registry, "s3", raising=False)
+    with pytest.raises(ArtefactError, match=r"s3://bucket/release: .*pip install 'wam\[remote\]'"):
+        fetch_artefact("tiny-unet", source="s3://bucket/release")

@@ -15,6 +15,7 @@ the cache, so ``WorldModel.load("minslope-dignet-l")``, ``ProposalModel.load("mi
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import shutil
@@ -64,15 +65,14 @@ def artefact_source(source: str | None = None, *, name: str = "artefacts") -> st
 
 
 def _filesystem(source: str):
+    if importlib.util.find_spec("fsspec") is None:
+        raise ArtefactError(f"{source}: fetching artefacts needs fsspec (pip install 'wam[train]')")
+    from wam.schemas.store.remote import url_filesystem
+
     try:
-        import fsspec
-    except ImportError:
-        raise ArtefactError(f"{source}: fetching artefacts needs fsspec (pip install 'wam[train]')") from None
-    url = source if "://" in source else os.path.abspath(os.path.expanduser(source))
-    try:
-        fs, root = fsspec.core.url_to_fs(url)
-    except (ImportError, ValueError) as err:  # an unknown protocol, or its package is not installed
-        raise ArtefactError(f"{source}: cannot open this URL ({err})") from None
+        fs, root = url_filesystem(source if "://" in source else os.path.abspath(os.path.expanduser(source)))
+    except InputError as err:  # an unknown scheme, or its package is not installed
+        raise ArtefactError(str(err)) from None
     return fs, root.rstrip("/")
 
 

@@ -26,7 +26,8 @@ import zarr
 
 from wam.errors import InputError, StoreError
 
-__all__ = ["is_url", "local_copy", "open_url_group", "publish_store", "stage_path", "staged_output"]
+__all__ = ["is_url", "local_copy", "open_url_group", "publish_store", "stage_path", "staged_output",
+           "url_filesystem"]
 
 
 def is_url(path: str | os.PathLike) -> bool:
@@ -34,7 +35,8 @@ def is_url(path: str | os.PathLike) -> bool:
     return isinstance(path, str) and "://" in path
 
 
-def _filesystem(url: str, storage_options: Mapping[str, Any] | None):
+def url_filesystem(url: str, storage_options: Mapping[str, Any] | None = None):
+    """``(filesystem, path)`` of an fsspec URL; an unknown scheme or a missing package is one InputError."""
     import fsspec
 
     try:
@@ -52,7 +54,7 @@ def open_url_group(url: str, *, storage_options: Mapping[str, Any] | None = None
     """The store's group at ``url`` (read-only, consolidated metadata) and a test of a key's presence."""
     from zarr.storage import FsspecStore
 
-    fs, root = _filesystem(url, storage_options)
+    fs, root = url_filesystem(url, storage_options)
     root = root.rstrip("/")
     if not fs.exists(f"{root}/zarr.json"):
         raise StoreError(f"{url}: zarr.json is missing; not a zarr store")
@@ -76,7 +78,7 @@ def publish_store(path: str | os.PathLike, url: str, *,
 
     path = Path(path)
     SampleStore.open(path)  # a committed, readable store, or a one-line error naming it
-    fs, root = _filesystem(url, storage_options)
+    fs, root = url_filesystem(url, storage_options)
     root = root.rstrip("/")
     with WriterLock(path):
         files = sorted(f for f in path.rglob("*") if f.is_file()
@@ -114,7 +116,7 @@ def staged_output(out: str | os.PathLike, *,
         yield Path(out)
         return
     url = str(out)
-    _filesystem(url, storage_options)  # an unknown scheme or a missing package fails before any work
+    url_filesystem(url, storage_options)  # an unknown scheme or a missing package fails before any work
     stage = stage_path(url)
     stage.parent.mkdir(parents=True, exist_ok=True)
     yield stage
@@ -124,7 +126,7 @@ def staged_output(out: str | os.PathLike, *,
 @contextmanager
 def local_copy(url: str, *, storage_options: Mapping[str, Any] | None = None) -> Iterator[Path]:
     """The store at ``url`` downloaded into a temporary directory, removed after the block."""
-    fs, root = _filesystem(url, storage_options)
+    fs, root = url_filesystem(url, storage_options)
     root = root.rstrip("/")
     if not fs.exists(f"{root}/zarr.json"):
         raise StoreError(f"{url}: zarr.json is missing; not a zarr store")
