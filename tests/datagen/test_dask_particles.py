@@ -16,6 +16,26 @@ def _files(root: Path) -> dict[str, bytes]:
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
 
+def _differing_samples(a: Path, b: Path) -> dict[str, list[int]]:
+    """Per data array of two stores, the samples where they differ (a failure that says where)."""
+    import numpy as np
+
+    from wam.schemas.store import SampleStore
+    from wam.schemas.store.integrity import arrays_of_version
+
+    sa, sb = SampleStore.open(a), SampleStore.open(b)
+    out = {}
+    for name in arrays_of_version(sa.schema_version):
+        x, y = sa.read(name), sb.read(name)
+        if x.shape != y.shape:
+            out[name] = [-1]
+            continue
+        same = [np.array_equal(x[i], y[i], equal_nan=x.dtype.kind == "f") for i in range(len(x))]
+        if not all(same):
+            out[name] = [i for i, ok in enumerate(same) if not ok]
+    return out
+
+
 def _worker_name(_task) -> str:
     from distributed import get_worker
 
@@ -69,6 +89,7 @@ def test_dem_batches_on_a_local_cluster_write_the_local_store_byte_for_byte(tmp_
     assert here["particles_per_pile"] == dask["particles_per_pile"]
     assert validate_store(tmp_path / "dask.zarr") == []
     assert SampleStore.open(tmp_path / "dask.zarr").read("episode").tolist() == [0, 1]
+    assert _differing_samples(tmp_path / "here.zarr", tmp_path / "dask.zarr") == {}
     assert _files(tmp_path / "here.zarr") == _files(tmp_path / "dask.zarr")
 
 
