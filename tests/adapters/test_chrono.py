@@ -152,14 +152,14 @@ def test_clump_file_with_one_sphere_templates_reads_like_spheres(runs, tmp_path)
 
 def test_labels_close_with_the_maps_and_the_air_pass_is_reported(runs, tmp_path):
     root, removed = runs
-    # The bed is a cubic lattice (solid fraction pi / 6): with that packing fraction the loaded bulk
-    # volume is the volume the cut took out of the top surface.
-    prof = _profile(tmp_path / "p.yaml", packing_fraction=math.pi / 6)
+    # Bank-volume maps (the default) hold the measure the load is counted in, so they close on it at
+    # any packing fraction: 0.6 here, though the bed is a cubic lattice of solid fraction pi / 6.
+    prof = _profile(tmp_path / "p.yaml", packing_fraction=0.6)
     report = convert_chrono(root / "gpu-csv", out=tmp_path / "s", profile=prof,
                             report_path=tmp_path / "r.json")
     a = _arrays(tmp_path / "s")
     volume = float(a["volume"][0])
-    assert volume == pytest.approx(removed * (2 * R) ** 3, rel=1e-5)
+    assert volume == pytest.approx(removed * 4.0 / 3.0 * math.pi * R**3 / 0.6, rel=1e-5)
     drop = -float(np.nansum(a["delta_h"][0])) * 0.2 * 0.2
     assert drop == pytest.approx(volume, rel=0.02)
     assert int(a["valid"][0].sum()) > 0.5 * a["valid"][0].size
@@ -167,6 +167,29 @@ def test_labels_close_with_the_maps_and_the_air_pass_is_reported(runs, tmp_path)
     assert skip.reason.startswith("no cut")
     saved = json.loads((tmp_path / "r.json").read_text())
     assert saved["converted"] == 1 and saved["skipped"] == 1 and saved["scoops"][1]["reason"] == skip.reason
+
+
+def test_top_surface_maps_drop_by_the_bed_volume_the_cut_took(runs, tmp_path):
+    root, removed = runs
+    # The top surface sees the lattice's own bulk volume, (2 r)^3 a sphere, whatever the profile's
+    # packing fraction: it closes on the load only at the bed's packing (pi / 6), not at 0.6.
+    for phi in (math.pi / 6, 0.6):
+        prof = _profile(tmp_path / f"top{phi:.3f}.yaml", packing_fraction=phi, heightmap__surface="top")
+        convert_chrono(root / "gpu-csv", out=tmp_path / f"top{phi:.3f}", profile=prof)
+        a = _arrays(tmp_path / f"top{phi:.3f}")
+        drop = -float(np.nansum(a["delta_h"][0])) * 0.2 * 0.2
+        assert drop == pytest.approx(removed * (2 * R) ** 3, rel=0.02)
+        assert float(a["volume"][0]) == pytest.approx(removed * 4.0 / 3.0 * math.pi * R**3 / phi, rel=1e-5)
+        assert np.nanmax(a["height"][0]) == pytest.approx(1.2, abs=1e-6)  # the lattice's top, z + r
+
+
+def test_an_unknown_map_surface_is_one_clear_error(runs, tmp_path):
+    root, _ = runs
+    prof = _profile(tmp_path / "p.yaml", heightmap__surface="lidar")
+    expected = r"heightmap.surface: unknown value 'lidar' \(one of bank_volume, top\)"
+    with pytest.raises(InputError, match=expected):
+        convert_chrono(root / "gpu-csv", out=tmp_path / "s", profile=prof)
+    assert not (tmp_path / "s").exists()
 
 
 def test_centimetres_and_y_up_read_like_metres_and_z_up(runs, tmp_path):

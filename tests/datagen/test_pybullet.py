@@ -62,13 +62,13 @@ def test_converted_labels_match_the_simulation_and_close_with_the_maps(episode, 
     assert a["volume"][0] > 0.0
     np.testing.assert_allclose(a["action"][0], meta["actions"][0])
     assert a["split"][0] == {"train": 0, "val": 1, "test": 2}[meta["split"]]
-    # The cut lowers the mapped surface where the bucket dug. How closely the drop matches the load
-    # depends on the bed's loosening and on spheres pushed aside (cells beside the cut may rise);
-    # docs/chrono.md gives the closure measured at the default 0.18 m spheres (this test's 0.3 m
-    # spheres are too coarse for a figure).
+    # The maps hold the spheres' bank volume, the load's measure: the map drop is the load, less
+    # nothing but spheres that left the ROI (the bed the bucket loosens or pushes aside stays counted).
     dug = a["dig_depth"][0] > 0
     assert dug.any()
     assert float(np.nansum(a["delta_h"][0][dug])) < 0.0
+    drop = -float(np.nansum(a["delta_h"][0])) * 0.2 * 0.2
+    assert drop == pytest.approx(float(a["volume"][0]), rel=0.03)
 
 
 def test_resume_skips_complete_folders_and_committed_episodes(episode, tmp_path):

@@ -281,6 +281,21 @@ def test_a_skipped_episode_does_not_hold_back_the_ones_after_it(tmp_path):
         np.testing.assert_array_equal(a.read(name), b.read(name), err_msg=name)
 
 
+def test_a_refused_resume_names_the_config_settings_that_differ(tmp_path):
+    path = tmp_path / "s.zarr"
+    config = {"profile": {"heightmap": {"surface": "top", "resolution_m": 0.2}, "radius": 0.18}, "scoops": 4}
+    kw = dict(domain="synthetic", roi_cells=R, bucket_capacity_m3=6.0, tau_h_m=0.02)
+    with StoreWriter(path, provenance={"config": config}, **kw):
+        pass
+    changed = {"profile": {"heightmap": {"surface": "bank_volume", "resolution_m": 0.2}, "radius": 0.18},
+               "scoops": 5}
+    expected = (r"cannot resume: provenance config differs from the store's \("
+                r"config.profile.heightmap.surface: 'top' in the store, 'bank_volume' requested; "
+                r"config.scoops: 4 in the store, 5 requested\)$")
+    with pytest.raises(StoreError, match=expected):
+        StoreWriter(path, provenance={"config": changed}, **kw)
+
+
 def _files(p):
     return {
         str(f.relative_to(p)): f.read_bytes()

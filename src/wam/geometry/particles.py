@@ -14,8 +14,9 @@ __all__ = ["bank_volume_map", "loaded_mask", "loaded_volume_m3"]
 
 
 def bank_volume_map(points: np.ndarray, radii_m: np.ndarray | float, grid_spec: GridSpec | HeightGrid, *,
-                    packing_fraction: float) -> HeightGrid:
-    """Bank-volume heights of spheres on a grid (empty cells are ground) [m].
+                    packing_fraction: float, empty_is_ground: bool = True) -> HeightGrid:
+    """Bank-volume heights of spheres on a grid [m]; a cell no sphere reaches is ground (0), or NaN with
+    ``empty_is_ground=False``.
 
     Each sphere stands for the cube it fills in a bed of ``packing_fraction``: its solid volume over
     the packing fraction, shared among the cells under that cube's plan square (side
@@ -30,7 +31,7 @@ def bank_volume_map(points: np.ndarray, radii_m: np.ndarray | float, grid_spec: 
         raise InputError(f"bank_volume_map: packing_fraction must be in (0, 1], got {packing_fraction}")
     solid = 4.0 / 3.0 * np.pi * r**3
     return rasterize_mass(pts, grid_spec, particle_volume_m3=solid, packing_fraction=packing_fraction,
-                          footprint_m=np.cbrt(solid / packing_fraction), empty_is_ground=True)
+                          footprint_m=np.cbrt(solid / packing_fraction), empty_is_ground=empty_is_ground)
 
 
 def loaded_mask(points: np.ndarray, bucket: Bucket, pose: BucketPose) -> np.ndarray:

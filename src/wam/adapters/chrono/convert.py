@@ -1,8 +1,9 @@
 """Chrono output folders to a sample store: one run (folder) is one episode, one scoop one sample.
 
 Per run: find and check its frames (:mod:`.run`), cut the tool motion into scoops (:mod:`.events`),
-and for each scoop rasterise the spheres of the settled pre- and post-scoop frames with the shared
-top-surface rasteriser (spheres inside the bucket left out), label the trajectory's phases, count the
+and for each scoop map the spheres of the settled pre- and post-scoop frames (spheres inside the
+bucket left out; by default their bank volume, :func:`wam.geometry.particles.bank_volume_map`, else
+their top surface), label the trajectory's phases, count the
 load (bulk volume of the spheres inside the bucket at the end of the lift,
 :func:`wam.geometry.particles.loaded_volume_m3`), and hand it all to :func:`wam.adapters.core.make_sample`.
 A scoop that cannot be labelled is skipped with its reason in the report. An optional
@@ -27,7 +28,7 @@ from wam.adapters.report import ConversionReport, ReportTerms
 from wam.errors import InputError, StoreError
 from wam.geometry.bucket import DEFAULT_BUCKET, Bucket, BucketPose
 from wam.geometry.grid import GridSpec, HeightGrid
-from wam.geometry.particles import loaded_mask, loaded_volume_m3
+from wam.geometry.particles import bank_volume_map, loaded_mask, loaded_volume_m3
 from wam.geometry.raster import rasterize_top_surface
 from wam.geometry.roi import roi_spec
 from wam.geometry.trajectory import BucketTrajectory
@@ -105,10 +106,14 @@ def _window(run: ChronoRun, profile: ChronoProfile, pts: np.ndarray, lip_xy: np.
 
 def _surface(pts: np.ndarray, radii: np.ndarray, pose: BucketPose, spec: GridSpec, bucket: Bucket,
              profile: ChronoProfile) -> HeightGrid:
-    """Top surface of the spheres outside the bucket, inside the window."""
+    """The map of the spheres outside the bucket, inside the window: their bank volume at the profile's
+    packing fraction (the measure of the load) or their top surface (``heightmap.surface``)."""
     keep = ~loaded_mask(pts, bucket, pose) if len(pts) else np.zeros(0, bool)
     x1, y1 = spec.x0_m + spec.nx * spec.resolution_m, spec.y0_m + spec.ny * spec.resolution_m
     keep &= (pts[:, 0] >= spec.x0_m) & (pts[:, 0] < x1) & (pts[:, 1] >= spec.y0_m) & (pts[:, 1] < y1)
+    if profile.surface == "bank_volume":
+        return bank_volume_map(pts[keep], radii[keep], spec, packing_fraction=profile.packing_fraction,
+                               empty_is_ground=profile.empty_is_ground)
     return rasterize_top_surface(pts[keep], radii[keep], spec, empty_is_ground=profile.empty_is_ground)
 
 

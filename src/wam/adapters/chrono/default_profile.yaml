@@ -64,5 +64,11 @@ heightmap:
   # particles and of the ground the lip drove over (tool_margin_m around its path), on the 0.2 m cells.
   bounds_m: null
   tool_margin_m: 1.5
+  # What a map holds. bank_volume: each sphere's solid volume over packing_fraction, shared among the
+  # cells under the plan square of the cube it fills at that packing; the map holds the bulk volume
+  # the load is counted in, so a scoop's map drop is its load plus what left the window (the DEM and
+  # MPM domains' maps). top: z + r of the highest sphere over each cell, the surface a scanner sees,
+  # which also drops where the bucket loosens the bed and rises where it leaves it loose.
+  surface: bank_volume
   # A cell no sphere covers is ground (z = 0) inside the window.
   empty_is_ground: true

@@ -20,7 +20,10 @@ from wam.geometry.bucket import rotation_matrices
 
 from .formats import FORMATS
 
-__all__ = ["LENGTH_UNITS", "ChronoProfile", "default_profile_path", "load_profile"]
+__all__ = ["LENGTH_UNITS", "SURFACES", "ChronoProfile", "default_profile_path", "load_profile"]
+
+# What a height map holds: the spheres' bank volume (closes on the loaded volume) or their top surface.
+SURFACES = ("bank_volume", "top")
 
 LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 
@@ -60,6 +63,7 @@ class ChronoProfile:
     bounds_m: tuple[float, float, float, float] | None
     tool_margin_m: float
     empty_is_ground: bool
+    surface: str  # one of SURFACES
     source: str = "<default profile>"
     raw: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
@@ -174,6 +178,7 @@ def _parse(data: dict[str, Any], source: str) -> ChronoProfile:
         bounds_m=bounds,
         tool_margin_m=_num(h, "tool_margin_m", source, "heightmap", non_negative=True),
         empty_is_ground=h["empty_is_ground"],
+        surface=_str(h, "surface", source, "heightmap", SURFACES),
         source=source,
         raw=data,
     )

@@ -46,6 +46,19 @@ __all__ = ["StoreWriter"]
 _INT32 = np.iinfo(np.int32)
 
 
+def _differences(old: Any, new: Any, where: str) -> list[str]:
+    """Where two JSON values differ, as ``path: store value, requested value`` (nested mappings walked),
+    so a refused resume names the settings instead of printing both configs."""
+    if not (isinstance(old, dict) and isinstance(new, dict)):
+        return [f"{where}: {old!r} in the store, {new!r} requested"]
+    out: list[str] = []
+    for key in sorted(set(old) | set(new), key=str):
+        a, b = old.get(key, "<absent>"), new.get(key, "<absent>")
+        if a != b:
+            out += _differences(a, b, f"{where}.{key}")
+    return out
+
+
 def _writable(arr: zarr.Array) -> zarr.Array:
     # Every committed chunk is written, even one holding only the fill value (zarr skips those by
     # default), so a deleted chunk is a missing file, never a silent block of fill values.
@@ -241,7 +254,7 @@ class StoreWriter:
                 if key in old and key in new and old[key] != new[key]:
                     raise StoreError(
                         f"{path}: cannot resume: provenance {key} differs from the store's "
-                        f"({old[key]!r} vs {new[key]!r})"
+                        f"({'; '.join(_differences(old[key], new[key], key)[:4])})"
                     )
         self._group = group
         self._attrs = attrs
