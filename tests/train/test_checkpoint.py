@@ -30,6 +30,10 @@ def test_run_folder_holds_everything(tiny_store, tmp_path):
     body = json.loads((run / "config.json").read_text())
     assert body["status"] == "done" and body["config"]["roi_cells"] == 16
     assert body["config"]["data"] == str(tiny_store.path) and body["config"]["seed"] == 0
+    # The config keeps what was asked (bf16 and CUDA graphs by default); ``applied`` what a CPU run did.
+    assert body["config"]["amp"] and body["config"]["cuda_graphs"]
+    assert body["applied"] == {"device": "cpu", "processes": 1, "amp": False, "channels_last": False,
+                               "cuda_graphs": False, "compile": False}
     norm = json.loads((run / "norm.json").read_text())
     assert norm["s_H"] == pytest.approx(tiny_store.norm["s_H"]) and norm["tau_h_m"] == 0.05
     hist = read_history(run)

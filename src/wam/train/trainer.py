@@ -346,6 +346,13 @@ class _Modes:
             graphs = False
         return cls(cuda, config.amp and cuda, config.channels_last and cuda, graphs)
 
+    def applied(self, config: TrainConfig, device: torch.device, dist: _Dist) -> dict[str, Any]:
+        """The speed options in effect (``config.json``'s ``applied``; its ``config`` keeps what was asked,
+        so a resume on another device compares like with like): no bf16 or CUDA graphs on a CPU run."""
+        return {"device": str(device), "processes": dist.world_size, "amp": self.amp,
+                "channels_last": self.channels_last, "cuda_graphs": self.graphs,
+                "compile": bool(config.compile)}
+
 
 @dataclass
 class _Progress:
@@ -550,7 +557,7 @@ def _save_step(run: Path, model, opt, sched, progress: _Progress, *, epoch: int,
 
 
 def _save_epoch(run: Path, config: TrainConfig, model, opt, sched, progress: _Progress, *, epoch: int,
-                improved: bool, status: str, n_params: int) -> None:
+                improved: bool, status: str, n_params: int, applied: dict[str, Any]) -> None:
     """The run folder after epoch ``epoch`` (0-based): weights if best, resume state, history, config."""
     if improved:
         save_weights(model, run / WEIGHTS)
@@ -562,7 +569,7 @@ def _save_epoch(run: Path, config: TrainConfig, model, opt, sched, progress: _Pr
     finished = status == "early-stopped" or epoch + 1 >= config.epochs
     config.save(run / CONFIG, extra={
         "status": status if finished else "running", "epoch": epoch + 1, "best_epoch": progress.best_epoch,
-        "best_val_loss": progress.best, "parameters": n_params})
+        "best_val_loss": progress.best, "parameters": n_params, "applied": applied})
 
 
 def _picture_epoch(events: EpochEvents, model, config: TrainConfig, norm: Normalization, store: Any, *,
@@ -676,7 +683,7 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
             status = "early-stopped"
         if dist.main:
             _save_epoch(run, config, model, opt, sched, state, epoch=epoch, improved=improved, status=status,
-                        n_params=n_params)
+                        n_params=n_params, applied=modes.applied(config, device, dist))
             events.write(row)
             if events.enabled:
                 _picture_epoch(events, model, config, norm, store, device=device, epoch=epoch + 1)
@@ -688,7 +695,8 @@ def train(config: TrainConfig, *, out: str | os.PathLike, store: Any = None, pro
     if dist.main and status == "time-budget":
         config.save(run / CONFIG, extra={"status": status, "epoch": len(history),
                                          "best_epoch": state.best_epoch, "best_val_loss": state.best,
-                                         "parameters": n_params})
+                                         "parameters": n_params,
+                                         "applied": modes.applied(config, device, dist)})
     if dist.world_size > 1:
         import torch.distributed as tdist
 
