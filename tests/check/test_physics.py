@@ -85,7 +85,10 @@ def test_dem_rows_run_on_the_cpu():
     assert samples["global60 samples"].passed, samples["global60 samples"]
 
 
-def test_chrono_style_gravel_cone_comes_to_rest_at_its_angle():
+def test_chrono_style_cone_comes_to_rest_at_its_angle_and_converted_samples_close_on_their_loads():
     pytest.importorskip("pybullet")
-    (row,) = run_checks(domain="chrono-style", size="small")
-    assert row.passed, row  # gravel: within 2 degrees of 40, 99 % of spheres slower than 5 mm/s
+    rows = {r.check: r for r in run_checks(domain="chrono-style", size="small")}
+    cone = rows["repose angle at rest (cone slump)"]
+    assert cone.passed, cone  # gravel: within 2 degrees of 40, 99 % of spheres slower than 5 mm/s
+    closure = rows["label closure: sample delta_h / loaded volume"]
+    assert closure.passed and abs(closure.value - 1.0) <= 0.05, closure
