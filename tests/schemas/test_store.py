@@ -294,6 +294,12 @@ def test_a_refused_resume_names_the_config_settings_that_differ(tmp_path):
                 r"config.scoops: 4 in the store, 5 requested\)$")
     with pytest.raises(StoreError, match=expected):
         StoreWriter(path, provenance={"config": changed}, **kw)
+    # Six settings differ: four are named, then a count.
+    many = {"profile": {"heightmap": {"surface": "bank_volume", "resolution_m": 0.1}, "radius": 0.2},
+            "scoops": 5, "seed": 1, "format": "gpu-csv"}
+    six = r"config.profile.radius: 0.18 in the store, 0.2 requested; and 2 more\)$"
+    with pytest.raises(StoreError, match=six):
+        StoreWriter(path, provenance={"config": many}, **kw)
 
 
 def _files(p):

@@ -59,6 +59,13 @@ def _differences(old: Any, new: Any, where: str) -> list[str]:
     return out
 
 
+def _first_differences(old: Any, new: Any, where: str, *, most: int = 4) -> str:
+    """The first ``most`` of :func:`_differences`, and how many more there are."""
+    diffs = _differences(old, new, where)
+    more = f"; and {len(diffs) - most} more" if len(diffs) > most else ""
+    return "; ".join(diffs[:most]) + more
+
+
 def _writable(arr: zarr.Array) -> zarr.Array:
     # Every committed chunk is written, even one holding only the fill value (zarr skips those by
     # default), so a deleted chunk is a missing file, never a silent block of fill values.
@@ -254,7 +261,7 @@ class StoreWriter:
                 if key in old and key in new and old[key] != new[key]:
                     raise StoreError(
                         f"{path}: cannot resume: provenance {key} differs from the store's "
-                        f"({'; '.join(_differences(old[key], new[key], key)[:4])})"
+                        f"({_first_differences(old[key], new[key], key)})"
                     )
         self._group = group
         self._attrs = attrs
